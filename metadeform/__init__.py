@@ -1,0 +1,32 @@
+"""metadeform: constrained space deformation by generalized metaballs.
+
+Every point P of space moves to ``P + sum_i dD_i f(r(P, C_i), R_i)`` (Jin and Peng, "General
+Constrained Deformations Based on Generalized Metaballs"): C_i is a constraint (point, segment,
+polyline, Bezier curve, polygon, triangle, sphere, box, capsule), R_i its influence radius, dD_i
+its offset, r the distance from P to C_i and f a potential that is 1 on the constraint and 0 from
+R_i on. The same deformer serves point clouds, meshes, scans and volumes.
+
+>>> import metadeform as md
+>>> d = md.Deformer.from_spec("data/fig3_cow_segment.json")   # doctest: +SKIP
+>>> moved = d(points)                                            # doctest: +SKIP
+
+Importing metadeform loads numpy and the compiled core only; Open3D, pymeshlab and Dask are
+imported by the modules that use them (``metadeform.open3d``, ``metadeform.meshlab``, ...).
+"""
+
+from .constraints import Box, Bezier, Capsule, Constraint, Point, Polygon, Polyline, Segment, Sphere, Triangle
+from .deformer import CheckReport, Deformer, FoldWarning
+from .errors import FormatError, InputError, MetadeformError, MissingDependencyError, ResourceError, SpecError
+from .metrics import Metric
+from .potentials import Potential
+from .spec import load_spec, parse_constraints, schema
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Deformer", "CheckReport", "FoldWarning",
+    "Constraint", "Point", "Segment", "Polyline", "Bezier", "Polygon", "Triangle", "Sphere", "Box", "Capsule",
+    "Potential", "Metric",
+    "load_spec", "parse_constraints", "schema",
+    "MetadeformError", "SpecError", "InputError", "FormatError", "ResourceError", "MissingDependencyError",
+]

@@ -1,0 +1,24 @@
+cmake_minimum_required(VERSION 3.18...3.29)
+project(metadeform_core LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
+find_package(nanobind CONFIG REQUIRED)
+find_package(TBB REQUIRED)
+
+set(CORE_SOURCES src/bindings.cpp src/evaluate.cpp src/bind_extra.cpp)
+nanobind_add_module(_ext NB_STATIC ${CORE_SOURCES})
+target_include_directories(_ext PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(_ext PRIVATE TBB::tbb)
+target_compile_options(_ext PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
+
+nanobind_add_stub(_ext_stub MODULE _ext OUTPUT _ext.pyi
+                  PYTHON_PATH $<TARGET_FILE_DIR:_ext> DEPENDS _ext MARKER_FILE py.typed)
+
+install(TARGETS _ext LIBRARY DESTINATION metadeform/_core)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/_ext.pyi ${CMAKE_CURRENT_BINARY_DIR}/py.typed DESTINATION metadeform/_core)

@@ -1,0 +1,122 @@
+// nanobind bindings of the private core. Array work runs with the GIL released. C++ exceptions
+// reach Python through the one translation table below, onto the classes of metadeform.errors.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include "evaluate.h"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+
+namespace md {
+void bind_extra(nb::module_& m);  // optional modules (OpenVDB), see bind_extra.cpp
+}
+
+namespace {
+
+// Python exception classes, installed by metadeform._core.__init__ from metadeform.errors.
+nb::object py_errors[4];  // SpecError, InputError, FormatError, ResourceError
+
+void raise_as(int i, const char* what, PyObject* fallback) {
+    PyObject* type = py_errors[i].is_valid() ? py_errors[i].ptr() : fallback;
+    PyErr_SetString(type, what);
+}
+
+template <class T>
+using Points = nb::ndarray<const T, nb::ndim<2>, nb::device::cpu>;
+template <class T>
+using Out = nb::ndarray<T, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using JacOut = nb::ndarray<double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
+
+template <class T>
+md::PointsView<T> view(const Points<T>& a) {
+    if (a.shape(1) != 3) throw md::InputError("points: expected shape (N, 3)");
+    return {a.data(), int64_t(a.shape(0)), int64_t(a.stride(0)), int64_t(a.stride(1))};
+}
+
+template <class T>
+void displace(const md::Evaluator& ev, const Points<T>& pts, Out<T> out, bool deformed, int threads) {
+    if (out.shape(0) != pts.shape(0) || out.shape(1) != 3) throw md::InputError("out: shape must match points");
+    ev.prepare();
+    auto v = view(pts);
+    nb::gil_scoped_release release;
+    ev.displace(v, out.data(), deformed, threads);
+}
+
+template <class T>
+void jacobian(const md::Evaluator& ev, const Points<T>& pts, JacOut out, int threads) {
+    if (out.shape(0) != pts.shape(0) || out.shape(1) != 3 || out.shape(2) != 3)
+        throw md::InputError("out: shape must be (N, 3, 3)");
+    ev.prepare();
+    auto v = view(pts);
+    nb::gil_scoped_release release;
+    ev.jacobian(v, out.data(), threads);
+}
+
+void add(md::Evaluator& ev, const std::string& kind, const std::vector<double>& params, double radius,
+         double plateau, const std::vector<double>& offset, int potential, const std::vector<double>& bezier,
+         int metric, double metric_param) {
+    md::Constraint c{md::make_kind(kind, params), {}, {}, {}, {}};
+    if (!(radius > 0)) throw md::SpecError("radius: must be > 0");
+    if (!(plateau >= 0 && plateau < radius)) throw md::SpecError("plateau: must be in [0, radius)");
+    if (offset.size() != 3) throw md::SpecError("offset: expected 3 numbers");
+    if (potential < 0 || potential > md::Potential::BEZIER) throw md::SpecError("potential: unknown");
+    if (metric < 0 || metric > md::Metric::BLEND) throw md::SpecError("metric: unknown");
+    c.profile.R = radius;
+    c.profile.RU = plateau;
+    c.profile.potential.type = md::Potential::Type(potential);
+    if (potential == md::Potential::BEZIER) {
+        if (bezier.size() < 2 || bezier.size() > 64) throw md::SpecError("potential.bezier: needs 2 to 64 values");
+        c.profile.potential.set_bezier(bezier);
+    }
+    c.metric.type = md::Metric::Type(metric);
+    c.metric.param = metric_param;
+    c.offset = {offset[0], offset[1], offset[2]};
+    c.box = std::visit([&](const auto& k) { return k.influence_bounds(radius); }, c.kind);
+    ev.add(std::move(c));
+}
+
+}  // namespace
+
+NB_MODULE(_ext, m) {
+    m.doc() = "metadeform private C++ core; use the metadeform package instead.";
+
+    m.def("_set_error_types", [](nb::object spec, nb::object input, nb::object format, nb::object resource) {
+        py_errors[0] = spec; py_errors[1] = input; py_errors[2] = format; py_errors[3] = resource;
+    });
+    // The one translation table: C++ exception type -> metadeform.errors class.
+    nb::register_exception_translator([](const std::exception_ptr& p, void*) {
+        try {
+            std::rethrow_exception(p);
+        } catch (const md::SpecError& e) { raise_as(0, e.what(), PyExc_ValueError);
+        } catch (const md::InputError& e) { raise_as(1, e.what(), PyExc_ValueError);
+        } catch (const md::FormatError& e) { raise_as(2, e.what(), PyExc_ValueError);
+        } catch (const md::ResourceError& e) { raise_as(3, e.what(), PyExc_MemoryError);
+        }
+    });
+
+    nb::class_<md::Evaluator>(m, "Evaluator")
+        .def(nb::init<>())
+        .def("add", &add, "kind"_a, "params"_a, "radius"_a, "plateau"_a, "offset"_a, "potential"_a,
+             "bezier"_a, "metric"_a, "metric_param"_a)
+        .def("__len__", &md::Evaluator::size)
+        .def("displace", &displace<double>, "points"_a, "out"_a, "deformed"_a, "threads"_a)
+        .def("displace", &displace<float>, "points"_a, "out"_a, "deformed"_a, "threads"_a)
+        .def("jacobian", &jacobian<double>, "points"_a, "out"_a, "threads"_a)
+        .def("jacobian", &jacobian<float>, "points"_a, "out"_a, "threads"_a)
+        .def("bounds", [](const md::Evaluator& ev) {
+            std::vector<double> b;
+            for (auto& c : ev.constraints())
+                for (double v : {c.box.lo.x, c.box.lo.y, c.box.lo.z, c.box.hi.x, c.box.hi.y, c.box.hi.z}) b.push_back(v);
+            return b;
+        }, "Influence bounds of every constraint, flat [lo, hi] x K, world units.")
+        .def("index_stats", [](const md::Evaluator& ev) {
+            ev.prepare();
+            auto s = ev.index_stats();
+            return nb::make_tuple(s.cells, s.entries, s.global);
+        });
+
+    md::bind_extra(m);
+}

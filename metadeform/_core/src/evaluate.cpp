@@ -1,0 +1,173 @@
+#include "evaluate.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <cmath>
+
+namespace md {
+
+namespace {
+constexpr size_t kLinearScanMax = 8;      // up to this many constraints: no index
+constexpr int64_t kMaxCells = 1 << 21;     // grid size cap
+constexpr int64_t kGlobalCells = 1 << 14;  // a constraint covering more cells goes to the global list
+}  // namespace
+
+void Evaluator::add(Constraint c) {
+    cs_.push_back(std::move(c));
+    index_ready_ = false;
+}
+
+void Evaluator::build_index() const {
+    index_ready_ = true;
+    use_index_ = cs_.size() > kLinearScanMax;
+    cell_start_.clear(); cell_items_.clear(); global_items_.clear();
+    if (!use_index_) return;
+    AABB all;
+    std::vector<double> ext;
+    for (auto& c : cs_) {
+        all.expand(c.box.lo);
+        all.expand(c.box.hi);
+        Vec3 e = c.box.hi - c.box.lo;
+        ext.push_back(std::max(e.x, std::max(e.y, e.z)));
+    }
+    std::nth_element(ext.begin(), ext.begin() + ext.size() / 2, ext.end());
+    double cell = std::max(ext[ext.size() / 2], 1e-300);
+    Vec3 span = all.hi - all.lo;
+    auto cells_for = [&](double h) {
+        double n = 1;
+        for (int k = 0; k < 3; ++k) n *= std::floor(span[k] / h) + 1;
+        return n;
+    };
+    while (cells_for(cell) > double(kMaxCells)) cell *= 1.25;
+    glo_ = all.lo;
+    inv_cell_ = 1.0 / cell;
+    for (int k = 0; k < 3; ++k) dims_[k] = int64_t(std::floor(span[k] * inv_cell_)) + 1;
+    const int64_t ncell = dims_[0] * dims_[1] * dims_[2];
+    auto range = [&](const AABB& b, int64_t lo[3], int64_t hi[3]) {
+        for (int k = 0; k < 3; ++k) {
+            lo[k] = std::clamp<int64_t>(int64_t(std::floor((b.lo[k] - glo_[k]) * inv_cell_)), 0, dims_[k] - 1);
+            hi[k] = std::clamp<int64_t>(int64_t(std::floor((b.hi[k] - glo_[k]) * inv_cell_)), 0, dims_[k] - 1);
+        }
+    };
+    std::vector<uint32_t> count(ncell + 1, 0);
+    std::vector<char> global(cs_.size(), 0);
+    for (int pass = 0; pass < 2; ++pass) {
+        for (size_t i = 0; i < cs_.size(); ++i) {
+            int64_t lo[3], hi[3];
+            range(cs_[i].box, lo, hi);
+            int64_t covered = (hi[0] - lo[0] + 1) * (hi[1] - lo[1] + 1) * (hi[2] - lo[2] + 1);
+            if (pass == 0 && covered > kGlobalCells) { global[i] = 1; global_items_.push_back(uint32_t(i)); }
+            if (global[i]) continue;
+            for (int64_t z = lo[2]; z <= hi[2]; ++z)
+                for (int64_t y = lo[1]; y <= hi[1]; ++y)
+                    for (int64_t x = lo[0]; x <= hi[0]; ++x) {
+                        int64_t cidx = (z * dims_[1] + y) * dims_[0] + x;
+                        if (pass == 0) ++count[cidx + 1];
+                        else cell_items_[cell_start_[cidx] + count[cidx]++] = uint32_t(i);
+                    }
+        }
+        if (pass == 0) {
+            for (int64_t c = 0; c < ncell; ++c) count[c + 1] += count[c];
+            cell_start_.assign(count.begin(), count.end());
+            cell_items_.assign(cell_start_.back(), 0);
+            std::fill(count.begin(), count.end(), 0);
+        }
+    }
+}
+
+Evaluator::IndexStats Evaluator::index_stats() const {
+    if (!index_ready_) build_index();
+    IndexStats s;
+    if (use_index_) s.cells = dims_[0] * dims_[1] * dims_[2];
+    s.entries = int64_t(cell_items_.size());
+    s.global = int64_t(global_items_.size());
+    return s;
+}
+
+template <class Fn>
+inline void Evaluator::visit_candidates(Vec3 p, Fn&& fn) const {
+    if (!use_index_) {
+        for (const auto& c : cs_)
+            if (c.box.contains(p)) fn(c);
+        return;
+    }
+    for (uint32_t i : global_items_)
+        if (cs_[i].box.contains(p)) fn(cs_[i]);
+    int64_t idx[3];
+    for (int k = 0; k < 3; ++k) {
+        double f = std::floor((p[k] - glo_[k]) * inv_cell_);
+        if (!(f >= 0 && f < double(dims_[k]))) return;
+        idx[k] = int64_t(f);
+    }
+    int64_t cidx = (idx[2] * dims_[1] + idx[1]) * dims_[0] + idx[0];
+    for (uint32_t j = cell_start_[cidx]; j < cell_start_[cidx + 1]; ++j) {
+        const Constraint& c = cs_[cell_items_[j]];
+        if (c.box.contains(p)) fn(c);
+    }
+}
+
+template <class T, class Fn>
+void Evaluator::for_each_point(const PointsView<T>& pts, int threads, Fn&& fn) const {
+    if (!index_ready_) throw std::logic_error("Evaluator::prepare() was not called");
+    auto body = [&](const tbb::blocked_range<int64_t>& r) {
+        for (int64_t i = r.begin(); i < r.end(); ++i) fn(i, pts.at(i));
+    };
+    if (pts.n == 0) return;
+    if (threads == 1 || pts.n < 2048) {
+        body(tbb::blocked_range<int64_t>(0, pts.n));
+        return;
+    }
+    auto run = [&] { tbb::parallel_for(tbb::blocked_range<int64_t>(0, pts.n, 1024), body); };
+    if (threads > 0) {
+        tbb::task_arena arena(threads);
+        arena.execute(run);
+    } else {
+        run();
+    }
+}
+
+static inline bool finite(Vec3 p) { return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z); }
+
+template <class T>
+void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int threads) const {
+    for_each_point(pts, threads, [&](int64_t i, Vec3 p) {
+        Vec3 d{};
+        if (finite(p))
+            visit_candidates(p, [&](const Constraint& c) {
+                double f = c.profile.eval(c.distance(p, nullptr), nullptr);
+                d += f * c.offset;
+            });
+        T* o = out + 3 * i;
+        if (deformed) d += p;
+        o[0] = T(d.x); o[1] = T(d.y); o[2] = T(d.z);
+    });
+}
+
+template <class T>
+void Evaluator::jacobian(const PointsView<T>& pts, double* jac, int threads) const {
+    for_each_point(pts, threads, [&](int64_t i, Vec3 p) {
+        double J[3][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}};
+        if (finite(p))
+            visit_candidates(p, [&](const Constraint& c) {
+                Vec3 g;
+                double df = 0;
+                c.profile.eval(c.distance(p, &g), &df);
+                if (df == 0) return;
+                for (int a = 0; a < 3; ++a)
+                    for (int b = 0; b < 3; ++b) J[a][b] += c.offset[a] * df * g[b];
+            });
+        double* o = jac + 9 * i;
+        for (int a = 0; a < 3; ++a)
+            for (int b = 0; b < 3; ++b) o[3 * a + b] = J[a][b];
+    });
+}
+
+template void Evaluator::displace<double>(const PointsView<double>&, double*, bool, int) const;
+template void Evaluator::displace<float>(const PointsView<float>&, float*, bool, int) const;
+template void Evaluator::jacobian<double>(const PointsView<double>&, double*, int) const;
+template void Evaluator::jacobian<float>(const PointsView<float>&, double*, int) const;
+
+}  // namespace md

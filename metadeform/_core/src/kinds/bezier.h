@@ -1,0 +1,143 @@
+// Bezier curve constraint of degree n >= 1 (paper section 1): the nearest point of B(u), u in [0, 1],
+// is an end point or a root of h(u) = (P - B(u)) . B'(u), a polynomial of degree 2n - 1. h is built
+// in Bernstein form (its coefficients are affine in P, precomputed per curve) and its roots in
+// [0, 1] are isolated by recursive de Casteljau subdivision with Descartes' rule of signs for the
+// Bernstein basis (no sign change: no root; one: exactly one root, refined by the Illinois method
+// to machine precision). No fixed sampling. Params: n + 1 >= 2 control points (3 each).
+#pragma once
+#include <array>
+#include <vector>
+
+#include "params.h"
+#include "../metrics.h"
+
+namespace md {
+
+struct BezierKind {
+    static constexpr const char* name = "bezier";
+    static constexpr int kMaxDegree = 31;
+    std::vector<Vec3> b;       // control points
+    std::vector<Vec3> D;       // h_k(P) = dot(P, D_k) - E_k, k = 0 .. 2n - 1
+    std::vector<double> E;
+
+    static double binom(int n, int k) {
+        double r = 1;
+        for (int i = 1; i <= k; ++i) r = r * (n - k + i) / i;
+        return r;
+    }
+
+    static BezierKind make(const std::vector<double>& v) {
+        Params p{v, name};
+        BezierKind k;
+        k.b = p.rows(2);
+        const int n = int(k.b.size()) - 1;
+        if (n > kMaxDegree) throw SpecError("bezier: degree must be <= 31");
+        std::vector<Vec3> d(n);  // B'(u) = sum_j d_j B_j^{n-1}(u)
+        bool moves = false;
+        for (int j = 0; j < n; ++j) {
+            d[j] = double(n) * (k.b[j + 1] - k.b[j]);
+            moves = moves || norm2(d[j]) > 0;
+        }
+        if (!moves) throw SpecError("bezier: all control points coincide (the curve is a point)");
+        const int m = 2 * n - 1;
+        k.D.assign(m + 1, Vec3{});
+        k.E.assign(m + 1, 0.0);
+        for (int i = 0; i <= n; ++i)
+            for (int j = 0; j < n; ++j) {
+                double w = binom(n, i) * binom(n - 1, j) / binom(m, i + j);
+                k.D[i + j] += w * d[j];
+                k.E[i + j] += w * dot(k.b[i], d[j]);
+            }
+        return k;
+    }
+
+    AABB influence_bounds(double R) const {  // the control polygon's hull contains the curve
+        AABB box;
+        for (auto& c : b) box.expand(c);
+        return box.grown({R, R, R});
+    }
+
+    Vec3 point_at(double u) const {
+        std::array<Vec3, kMaxDegree + 1> w;
+        const size_t n = b.size();
+        for (size_t i = 0; i < n; ++i) w[i] = b[i];
+        for (size_t k = n; k > 1; --k)
+            for (size_t i = 0; i + 1 < k; ++i) w[i] = (1 - u) * w[i] + u * w[i + 1];
+        return w[0];
+    }
+
+    static double bern_eval(const double* c, int m, double s) {
+        double w[2 * kMaxDegree];
+        for (int i = 0; i <= m; ++i) w[i] = c[i];
+        for (int k = m; k > 0; --k)
+            for (int i = 0; i < k; ++i) w[i] = (1 - s) * w[i] + s * w[i + 1];
+        return w[0];
+    }
+
+    // Roots in [lo, hi] of the Bernstein polynomial c (degree m, over [lo, hi]).
+    static void roots(const double* c, int m, double lo, double hi, int depth, double* out, int& nout) {
+        int changes = 0, last = 0;
+        for (int i = 0; i <= m; ++i) {
+            int s = c[i] > 0 ? 1 : (c[i] < 0 ? -1 : 0);
+            if (s == 0) continue;
+            if (last != 0 && s != last) ++changes;
+            last = s;
+        }
+        if (last == 0) {  // identically zero here: every point is stationary
+            if (nout < 4 * kMaxDegree) out[nout++] = 0.5 * (lo + hi);
+            return;
+        }
+        if (changes == 0) return;
+        if (changes == 1 && c[0] != 0 && c[m] != 0) {  // exactly one root in (lo, hi): Illinois
+            double a = 0, b = 1, fa = c[0], fb = c[m];
+            int side = 0;
+            for (int it = 0; it < 100 && b - a > 1e-17; ++it) {
+                double s = (a * fb - b * fa) / (fb - fa);
+                if (!(s > a && s < b)) s = 0.5 * (a + b);
+                double fs = bern_eval(c, m, s);
+                if (fs == 0) { a = b = s; break; }
+                if ((fs > 0) == (fb > 0)) { b = s; fb = fs; if (side == -1) fa *= 0.5; side = -1; }
+                else { a = s; fa = fs; if (side == 1) fb *= 0.5; side = 1; }
+            }
+            if (nout < 4 * kMaxDegree) out[nout++] = lo + 0.5 * (a + b) * (hi - lo);
+            return;
+        }
+        if (depth >= 60 || hi - lo < 1e-15) {
+            if (nout < 4 * kMaxDegree) out[nout++] = 0.5 * (lo + hi);
+            return;
+        }
+        double left[2 * kMaxDegree], right[2 * kMaxDegree], w[2 * kMaxDegree];
+        for (int i = 0; i <= m; ++i) w[i] = c[i];
+        for (int k = 0; k <= m; ++k) {  // de Casteljau at 1/2
+            left[k] = w[0];
+            right[m - k] = w[m - k];
+            for (int i = 0; i < m - k; ++i) w[i] = 0.5 * (w[i] + w[i + 1]);
+        }
+        double mid = 0.5 * (lo + hi);
+        roots(left, m, lo, mid, depth + 1, out, nout);
+        roots(right, m, mid, hi, depth + 1, out, nout);
+    }
+
+    double distance(Vec3 p, const Metric&, Vec3* grad) const {
+        const int m = int(D.size()) - 1;
+        double c[2 * kMaxDegree];
+        for (int k = 0; k <= m; ++k) c[k] = dot(p, D[k]) - E[k];
+        double cand[4 * kMaxDegree + 2];
+        int nc = 0;
+        cand[nc++] = 0.0;
+        cand[nc++] = 1.0;
+        roots(c, m, 0.0, 1.0, 0, cand, nc);
+        double best = std::numeric_limits<double>::infinity();
+        Vec3 best_v;
+        for (int i = 0; i < nc; ++i) {
+            Vec3 v = p - point_at(cand[i]);
+            double r2 = norm2(v);
+            if (r2 < best) { best = r2; best_v = v; }
+        }
+        double r = std::sqrt(best);
+        if (grad) *grad = r > 0 ? best_v / r : Vec3{};
+        return r;
+    }
+};
+
+}  // namespace md

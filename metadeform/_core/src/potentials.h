@@ -1,0 +1,83 @@
+// Potential functions f(t), t = r / R in [0, 1], f(0) = 1, f(1) = 0 (paper eq. 2 and section 2),
+// and the plateau extension: f = 1 for r <= R_U, then the potential of (r - R_U) / (R - R_U).
+#pragma once
+#include <vector>
+
+namespace md {
+
+struct Potential {
+    enum Type { WYVILL = 0, MURAKAMI = 1, NISHIMURA = 2, LINEAR = 3, BEZIER = 4 };
+    Type type = WYVILL;
+    std::vector<double> g;   // Bezier control values g_0 = 1 .. g_n = 0
+    std::vector<double> dg;  // n (g_{j+1} - g_j), the derivative's control values
+
+    void set_bezier(std::vector<double> values) {
+        type = BEZIER;
+        g = std::move(values);
+        dg.clear();
+        const double n = double(g.size() - 1);
+        for (size_t j = 0; j + 1 < g.size(); ++j) dg.push_back(n * (g[j + 1] - g[j]));
+    }
+
+    static double casteljau(const std::vector<double>& c, double t, double* work) {
+        const size_t n = c.size();
+        for (size_t j = 0; j < n; ++j) work[j] = c[j];
+        for (size_t k = n; k > 1; --k)
+            for (size_t j = 0; j + 1 < k; ++j) work[j] = (1 - t) * work[j] + t * work[j + 1];
+        return work[0];
+    }
+
+    // f(t) for t in [0, 1]; writes f'(t) to *df when df != nullptr.
+    double eval(double t, double* df) const {
+        switch (type) {
+            case WYVILL: {
+                double t2 = t * t;
+                if (df) *df = t * (-44.0 / 9 + t2 * (68.0 / 9 - t2 * (24.0 / 9)));
+                return 1 + t2 * (-22.0 / 9 + t2 * (17.0 / 9 - t2 * (4.0 / 9)));
+            }
+            case MURAKAMI: {
+                double s = 1 - t * t;
+                if (df) *df = -4 * t * s;
+                return s * s;
+            }
+            case NISHIMURA:
+                if (t <= 1.0 / 3) {
+                    if (df) *df = -6 * t;
+                    return 1 - 3 * t * t;
+                } else {
+                    double s = 1 - t;
+                    if (df) *df = -3 * s;
+                    return 1.5 * s * s;
+                }
+            case LINEAR:
+                if (df) *df = -1;
+                return 1 - t;
+            case BEZIER: {
+                double work[64];
+                if (df) *df = dg.empty() ? 0 : casteljau(dg, t, work);
+                return casteljau(g, t, work);
+            }
+        }
+        return 0;
+    }
+};
+
+// The radial profile of one constraint: radius R and plateau R_U (world units, or dimensionless
+// for anisotropic point constraints, whose distance is already divided by the radii).
+struct Profile {
+    double R = 1, RU = 0;
+    Potential potential;
+
+    // f(r) and df/dr (written when df != nullptr). Zero for r >= R.
+    double eval(double r, double* df) const {
+        if (r >= R) { if (df) *df = 0; return 0; }
+        if (r <= RU) { if (df) *df = 0; return 1; }
+        const double inv = 1.0 / (R - RU);
+        double d = 0;
+        double f = potential.eval((r - RU) * inv, df ? &d : nullptr);
+        if (df) *df = d * inv;
+        return f;
+    }
+};
+
+}  // namespace md

@@ -1,0 +1,217 @@
+"""The deformer (paper eq. 3): Deform(P) = P + sum_i dD_i f(r(P, C_i), R_i).
+
+Evaluated by the C++ core in one parallel pass over the points, with the GIL released; each point
+looks only at the constraints whose influence bounds contain it (a uniform grid over the bounds
+when there are many constraints).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass
+from typing import Any, Iterable
+
+import numpy as np
+
+from . import _core
+from ._arrays import as_points
+from .constraints import Constraint
+from .errors import InputError, SpecError
+from .spec import load_spec, parse_constraints
+
+__all__ = ["Deformer", "CheckReport", "FoldWarning"]
+
+
+class FoldWarning(UserWarning):
+    """A constraint is strong enough (|dD| times the potential's largest slope reaches the
+    potential's width) that the deformation can fold space (det J <= 0)."""
+
+
+@dataclass(frozen=True)
+class CheckReport:
+    """Result of :meth:`Deformer.check`.
+
+    Attributes
+    ----------
+    min_det : float
+        Smallest det J over the points (1.0 for no points).
+    folded : (M,) int64 ndarray
+        Indices of the points where det J <= 0 (the map folds there).
+    """
+
+    min_det: float
+    folded: np.ndarray
+
+    @property
+    def ok(self) -> bool:
+        """True when the map is locally invertible at every point (det J > 0)."""
+        return self.folded.size == 0
+
+
+def _threads(value: Any) -> int:
+    if value is None:
+        return 0
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InputError(f"threads: expected None (all cores) or an integer >= 1, got {value!r}")
+    return int(value)
+
+
+class Deformer:
+    """A constrained deformation of space by generalized metaballs.
+
+    Parameters
+    ----------
+    constraints : iterable of Constraint
+        Constraint objects (:class:`~metadeform.Point`, :class:`~metadeform.Segment`, ...).
+    threads : int, optional
+        Number of worker threads; all cores by default.
+
+    Examples
+    --------
+    >>> import numpy as np, metadeform as md
+    >>> d = md.Deformer([md.Point(center=[0, 0, 0], radius=1.0, offset=[0, 0, 0.5])])
+    >>> d(np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]]))
+    array([[0. , 0. , 0.5],
+           [2. , 0. , 0. ]])
+    """
+
+    def __init__(self, constraints: Iterable[Constraint], threads: int | None = None):
+        if isinstance(constraints, Constraint):
+            constraints = [constraints]
+        try:
+            items = tuple(constraints)
+        except TypeError:
+            raise InputError(f"constraints: expected a list of constraint objects, got {type(constraints).__name__}") from None
+        for i, c in enumerate(items):
+            if not isinstance(c, Constraint):
+                raise InputError(f"constraints[{i}]: expected a constraint object (metadeform.Point, ...), "
+                                 f"got {type(c).__name__}")
+        self._threads = _threads(threads)
+        self._constraints = items
+        self._ev = _core.Evaluator()
+        for i, c in enumerate(items):
+            c._add_to(self._ev, f"constraints[{i}]")
+        for i, c in enumerate(items):
+            slope = c.max_slope() * float(np.linalg.norm(c.offset))
+            if slope >= 1.0:
+                warnings.warn(
+                    f"constraints[{i}] ({c.kind}): |offset| x max slope of the potential = {slope:.3g} >= 1: "
+                    "the deformation can fold space (det J <= 0); use a larger radius or a smaller offset, "
+                    "and see Deformer.check", FoldWarning, stacklevel=2)
+
+    @classmethod
+    def from_spec(cls, spec: dict | str | os.PathLike, threads: int | None = None) -> Deformer:
+        """Build a deformer from a spec dict or a ``.json`` / ``.toml`` spec file.
+
+        Parameters
+        ----------
+        spec : dict or path
+            See :mod:`metadeform.spec` for the format.
+        threads : int, optional
+            Number of worker threads; all cores by default.
+        """
+        return cls(parse_constraints(load_spec(spec)), threads=threads)
+
+    # -- properties ------------------------------------------------------------------------------
+    @property
+    def constraints(self) -> tuple[Constraint, ...]:
+        """The constraints, in order."""
+        return self._constraints
+
+    @property
+    def threads(self) -> int | None:
+        """Worker threads (None: all cores)."""
+        return self._threads or None
+
+    def __len__(self) -> int:
+        return len(self._constraints)
+
+    def __repr__(self) -> str:
+        kinds = ", ".join(c.kind for c in self._constraints[:8]) + (", ..." if len(self) > 8 else "")
+        return f"Deformer({len(self)} constraints: {kinds})"
+
+    def to_spec(self) -> dict:
+        """The spec of this deformer (round-trips through :meth:`from_spec`)."""
+        return {"constraints": [c.to_dict() for c in self._constraints]}
+
+    def bounds(self) -> np.ndarray:
+        """Influence bounds of each constraint, ``(K, 2, 3) float64`` [lo, hi], world units.
+
+        Points outside every box do not move.
+        """
+        return np.asarray(self._ev.bounds(), dtype=np.float64).reshape(-1, 2, 3)
+
+    # -- evaluation ------------------------------------------------------------------------------
+    def _run(self, points: Any, deformed: bool) -> np.ndarray:
+        pts = as_points(points)
+        out = np.empty(pts.shape, dtype=pts.dtype)
+        self._ev.displace(pts, out, deformed, self._threads)
+        return out
+
+    def __call__(self, points: Any) -> np.ndarray:
+        """Deform points.
+
+        Parameters
+        ----------
+        points : (N, 3) float64 or float32 array_like
+            Points in world units, any memory order; never modified. Non-finite points pass
+            through unchanged.
+
+        Returns
+        -------
+        (N, 3) ndarray
+            The deformed points, a new C-contiguous array of the input's dtype (float32 stays
+            float32; the arithmetic is float64).
+        """
+        return self._run(points, True)
+
+    def displacement(self, points: Any) -> np.ndarray:
+        """Displacement sum_i dD_i f(r(P, C_i), R_i) of each point.
+
+        Parameters
+        ----------
+        points : (N, 3) float64 or float32 array_like
+            Points in world units; never modified.
+
+        Returns
+        -------
+        (N, 3) ndarray
+            Displacements in world units, of the input's dtype; 0 for non-finite points.
+        """
+        return self._run(points, False)
+
+    def jacobian(self, points: Any) -> np.ndarray:
+        """Jacobian of the deformation, J = I + sum_i dD_i grad f_i^T, computed analytically.
+
+        Parameters
+        ----------
+        points : (N, 3) float64 or float32 array_like
+            Points in world units.
+
+        Returns
+        -------
+        (N, 3, 3) float64 ndarray
+            ``J[n, a, b] = d Deform(P_n)_a / d P_b`` (dimensionless); the identity for
+            non-finite points.
+        """
+        pts = as_points(points)
+        out = np.empty((pts.shape[0], 3, 3), dtype=np.float64)
+        self._ev.jacobian(pts, out, self._threads)
+        return out
+
+    def check(self, points: Any) -> CheckReport:
+        """Report where the deformation folds (det J <= 0) at the given points.
+
+        Parameters
+        ----------
+        points : (N, 3) array_like
+            Points in world units.
+
+        Returns
+        -------
+        CheckReport
+        """
+        det = np.linalg.det(self.jacobian(points)) if len(as_points(points)) else np.ones(0)
+        folded = np.flatnonzero(det <= 0)
+        return CheckReport(float(det.min()) if det.size else 1.0, folded)

@@ -1,0 +1,120 @@
+"""Potential functions f(t) of the normalized distance t = r / R (paper eq. 2 and section 2).
+
+Every potential is 1 at t = 0 and 0 from t = 1 on. A plateau radius R_U (0 <= R_U < R, world
+units) keeps f = 1 for r <= R_U and applies the potential to (r - R_U) / (R - R_U) (ERRATA 3).
+
+========== ===================================================== =============
+spec        f(t), 0 <= t <= 1                                      paper
+========== ===================================================== =============
+wyvill      1 - 22/9 t^2 + 17/9 t^4 - 4/9 t^6 (default)            eq. 2, ERRATA 1
+murakami    (1 - t^2)^2                                           cited [15]
+nishimura   1 - 3 t^2 (t <= 1/3), 3/2 (1 - t)^2 (t > 1/3)          cited [15]
+linear      1 - t
+{"bezier": [g0, ..., gn]}  sum_j g_j B_j^n(t), g0 = 1, gn = 0     section 2, ERRATA 4
+========== ===================================================== =============
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import comb
+from typing import Any
+
+import numpy as np
+
+from ._arrays import as_scalar, fmt
+from .errors import SpecError
+
+__all__ = ["Potential", "parse_potential", "NAMED_POTENTIALS", "WYVILL_BEZIER"]
+
+#: Core ids of the named potentials (the order of md::Potential::Type in potentials.h).
+NAMED_POTENTIALS = {"wyvill": 0, "murakami": 1, "nishimura": 2, "linear": 3}
+_BEZIER_ID = 4
+#: Wyvill's sextic as a degree-6 Bezier potential (ERRATA 4).
+WYVILL_BEZIER = (1.0, 1.0, 113 / 135, 23 / 45, 4 / 27, 0.0, 0.0)
+#: Largest Bezier potential degree the core accepts.
+MAX_BEZIER_DEGREE = 63
+
+
+@dataclass(frozen=True)
+class Potential:
+    """A potential function: a name, or Bezier control values.
+
+    Parameters
+    ----------
+    name : str
+        One of ``"wyvill"``, ``"murakami"``, ``"nishimura"``, ``"linear"`` or ``"bezier"``.
+    control_values : tuple of float, optional
+        Bezier control values g_0 = 1, ..., g_n = 0 (only for ``"bezier"``).
+    """
+
+    name: str = "wyvill"
+    control_values: tuple[float, ...] | None = None
+
+    def to_spec(self) -> Any:
+        """The spec value: the name, or ``{"bezier": [g0, ..., gn]}``."""
+        return {"bezier": list(self.control_values)} if self.name == "bezier" else self.name
+
+    def _core(self) -> tuple[int, list[float]]:
+        if self.name == "bezier":
+            return _BEZIER_ID, list(self.control_values)
+        return NAMED_POTENTIALS[self.name], []
+
+    def __call__(self, t: Any) -> np.ndarray:
+        """Evaluate f(t) for normalized distances t (dimensionless); 0 for t >= 1.
+
+        Parameters
+        ----------
+        t : array_like
+            Normalized distances r / R.
+
+        Returns
+        -------
+        float64 ndarray of t's shape
+        """
+        t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0)
+        if self.name == "wyvill":
+            f = 1 - 22 / 9 * t**2 + 17 / 9 * t**4 - 4 / 9 * t**6
+        elif self.name == "murakami":
+            f = (1 - t**2) ** 2
+        elif self.name == "nishimura":
+            f = np.where(t <= 1 / 3, 1 - 3 * t**2, 1.5 * (1 - t) ** 2)
+        elif self.name == "linear":
+            f = 1 - t
+        else:
+            g = self.control_values
+            n = len(g) - 1
+            f = sum(gj * comb(n, j) * t**j * (1 - t) ** (n - j) for j, gj in enumerate(g))
+        return np.where(t >= 1, 0.0, f)
+
+    def max_slope(self) -> float:
+        """Largest |f'(t)| over [0, 1] (dimensionless), for the fold warning."""
+        t = np.linspace(0.0, 1.0, 20001)
+        f = self(t)
+        return float(np.abs(np.diff(f)).max() / (t[1] - t[0]))
+
+
+def parse_potential(value: Any, path: str) -> Potential:
+    """Read a potential from its spec value; ``path`` names it in errors."""
+    if isinstance(value, Potential):
+        return value
+    if isinstance(value, str):
+        if value in NAMED_POTENTIALS:
+            return Potential(value)
+        raise SpecError(f"{path}: unknown potential {value!r}; expected one of "
+                        f"{', '.join(NAMED_POTENTIALS)} or {{\"bezier\": [g0, ..., gn]}}")
+    if isinstance(value, dict):
+        if set(value) != {"bezier"}:
+            raise SpecError(f"{path}: expected {{\"bezier\": [g0, ..., gn]}}, got keys {sorted(value)}")
+        g = value["bezier"]
+        if not isinstance(g, (list, tuple, np.ndarray)):
+            raise SpecError(f"{path}.bezier: expected a list of control values, got {fmt(g)}")
+        if not 2 <= len(g) <= MAX_BEZIER_DEGREE + 1:
+            raise SpecError(f"{path}.bezier: needs 2 to {MAX_BEZIER_DEGREE + 1} control values, got {len(g)}")
+        vals = tuple(as_scalar(v, f"{path}.bezier[{i}]") for i, v in enumerate(g))
+        if vals[0] != 1.0:
+            raise SpecError(f"{path}.bezier[0]: the first control value must be 1 (f = 1 on the constraint), got {fmt(vals[0])}")
+        if vals[-1] != 0.0:
+            raise SpecError(f"{path}.bezier[{len(vals) - 1}]: the last control value must be 0 (f = 0 at the radius), got {fmt(vals[-1])}")
+        return Potential("bezier", vals)
+    raise SpecError(f"{path}: expected a potential name or {{\"bezier\": [...]}}, got {fmt(value)}")

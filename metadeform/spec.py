@@ -1,0 +1,124 @@
+"""Deformation specs: load JSON or TOML, check, and build constraints; errors name the spec path.
+
+The format (documented in README.md and described by ``schema.json``, printed by
+``metadeform schema``)::
+
+    {"description": "optional text",
+     "constraints": [{"kind": "point", "center": [0, 0, 0], "radius": 1.0, "offset": [0, 0, 0.5]},
+                     ...]}
+
+TOML uses ``[[constraints]]`` tables with the same keys. Unknown keys are errors.
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import os
+from importlib import resources
+from typing import Any
+
+from .constraints import KINDS, Constraint
+from .errors import FormatError, SpecError
+
+__all__ = ["load_spec", "parse_constraints", "schema", "TOP_LEVEL_KEYS"]
+
+TOP_LEVEL_KEYS = ("constraints", "description", "$schema")
+
+
+def schema() -> dict:
+    """The JSON Schema of the spec format (``metadeform/schema.json``)."""
+    return json.loads(resources.files("metadeform").joinpath("schema.json").read_text(encoding="utf-8"))
+
+
+def load_spec(source: Any) -> dict:
+    """Read a spec from a dict, or a ``.json`` / ``.toml`` file path.
+
+    Parameters
+    ----------
+    source : dict or str or os.PathLike
+        The spec itself, or the path of a JSON or TOML file.
+
+    Returns
+    -------
+    dict
+        The spec, as read (not yet checked: see :func:`parse_constraints`).
+    """
+    if isinstance(source, dict):
+        return source
+    if not isinstance(source, (str, os.PathLike)):
+        raise SpecError(f"spec: expected a dict or the path of a .json or .toml file, got {type(source).__name__}")
+    path = os.fspath(source)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in (".json", ".toml"):
+        raise FormatError(f"{path}: spec files must end in .json or .toml")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read()
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot read spec file ({exc.strerror or exc})") from None
+    try:
+        if ext == ".json":
+            spec = json.loads(data.decode("utf-8"))
+        else:
+            try:
+                import tomllib
+            except ImportError:  # Python 3.10
+                import tomli as tomllib
+            spec = tomllib.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise FormatError(f"{path}: not a text file (UTF-8)") from None
+    except json.JSONDecodeError as exc:
+        raise FormatError(f"{path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    except ValueError as exc:  # tomllib.TOMLDecodeError
+        raise FormatError(f"{path}: invalid TOML: {exc}") from None
+    if not isinstance(spec, dict):
+        raise SpecError(f"{path}: the spec must be an object with a 'constraints' list")
+    return spec
+
+
+def parse_constraints(spec: dict) -> list[Constraint]:
+    """Check a spec and build its constraints.
+
+    Parameters
+    ----------
+    spec : dict
+        A spec (see the module docstring).
+
+    Returns
+    -------
+    list of Constraint
+
+    Raises
+    ------
+    SpecError
+        Naming the spec path and the problem, e.g. ``constraints[2].radius: must be > 0, got -1``.
+    """
+    if not isinstance(spec, dict):
+        raise SpecError(f"spec: expected an object with a 'constraints' list, got {type(spec).__name__}")
+    for key in spec:
+        if key not in TOP_LEVEL_KEYS:
+            close = difflib.get_close_matches(str(key), TOP_LEVEL_KEYS, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise SpecError(f"spec: unknown key '{key}'{hint}; allowed: {', '.join(TOP_LEVEL_KEYS)}")
+    if "constraints" not in spec:
+        raise SpecError("spec.constraints: is required (a list of constraints)")
+    if "description" in spec and not isinstance(spec["description"], str):
+        raise SpecError("spec.description: must be a string")
+    items = spec["constraints"]
+    if not isinstance(items, list):
+        raise SpecError(f"constraints: expected a list, got {type(items).__name__}")
+    out = []
+    for i, item in enumerate(items):
+        path = f"constraints[{i}]"
+        if not isinstance(item, dict):
+            raise SpecError(f"{path}: expected an object with a 'kind', got {type(item).__name__}")
+        kind = item.get("kind")
+        if kind is None:
+            raise SpecError(f"{path}.kind: is required; one of {', '.join(KINDS)}")
+        if kind not in KINDS:
+            close = difflib.get_close_matches(str(kind), list(KINDS), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise SpecError(f"{path}.kind: unknown kind {kind!r}{hint}; one of {', '.join(KINDS)}")
+        out.append(KINDS[kind].from_dict(item, path))
+    return out
