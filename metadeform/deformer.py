@@ -200,6 +200,40 @@ class Deformer:
         self._ev.jacobian(pts, out, self._threads)
         return out
 
+    def transform_normals(self, points: Any, normals: Any) -> np.ndarray:
+        """Carry normals through the deformation: n' = J^-T n, re-normalized.
+
+        Parameters
+        ----------
+        points : (N, 3) array_like
+            Points in world units where the normals are attached.
+        normals : (N, 3) array_like
+            Normals (any length; zero normals stay zero).
+
+        Returns
+        -------
+        (N, 3) ndarray
+            Unit normals of the deformed surface, of ``normals``' dtype (float32 or float64).
+        """
+        pts = as_points(points)
+        nrm = as_points(normals, name="normals")
+        if nrm.shape != pts.shape:
+            raise InputError(f"normals: expected shape {pts.shape} (one per point), got {nrm.shape}")
+        jac = self.jacobian(pts)
+        moved = np.flatnonzero(np.abs(jac - np.eye(3)).max(axis=(1, 2)) > 0)
+        out = np.array(nrm, dtype=nrm.dtype, order="C", copy=True)
+        if moved.size:
+            n = nrm[moved].astype(np.float64)
+            length = np.linalg.norm(n, axis=1)
+            jt = jac[moved].transpose(0, 2, 1)
+            ok = np.abs(np.linalg.det(jt)) > 1e-300
+            t = np.zeros_like(n)
+            t[ok] = np.linalg.solve(jt[ok], n[ok][:, :, None])[:, :, 0]
+            tl = np.linalg.norm(t, axis=1)
+            scale = np.divide(length, tl, out=np.zeros_like(tl), where=tl > 0)
+            out[moved] = (t * scale[:, None]).astype(nrm.dtype)
+        return out
+
     def check(self, points: Any) -> CheckReport:
         """Report where the deformation folds (det J <= 0) at the given points.
 

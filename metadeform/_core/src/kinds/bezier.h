@@ -76,6 +76,10 @@ struct BezierKind {
 
     // Roots in [lo, hi] of the Bernstein polynomial c (degree m, over [lo, hi]).
     static void roots(const double* c, int m, double lo, double hi, int depth, double* out, int& nout) {
+        // A root exactly at an end of the interval (e.g. at a subdivision point) has a zero end
+        // coefficient, which the sign count below cannot see: take the end point as a candidate.
+        if (c[0] == 0 && nout < 4 * kMaxDegree) out[nout++] = lo;
+        if (c[m] == 0 && nout < 4 * kMaxDegree) out[nout++] = hi;
         int changes = 0, last = 0;
         for (int i = 0; i <= m; ++i) {
             int s = c[i] > 0 ? 1 : (c[i] < 0 ? -1 : 0);

@@ -5,6 +5,7 @@
 
 #include "params.h"
 #include "../metrics.h"
+#include "gradient.h"
 
 namespace md {
 
@@ -44,7 +45,10 @@ struct PolylineKind {
             double r = m.type == Metric::L2 ? norm2(v) : m.norm(v);
             if (r < best) { best = r; best_v = v; }
         }
-        if (grad) *grad = m.grad(best_v);
+        if (grad) {
+            if (m.type == Metric::L2) *grad = m.grad(best_v);
+            else *grad = central_gradient(p, [&](Vec3 q) { return distance(q, m, nullptr); });
+        }
         return m.type == Metric::L2 ? std::sqrt(best) : best;
     }
 };

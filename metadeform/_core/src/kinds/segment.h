@@ -3,6 +3,7 @@
 #pragma once
 #include "params.h"
 #include "../metrics.h"
+#include "gradient.h"
 
 namespace md {
 
@@ -32,7 +33,10 @@ struct SegmentKind {
     double distance(Vec3 p, const Metric& m, Vec3* grad) const {
         double t = m.segment_param(p, a, d, inv_len2);
         Vec3 v = p - (a + t * d);
-        if (grad) *grad = m.grad(v);
+        if (grad) {
+            if (m.type == Metric::L2) *grad = m.grad(v);
+            else *grad = central_gradient(p, [&](Vec3 q) { return distance(q, m, nullptr); });
+        }
         return m.norm(v);
     }
 };
