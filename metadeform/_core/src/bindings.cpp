@@ -64,8 +64,7 @@ void add(md::Evaluator& ev, const std::string& kind, const std::vector<double>& 
     if (offset.size() != 3) throw md::SpecError("offset: expected 3 numbers");
     if (potential < 0 || potential > md::Potential::BEZIER) throw md::SpecError("potential: unknown");
     if (metric < 0 || metric > md::Metric::BLEND) throw md::SpecError("metric: unknown");
-    c.profile.R = radius;
-    c.profile.RU = plateau;
+    c.profile.set(radius, plateau);
     c.profile.potential.type = md::Potential::Type(potential);
     if (potential == md::Potential::BEZIER) {
         if (bezier.size() < 2 || bezier.size() > 64) throw md::SpecError("potential.bezier: needs 2 to 64 values");

@@ -13,6 +13,7 @@ namespace {
 constexpr size_t kLinearScanMax = 8;      // up to this many constraints: no index
 constexpr int64_t kMaxCells = 1 << 21;     // grid size cap
 constexpr int64_t kGlobalCells = 1 << 14;  // a constraint covering more cells goes to the global list
+inline bool finite(Vec3 p) { return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z); }
 }  // namespace
 
 void Evaluator::add(Constraint c) {
@@ -129,21 +130,77 @@ void Evaluator::for_each_point(const PointsView<T>& pts, int threads, Fn&& fn) c
     }
 }
 
-static inline bool finite(Vec3 p) { return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z); }
 
 template <class T>
 void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int threads) const {
-    for_each_point(pts, threads, [&](int64_t i, Vec3 p) {
-        Vec3 d{};
-        if (finite(p))
-            visit_candidates(p, [&](const Constraint& c) {
-                double f = c.profile.eval(c.distance(p, nullptr), nullptr);
-                d += f * c.offset;
-            });
-        T* o = out + 3 * i;
-        if (deformed) d += p;
-        o[0] = T(d.x); o[1] = T(d.y); o[2] = T(d.z);
-    });
+    if (!index_ready_) throw std::logic_error("Evaluator::prepare() was not called");
+    if (use_index_) {  // many constraints: per point, the short candidate list of its grid cell
+        for_each_point(pts, threads, [&](int64_t i, Vec3 p) {
+            Vec3 d{};
+            if (finite(p))
+                visit_candidates(p, [&](const Constraint& c) {
+                    d += c.profile.eval(c.distance(p, nullptr), nullptr) * c.offset;
+                });
+            T* o = out + 3 * i;
+            if (deformed) d += p;
+            o[0] = T(d.x); o[1] = T(d.y); o[2] = T(d.z);
+        });
+        return;
+    }
+    // Few constraints: blocks of points, each constraint dispatched once per block (its distance
+    // inlined into the loop) and skipped when the block's bounds miss its influence bounds.
+    constexpr int64_t B = 256;
+    auto block = [&](int64_t b, int64_t e) {
+        Vec3 P[B], D[B];
+        double Rr[B];
+        AABB bb;
+        for (int64_t i = b; i < e; ++i) {
+            Vec3 p = pts.at(i);
+            P[i - b] = p;
+            D[i - b] = Vec3{};
+            if (finite(p)) bb.expand(p);
+        }
+        const int64_t n = e - b;
+        for (const Constraint& c : cs_) {
+            if (bb.hi.x < c.box.lo.x || bb.lo.x > c.box.hi.x || bb.hi.y < c.box.lo.y || bb.lo.y > c.box.hi.y ||
+                bb.hi.z < c.box.lo.z || bb.lo.z > c.box.hi.z)
+                continue;
+            // Three simple loops (distance, potential, accumulation) rather than one branchy one,
+            // so that the compiler can unswitch and vectorize each.
+            std::visit([&](const auto& k) {
+                for (int64_t j = 0; j < n; ++j)  // outside the bounds (or NaN): r = R, so f = 0
+                    Rr[j] = c.box.contains(P[j]) ? k.distance(P[j], c.metric, nullptr) : c.profile.R;
+            }, c.kind);
+            for (int64_t j = 0; j < n; ++j) Rr[j] = c.profile.eval(Rr[j], nullptr);
+            const Vec3 off = c.offset;
+            for (int64_t j = 0; j < n; ++j) {
+                D[j].x += Rr[j] * off.x;
+                D[j].y += Rr[j] * off.y;
+                D[j].z += Rr[j] * off.z;
+            }
+        }
+        for (int64_t j = 0; j < n; ++j) {
+            Vec3 d = deformed ? D[j] + P[j] : D[j];
+            if (deformed && !finite(P[j])) d = P[j];
+            T* o = out + 3 * (b + j);
+            o[0] = T(d.x); o[1] = T(d.y); o[2] = T(d.z);
+        }
+    };
+    auto body = [&](const tbb::blocked_range<int64_t>& r) {
+        for (int64_t b = r.begin(); b < r.end(); b += B) block(b, std::min(b + B, r.end()));
+    };
+    if (pts.n == 0) return;
+    if (threads == 1 || pts.n < 4 * B) {
+        body(tbb::blocked_range<int64_t>(0, pts.n));
+        return;
+    }
+    auto run = [&] { tbb::parallel_for(tbb::blocked_range<int64_t>(0, pts.n, 4 * B), body); };
+    if (threads > 0) {
+        tbb::task_arena arena(threads);
+        arena.execute(run);
+    } else {
+        run();
+    }
 }
 
 template <class T>

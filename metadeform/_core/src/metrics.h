@@ -12,7 +12,12 @@ struct Metric {
     Type type = L2;
     double param = 2.0;  // p for P, u for BLEND
 
-    double norm(Vec3 v) const {
+    MD_INLINE double norm(Vec3 v) const {
+        if (type == L2) return std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z);
+        return norm_other(v);
+    }
+
+    MD_NOINLINE double norm_other(Vec3 v) const {
         double ax = std::fabs(v.x), ay = std::fabs(v.y), az = std::fabs(v.z);
         switch (type) {
             case L2: return std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z);
@@ -32,7 +37,15 @@ struct Metric {
     }
 
     // Gradient of norm(v) with respect to v (a subgradient at kinks; 0 at v = 0).
-    Vec3 grad(Vec3 v) const {
+    MD_INLINE Vec3 grad(Vec3 v) const {
+        if (type == L2) {
+            double n2 = norm2(v);
+            return n2 > 0 ? v / std::sqrt(n2) : Vec3{};
+        }
+        return grad_other(v);
+    }
+
+    MD_NOINLINE Vec3 grad_other(Vec3 v) const {
         auto sgn = [](double a) { return a > 0 ? 1.0 : (a < 0 ? -1.0 : 0.0); };
         auto linf_grad = [&](Vec3 w) {
             double ax = std::fabs(w.x), ay = std::fabs(w.y), az = std::fabs(w.z);
@@ -59,8 +72,12 @@ struct Metric {
     // Parameter t in [0, 1] of the point of segment a + t d (d != 0) nearest to p in this metric.
     // The distance is convex in t: exact candidates for L2, L1 and L-inf (the function is
     // quadratic-under-root or piecewise linear), golden-section search to 1e-16 otherwise.
-    double segment_param(Vec3 p, Vec3 a, Vec3 d, double inv_len2) const {
+    MD_INLINE double segment_param(Vec3 p, Vec3 a, Vec3 d, double inv_len2) const {
         if (type == L2) return md::segment_param(p, a, d, inv_len2);
+        return segment_param_other(p, a, d);
+    }
+
+    MD_NOINLINE double segment_param_other(Vec3 p, Vec3 a, Vec3 d) const {
         Vec3 w = p - a;  // distance(t) = norm(w - t d)
         auto f = [&](double t) { return norm(w - t * d); };
         double best_t = 0, best = f(0);

@@ -3,6 +3,8 @@
 #pragma once
 #include <vector>
 
+#include "vec.h"
+
 namespace md {
 
 struct Potential {
@@ -27,8 +29,14 @@ struct Potential {
         return work[0];
     }
 
+    MD_NOINLINE double eval_bezier(double t, double* df) const {
+        double work[64];
+        if (df) *df = dg.empty() ? 0 : casteljau(dg, t, work);
+        return casteljau(g, t, work);
+    }
+
     // f(t) for t in [0, 1]; writes f'(t) to *df when df != nullptr.
-    double eval(double t, double* df) const {
+    MD_INLINE double eval(double t, double* df) const {
         switch (type) {
             case WYVILL: {
                 double t2 = t * t;
@@ -52,11 +60,7 @@ struct Potential {
             case LINEAR:
                 if (df) *df = -1;
                 return 1 - t;
-            case BEZIER: {
-                double work[64];
-                if (df) *df = dg.empty() ? 0 : casteljau(dg, t, work);
-                return casteljau(g, t, work);
-            }
+            case BEZIER: return eval_bezier(t, df);
         }
         return 0;
     }
@@ -66,16 +70,18 @@ struct Potential {
 // for anisotropic point constraints, whose distance is already divided by the radii).
 struct Profile {
     double R = 1, RU = 0;
+    double inv_width = 1;  // 1 / (R - RU), see set()
     Potential potential;
 
+    void set(double radius, double plateau) { R = radius; RU = plateau; inv_width = 1.0 / (R - RU); }
+
     // f(r) and df/dr (written when df != nullptr). Zero for r >= R.
-    double eval(double r, double* df) const {
+    MD_INLINE double eval(double r, double* df) const {
         if (r >= R) { if (df) *df = 0; return 0; }
         if (r <= RU) { if (df) *df = 0; return 1; }
-        const double inv = 1.0 / (R - RU);
         double d = 0;
-        double f = potential.eval((r - RU) * inv, df ? &d : nullptr);
-        if (df) *df = d * inv;
+        double f = potential.eval((r - RU) * inv_width, df ? &d : nullptr);
+        if (df) *df = d * inv_width;
         return f;
     }
 };

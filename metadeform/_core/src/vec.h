@@ -4,6 +4,16 @@
 #include <cmath>
 #include <limits>
 
+// Hot, small functions the kernel's loops must inline (GCC's heuristics otherwise keep the
+// per-point distance out of line, which costs more than the distance itself).
+#if defined(__GNUC__)
+#define MD_INLINE inline __attribute__((always_inline))
+#define MD_NOINLINE __attribute__((noinline))
+#else
+#define MD_INLINE inline
+#define MD_NOINLINE
+#endif
+
 namespace md {
 
 struct Vec3 {

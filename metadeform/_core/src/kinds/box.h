@@ -28,7 +28,7 @@ struct BoxKind {
         return {c - e, c + e};
     }
 
-    double distance(Vec3 p, const Metric&, Vec3* grad) const {
+    MD_INLINE double distance(Vec3 p, const Metric&, Vec3* grad) const {
         Vec3 q = rot.tmul(p - c), w;
         for (int i = 0; i < 3; ++i) w[i] = q[i] > h[i] ? q[i] - h[i] : (q[i] < -h[i] ? q[i] + h[i] : 0.0);
         double r = norm(w);

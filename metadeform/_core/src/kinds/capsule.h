@@ -31,7 +31,7 @@ struct CapsuleKind {
         return b.grown({R + rc, R + rc, R + rc});
     }
 
-    double distance(Vec3 p, const Metric&, Vec3* grad) const {
+    MD_INLINE double distance(Vec3 p, const Metric&, Vec3* grad) const {
         Vec3 w = p - (a + segment_param(p, a, d, inv_len2) * d);
         double l = norm(w), r = l - rc;
         if (r <= 0) { if (grad) *grad = {}; return 0; }

@@ -90,7 +90,26 @@ public:
         }
         openvdb::Coord ijk(static_cast<int>(fx), static_cast<int>(fy), static_cast<int>(fz));
         float d[2][2][2];
-        openvdb::tools::BoxSampler::getValues(d, acc, ijk);
+        using LeafT = GridT::TreeType::LeafNodeType;
+        constexpr int kMask = int(LeafT::DIM) - 1;
+        if ((ijk[0] & kMask) != kMask && (ijk[1] & kMask) != kMask && (ijk[2] & kMask) != kMask) {
+            // The 2x2x2 stencil lies inside one leaf: one tree look-up instead of eight.
+            if (const LeafT* leaf = acc.probeConstLeaf(ijk)) {
+                const float* buf = leaf->buffer().data();
+                const openvdb::Index o = LeafT::coordToOffset(ijk);
+                constexpr openvdb::Index X = 1u << (2 * LeafT::LOG2DIM), Y = 1u << LeafT::LOG2DIM;
+                d[0][0][0] = buf[o];         d[0][0][1] = buf[o + 1];
+                d[0][1][0] = buf[o + Y];     d[0][1][1] = buf[o + Y + 1];
+                d[1][0][0] = buf[o + X];     d[1][0][1] = buf[o + X + 1];
+                d[1][1][0] = buf[o + X + Y]; d[1][1][1] = buf[o + X + Y + 1];
+            } else {
+                // No leaf: a tile or the background, constant over the stencil.
+                if (g) *g = {};
+                return acc.getValue(ijk);
+            }
+        } else {
+            openvdb::tools::BoxSampler::getValues(d, acc, ijk);
+        }
         const double u = ip[0] - fx, v = ip[1] - fy, w = ip[2] - fz;
         // d[i][j][k] at (x+i, y+j, z+k)
         const double c00 = d[0][0][0] + (d[0][0][1] - d[0][0][0]) * w;

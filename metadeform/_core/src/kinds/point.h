@@ -39,7 +39,7 @@ struct PointKind {
         return {c - e, c + e};
     }
 
-    double distance(Vec3 p, const Metric& m, Vec3* grad) const {
+    MD_INLINE double distance(Vec3 p, const Metric& m, Vec3* grad) const {
         if (!aniso) {
             Vec3 v = p - c;
             if (grad) *grad = m.grad(v);

@@ -30,7 +30,7 @@ struct SegmentKind {
         return b.grown({R, R, R});
     }
 
-    double distance(Vec3 p, const Metric& m, Vec3* grad) const {
+    MD_INLINE double distance(Vec3 p, const Metric& m, Vec3* grad) const {
         double t = m.segment_param(p, a, d, inv_len2);
         Vec3 v = p - (a + t * d);
         if (grad) {

@@ -26,7 +26,7 @@ struct SphereKind {
         return {c - e, c + e};
     }
 
-    double distance(Vec3 p, const Metric&, Vec3* grad) const {
+    MD_INLINE double distance(Vec3 p, const Metric&, Vec3* grad) const {
         Vec3 w = p - c;
         double l = norm(w), r = l - rs;
         if (r <= 0) { if (grad) *grad = {}; return 0; }

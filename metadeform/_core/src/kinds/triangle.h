@@ -27,7 +27,7 @@ struct TriangleKind {
         return box.grown({R, R, R});
     }
 
-    Vec3 closest(Vec3 p) const {
+    MD_INLINE Vec3 closest(Vec3 p) const {
         Vec3 ab = b - a, ac = c - a, ap = p - a;
         double d1 = dot(ab, ap), d2 = dot(ac, ap);
         if (d1 <= 0 && d2 <= 0) return a;
@@ -47,7 +47,7 @@ struct TriangleKind {
         return a + (vb * den) * ab + (vc * den) * ac;
     }
 
-    double distance(Vec3 p, const Metric&, Vec3* grad) const {
+    MD_INLINE double distance(Vec3 p, const Metric&, Vec3* grad) const {
         Vec3 w = p - closest(p);
         double r = norm(w);
         if (grad) *grad = r > 0 ? w / r : Vec3{};

@@ -1,0 +1,126 @@
+"""The :class:`Geometry` container returned by :func:`metadeform.io.read`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .._arrays import as_points
+from ..errors import InputError
+
+__all__ = ["Geometry"]
+
+
+class Geometry:
+    """Vertex positions (and normals, faces) of a file, plus what is needed to write it back.
+
+    Parameters
+    ----------
+    points : (N, 3) float64 or float32 ndarray
+        Vertex positions in world units.
+    normals : (N, 3) float ndarray or None
+        Per-vertex normals.
+    faces : (F, 3) int64 ndarray or None
+        Triangles as 0-based vertex indices.
+
+    Attributes
+    ----------
+    points : (N, 3) float32 or float64 ndarray
+        Vertex positions in world units, in the dtype the file stores them (text formats:
+        float64). The array is the caller's to change; :func:`metadeform.io.write` writes
+        whatever it holds.
+    normals : (N, 3) float ndarray or None
+        Per-vertex normals: PLY ``nx ny nz`` (or ``normal_x ...``), OBJ ``vn`` when they map
+        one-to-one onto the vertices, Expe ``.pts`` normals; None otherwise.
+    faces : (F, 3) int64 ndarray or None
+        Triangles (0-based), for convenience and rendering only: when the file is written back
+        in its own format, the file's faces (and every other element) are copied verbatim and this
+        attribute is not used. None when the file has no faces or not only triangles.
+    format : str or None
+        Format of the file read: ``"npy"``, ``"xyz"``, ``"expe"`` (Expe binary ``.pts``),
+        ``"ply"`` or ``"obj"``; None for a geometry made by hand.
+    source : str or None
+        Path the geometry was read from.
+
+    Notes
+    -----
+    Writing a geometry back to a file of its own format (same family of extensions) keeps every
+    attribute of the original file: other vertex properties, other elements, comments, header,
+    line layout; unchanged values keep their exact original bytes. Writing it to another format,
+    or writing a hand-made geometry, writes only points, normals and faces.
+    """
+
+    __slots__ = ("points", "normals", "faces", "format", "source", "_state")
+
+    def __init__(self, points: Any, normals: Any = None, faces: Any = None, *,
+                 format: str | None = None, source: str | None = None, _state: Any = None):
+        self.points = as_points(points, "points")
+        n = self.points.shape[0]
+        if normals is not None:
+            normals = as_points(normals, "normals")
+            if normals.shape[0] != n:
+                raise InputError(f"normals: expected {n} rows (one per point), got {normals.shape[0]}")
+        self.normals = normals
+        if faces is not None:
+            faces = np.asarray(faces)
+            if faces.ndim != 2 or faces.shape[1] != 3 or faces.dtype.kind not in "iu":
+                raise InputError(f"faces: expected an (F, 3) integer array, got shape "
+                                 f"{tuple(faces.shape)} dtype {faces.dtype}")
+        self.faces = faces
+        self.format = format
+        self.source = source
+        self._state = _state
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    def __repr__(self) -> str:
+        parts = [f"{len(self)} points ({self.points.dtype})"]
+        if self.normals is not None:
+            parts.append("normals")
+        if self.faces is not None:
+            parts.append(f"{len(self.faces)} faces")
+        if self.format:
+            parts.append(f"format={self.format!r}")
+        if self.source:
+            parts.append(f"source={self.source!r}")
+        return f"Geometry({', '.join(parts)})"
+
+    def with_points(self, new_points: Any, new_normals: Any = None) -> "Geometry":
+        """A copy with new vertex positions (and normals), to write back with every attribute.
+
+        Parameters
+        ----------
+        new_points : (N, 3) array_like
+            New vertex positions in world units, one per vertex (same N). They are written in the
+            file's precision (a float32 PLY stays float32).
+        new_normals : (N, 3) array_like or None
+            New normals; None keeps the current ones. Only for geometries that have normals
+            (or hand-made ones).
+
+        Returns
+        -------
+        Geometry
+            Shares the file state (and faces) with ``self``; ``self`` is not changed.
+
+        Raises
+        ------
+        InputError
+            On a wrong shape or row count, or normals for a file without normals.
+        """
+        points = as_points(new_points, "new_points")
+        n = len(self)
+        if points.shape[0] != n:
+            raise InputError(f"new_points: expected {n} rows (one per vertex), got {points.shape[0]}")
+        if new_normals is None:
+            normals = self.normals
+        else:
+            normals = as_points(new_normals, "new_normals")
+            if normals.shape[0] != n:
+                raise InputError(f"new_normals: expected {n} rows (one per vertex), got {normals.shape[0]}")
+            if self.normals is None and self._state is not None:
+                raise InputError(f"new_normals: the {self.format} file {self.source!r} has no "
+                                 f"per-vertex normals to replace")
+        return Geometry(points, normals, self.faces, format=self.format, source=self.source,
+                        _state=self._state)

@@ -1,0 +1,244 @@
+"""Vectorized helpers for whitespace-separated text formats (xyz, OBJ, ASCII PLY).
+
+A text file is handled as a ``uint8`` buffer. Tokens (runs of non-whitespace bytes) are located
+with numpy; numbers are parsed with one :func:`numpy.fromstring` call over a copy of the buffer in
+which every byte that is not part of a wanted token is blanked; values are written back by
+*splicing*: only the tokens whose value changed are replaced, every other byte of the file (other
+columns, separators, comments, line endings) is kept exactly. No Python loop runs over points.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+__all__ = [
+    "WHITESPACE",
+    "Tokens",
+    "BadToken",
+    "parse_numbers",
+    "format_values",
+    "splice",
+    "rows_to_bytes",
+    "line_starts",
+    "changed",
+]
+
+#: Lookup table: is this byte ASCII whitespace (space, \t, \n, \v, \f, \r)?
+WHITESPACE = np.zeros(256, dtype=bool)
+WHITESPACE[[9, 10, 11, 12, 13, 32]] = True
+
+
+class BadToken(Exception):
+    """Raised by :func:`parse_numbers`; ``index`` is the position of the bad token in the request."""
+
+    def __init__(self, index: int):
+        super().__init__(index)
+        self.index = index
+
+
+class Tokens:
+    """Token spans of a text buffer.
+
+    Attributes
+    ----------
+    starts, ends : (T,) int64 ndarray
+        Byte offsets of every token (``buf[starts[i]:ends[i]]``).
+    line : (T,) int64 ndarray
+        0-based line index of every token.
+    n_lines : int
+        Number of lines (a last line without a newline counts).
+    per_line : (n_lines,) int64 ndarray
+        Number of tokens on every line.
+    first : (n_lines,) int64 ndarray
+        Index of the first token of every line (meaningful where ``per_line > 0``).
+    """
+
+    def __init__(self, buf: np.ndarray):
+        nonws = ~WHITESPACE[buf]
+        edges = np.diff(nonws.view(np.int8), prepend=np.int8(0), append=np.int8(0))
+        self.starts = np.flatnonzero(edges == 1)
+        self.ends = np.flatnonzero(edges == -1)
+        del edges, nonws
+        newlines = np.flatnonzero(buf == 10)
+        self.n_lines = len(newlines) + (1 if len(buf) and buf[-1] != 10 else 0)
+        self.line = np.searchsorted(newlines, self.starts)
+        self.per_line = np.bincount(self.line, minlength=self.n_lines)[: self.n_lines]
+        self.first = np.cumsum(self.per_line) - self.per_line
+
+    def text(self, buf: np.ndarray, index: int, limit: int = 40) -> str:
+        """The text of one token, shortened for error messages."""
+        raw = buf[self.starts[index]: self.ends[index]].tobytes().decode("utf-8", "replace")
+        return raw if len(raw) <= limit else raw[: limit - 3] + "..."
+
+
+def line_starts(buf: np.ndarray) -> np.ndarray:
+    """Byte offset of the start of every line, plus a final entry ``len(buf)``.
+
+    A last line without a newline counts as a line. ``result[i]:result[i+1]`` is line ``i``
+    including its newline.
+    """
+    newlines = np.flatnonzero(buf == 10)
+    starts = np.concatenate(([0], newlines + 1))
+    if len(buf) and buf[-1] != 10:
+        starts = np.concatenate((starts, [len(buf)]))
+    return starts.astype(np.int64)
+
+
+def _mask_spans(n: int, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Boolean mask of length ``n``, True inside the (disjoint, sorted) spans."""
+    k = len(starts)
+    if k == 0:
+        return np.zeros(n, dtype=bool)
+    seg = np.empty(2 * k + 1, dtype=np.int64)  # alternating gap / span lengths
+    seg[0] = starts[0]
+    seg[1::2] = ends - starts
+    seg[2:-1:2] = starts[1:] - ends[:-1]
+    seg[-1] = n - ends[-1]
+    inside = np.zeros(2 * k + 1, dtype=bool)
+    inside[1::2] = True
+    return np.repeat(inside, seg)
+
+
+def _fromstring(text: bytes, dtype=np.float64) -> np.ndarray | None:
+    # numpy >= 2 raises on unparsable text; older versions warn and return what they read
+    # (the caller's length check catches that).
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            return np.fromstring(text, dtype=dtype, sep=" ")
+        except ValueError:
+            return None
+
+
+def parse_numbers(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                  whole: bool = False, dtype=np.float64) -> np.ndarray:
+    """Parse the tokens ``buf[starts[i]:ends[i]]`` as numbers, in order.
+
+    Parameters
+    ----------
+    buf : (B,) uint8 ndarray
+    starts, ends : (M,) int64 ndarray
+        Sorted, disjoint token spans.
+    whole : bool
+        True when the spans are *all* the tokens of ``buf`` (no blanking copy needed).
+    dtype : numpy dtype
+        float64 (default) or int64 (faster; a token that is not a plain integer is an error).
+
+    Returns
+    -------
+    (M,) ndarray of ``dtype``
+
+    Raises
+    ------
+    BadToken
+        With the index of the first token that is not a number.
+    """
+    m = len(starts)
+    if m == 0:
+        return np.empty(0, dtype=dtype)
+    if whole:
+        text = buf
+    else:
+        text = buf.copy()
+        text[~_mask_spans(len(buf), starts, ends)] = 32
+    values = _fromstring(text[starts[0]: ends[-1]].tobytes(), dtype)
+    if values is not None and len(values) == m:
+        return values
+
+    def ok(i: int, j: int) -> bool:
+        got = _fromstring(text[starts[i]: ends[j - 1]].tobytes(), dtype)
+        return got is not None and len(got) == j - i
+
+    lo, hi = 0, m  # [lo, hi) holds a bad token; bisect it down to one token
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if not ok(lo, mid):
+            hi = mid
+        else:
+            lo = mid
+    raise BadToken(lo)
+
+
+def format_values(values: np.ndarray) -> np.ndarray:
+    """Shortest round-trip text of every value, as an ``S`` array.
+
+    float32 values get the shortest text that reads back to the same float32, float64 the
+    shortest that reads back to the same float64 (like ``repr``); integers their decimal text.
+    """
+    values = np.asarray(values)
+    if values.dtype.kind == "f" and values.dtype.itemsize == 8:
+        # Python's repr: shortest round-trip text, a little faster than numpy's own.
+        return np.array(list(map(float.__repr__, values.tolist())), dtype="S")
+    if values.dtype.kind == "f":
+        values = values.astype(values.dtype.newbyteorder("="))
+        texts = values.astype("S")
+        if not np.array_equal(texts.astype(values.dtype), values, equal_nan=True):
+            texts = np.char.mod("%.9g", values).astype("S")  # numpy without shortest float32 text
+        return texts
+    return values.astype(np.int64).astype("S")
+
+
+def _s_bytes(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Concatenated bytes and lengths of an ``S`` array (texts contain no NUL bytes)."""
+    width = s.dtype.itemsize
+    mat = np.ascontiguousarray(s).view(np.uint8).reshape(len(s), width)
+    keep = mat != 0
+    return mat[keep], keep.sum(axis=1)
+
+
+def splice(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, texts: np.ndarray) -> np.ndarray:
+    """Replace the spans ``buf[starts[i]:ends[i]]`` by ``texts[i]``; every other byte is kept.
+
+    Parameters
+    ----------
+    buf : (B,) uint8 ndarray
+    starts, ends : (M,) int64 ndarray
+        Sorted, disjoint spans.
+    texts : (M,) ``S`` ndarray
+        Replacement texts (no NUL bytes).
+
+    Returns
+    -------
+    uint8 ndarray
+    """
+    if len(starts) == 0:
+        return buf
+    data, lens = _s_bytes(texts)
+    delta = lens - (ends - starts)
+    out_starts = starts + (np.cumsum(delta) - delta)   # where each new text lands in the output
+    out = np.empty(len(buf) + int(delta.sum()), dtype=np.uint8)
+    new = _mask_spans(len(out), out_starts, out_starts + lens)
+    out[new] = data
+    out[~new] = buf[~_mask_spans(len(buf), starts, ends)]
+    return out
+
+
+def rows_to_bytes(pieces: list, n: int) -> bytes:
+    """Build ``n`` text rows from pieces: constant ``bytes`` or ``(n,)`` ``S`` arrays.
+
+    Row ``i`` is the concatenation of every piece (``piece[i]`` for arrays).
+    """
+    if n == 0:
+        return b""
+    mats = []
+    for piece in pieces:
+        if isinstance(piece, bytes):
+            mats.append(np.broadcast_to(np.frombuffer(piece, dtype=np.uint8), (n, len(piece))))
+        else:
+            s = np.ascontiguousarray(piece)
+            mats.append(s.view(np.uint8).reshape(n, s.dtype.itemsize))
+    mat = np.concatenate(mats, axis=1)
+    return mat[mat != 0].tobytes()
+
+
+def changed(new: np.ndarray, old: np.ndarray) -> np.ndarray:
+    """Element-wise "is ``new`` different from ``old``", bitwise for floats (NaN == same NaN).
+
+    Both arrays have the same shape and (native) dtype.
+    """
+    if new.dtype.kind == "f":
+        ui = np.dtype(f"u{new.dtype.itemsize}")
+        return np.ascontiguousarray(new).view(ui) != np.ascontiguousarray(old).view(ui)
+    return new != old

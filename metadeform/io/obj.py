@@ -1,0 +1,210 @@
+"""Wavefront OBJ files.
+
+``v x y z [w | r g b]`` lines give the points (float64), ``vn`` lines the normals when they map
+one-to-one onto the vertices (as many ``vn`` as ``v`` and every face corner that names a normal
+names the one with its vertex's index); ``f`` lines give :attr:`Geometry.faces` when every face is
+a triangle. Everything else (comments, ``vt``, groups, materials, ``l``/``p`` elements, extra
+``v`` columns such as vertex colors, the exact spacing and line endings) is kept verbatim: only the
+changed coordinates are rewritten.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import IO
+
+import numpy as np
+
+from ..errors import FormatError, InputError
+from . import _text
+from ._geometry import Geometry
+
+__all__ = ["read", "write"]
+
+
+@dataclass(frozen=True)
+class _ObjState:
+    data: bytes
+    v_starts: np.ndarray    # (N, 3) spans of the v coordinates
+    v_ends: np.ndarray
+    original: np.ndarray    # (N, 3) float64
+    vn_starts: np.ndarray | None   # (N, 3) spans of the vn coordinates, when they map 1:1
+    vn_ends: np.ndarray | None
+    original_normals: np.ndarray | None
+
+
+def _coords(path, buf, tok, lines, keyword):
+    """Parse tokens 1..3 of each of ``lines`` (an ``(L,)`` array of line indices)."""
+    short = np.flatnonzero(tok.per_line[lines] < 4)
+    if short.size:
+        k = int(lines[short[0]])
+        _fail(path, f"line {k + 1}: '{keyword}' needs 3 coordinates, got {tok.per_line[k] - 1}")
+    idx = tok.first[lines][:, None] + 1 + np.arange(3)
+    starts, ends = tok.starts[idx], tok.ends[idx]
+    try:
+        values = _text.parse_numbers(buf, starts.ravel(), ends.ravel()).reshape(-1, 3)
+    except _text.BadToken as bad:
+        row, col = divmod(bad.index, 3)
+        _fail(path, f"line {lines[row] + 1}: '{keyword}' coordinate {col + 1} is not a number: "
+              f"{tok.text(buf, idx[row, col])!r}")
+    return values, starts, ends
+
+
+def _fail(path: str, msg: str):
+    raise FormatError(f"{path}: {msg}")
+
+
+def _resolve(path, kind, raw, before, total, line_of, text_of):
+    """0-based indices from OBJ references (1-based, or negative = relative to the end)."""
+    bad = raw == 0
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        _fail(path, f"line {line_of[i] + 1}: invalid {kind} index {text_of(i)!r} in a face")
+    idx = np.where(raw > 0, raw - 1, before + raw)
+    bad = (idx < 0) | (idx >= total)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        _fail(path, f"line {line_of[i] + 1}: face refers to {kind} {raw[i]}, but the file has {total} "
+              f"{kind}s")
+    return idx
+
+
+def read(path: str, data: bytes) -> Geometry:
+    """Parse the bytes of an OBJ file (see :func:`metadeform.io.read`)."""
+    buf = np.frombuffer(data, dtype=np.uint8)
+    if buf.size and (buf == 0).any():
+        _fail(path, "not a text OBJ file (it contains NUL bytes)")
+    tok = _text.Tokens(buf)
+    lines = np.flatnonzero(tok.per_line > 0)
+    ft = tok.first[lines]
+    s = tok.starts[ft]
+    width = tok.ends[ft] - s
+    b0 = buf[s]
+    b1 = buf[np.minimum(s + 1, max(len(buf) - 1, 0))]
+    v_lines = lines[(width == 1) & (b0 == ord("v"))]
+    vn_lines = lines[(width == 2) & (b0 == ord("v")) & (b1 == ord("n"))]
+    f_lines = lines[(width == 1) & (b0 == ord("f"))]
+    del ft, s, width, b0, b1, lines
+
+    points, v_starts, v_ends = _coords(path, buf, tok, v_lines, "v")
+    vn, vn_starts, vn_ends = _coords(path, buf, tok, vn_lines, "vn")
+    n, n_vn = len(points), len(vn)
+
+    # Face corners: tokens 1.. of every f line, each "v", "v/vt", "v//vn" or "v/vt/vn".
+    per_face = tok.per_line[f_lines] - 1
+    if (per_face < 1).any():
+        k = int(f_lines[np.flatnonzero(per_face < 1)[0]])
+        _fail(path, f"line {k + 1}: 'f' without vertices")
+    total = int(per_face.sum())
+    offsets = np.cumsum(per_face) - per_face
+    corner = np.repeat(tok.first[f_lines] + 1 - offsets, per_face) + np.arange(total)
+    line_of = np.repeat(f_lines, per_face)
+    cs, ce = tok.starts[corner], tok.ends[corner]
+    slashes = np.flatnonzero(buf == ord("/"))
+    k1 = np.searchsorted(slashes, cs)
+    pad = np.concatenate((slashes, [len(buf), len(buf)]))
+    s1 = np.minimum(pad[k1], ce)
+    has1 = s1 < ce
+    s2 = np.where(has1, np.minimum(pad[k1 + 1], ce), ce)
+    has_n = has1 & (s2 < ce) & (s2 + 1 < ce)
+
+    def corner_text(i):
+        return buf[cs[i]: ce[i]].tobytes().decode("utf-8", "replace")
+
+    if (s1 == cs).any():
+        i = int(np.flatnonzero(s1 == cs)[0])
+        _fail(path, f"line {line_of[i] + 1}: face corner {corner_text(i)!r} has no vertex index")
+    try:
+        raw_v = _text.parse_numbers(buf, cs, s1, dtype=np.int64)
+    except _text.BadToken as bad:
+        _fail(path, f"line {line_of[bad.index] + 1}: invalid vertex index in face corner "
+              f"{corner_text(bad.index)!r}")
+    vidx = _resolve(path, "vertex", raw_v, np.searchsorted(v_lines, line_of), n, line_of,
+                    corner_text)
+    faces = vidx.reshape(-1, 3) if total and (per_face == 3).all() else None
+
+    normals = None
+    if n_vn == n and n > 0:
+        with_n = np.flatnonzero(has_n)
+        try:
+            raw_n = _text.parse_numbers(buf, s2[with_n] + 1, ce[with_n], dtype=np.int64)
+        except _text.BadToken as bad:
+            i = int(with_n[bad.index])
+            _fail(path, f"line {line_of[i] + 1}: invalid normal index in face corner "
+                  f"{corner_text(i)!r}")
+        nidx = _resolve(path, "normal", raw_n, np.searchsorted(vn_lines, line_of[with_n]), n_vn,
+                        line_of[with_n], lambda i: corner_text(with_n[i]))
+        if (nidx == vidx[with_n]).all():
+            normals = vn
+    state = _ObjState(
+        data=data, v_starts=v_starts, v_ends=v_ends, original=points.copy(),
+        vn_starts=vn_starts if normals is not None else None,
+        vn_ends=vn_ends if normals is not None else None,
+        original_normals=normals.copy() if normals is not None else None,
+    )
+    return Geometry(points, normals, faces, format="obj", source=path, _state=state)
+
+
+def write(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write ``geometry`` to the open binary file ``f``.
+
+    A geometry read from an OBJ file is written back byte for byte except the ``v`` (and mapped
+    ``vn``) coordinates that changed, which get their shortest round-trip text. Others are written
+    as ``v``, ``vn`` and ``f`` lines.
+    """
+    state = geometry._state if isinstance(geometry._state, _ObjState) else None
+    points = geometry.points
+    if state is None:
+        _write_fresh(geometry, f)
+        return
+    n = state.original.shape[0]
+    if points.shape[0] != n:
+        raise InputError(f"geometry.points: expected {n} rows (the file's vertices), got {points.shape[0]}")
+    parts = [(np.asarray(points, dtype=np.float64), state.original, state.v_starts, state.v_ends)]
+    if state.original_normals is not None and geometry.normals is not None:
+        if geometry.normals.shape[0] != n:
+            raise InputError(f"geometry.normals: expected {n} rows, got {geometry.normals.shape[0]}")
+        parts.append((np.asarray(geometry.normals, dtype=np.float64), state.original_normals,
+                      state.vn_starts, state.vn_ends))
+    starts, ends, texts = [], [], []
+    for new, old, s, e in parts:
+        mask = _text.changed(new, old)
+        if mask.any():
+            starts.append(s[mask])
+            ends.append(e[mask])
+            texts.append(_text.format_values(new[mask]))
+    if not starts:
+        f.write(state.data)
+        return
+    starts, ends, texts = np.concatenate(starts), np.concatenate(ends), np.concatenate(texts)
+    order = np.argsort(starts, kind="stable")
+    buf = np.frombuffer(state.data, dtype=np.uint8)
+    f.write(memoryview(_text.splice(buf, starts[order], ends[order], texts[order])))
+
+
+def _write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+    points = np.asarray(geometry.points, dtype=np.float64)
+    n = len(points)
+    f.write(b"# written by metadeform\n")
+
+    def rows(prefix, arr):
+        pieces = [prefix]
+        for j in range(3):
+            pieces += [_text.format_values(arr[:, j]), b" " if j < 2 else b"\n"]
+        return _text.rows_to_bytes(pieces, len(arr))
+
+    f.write(rows(b"v ", points))
+    if geometry.normals is not None:
+        f.write(rows(b"vn ", np.asarray(geometry.normals, dtype=np.float64)))
+    if geometry.faces is not None and len(geometry.faces):
+        faces = np.asarray(geometry.faces, dtype=np.int64)
+        if faces.min() < 0 or faces.max() >= n:
+            raise InputError(f"geometry.faces: indices must be in [0, {n}), got {faces.min()}..{faces.max()}")
+        one = (faces + 1).astype("S")
+        pieces = [b"f "]
+        for j in range(3):
+            pieces.append(one[:, j])
+            if geometry.normals is not None:
+                pieces += [b"//", one[:, j]]
+            pieces.append(b" " if j < 2 else b"\n")
+        f.write(_text.rows_to_bytes(pieces, len(faces)))

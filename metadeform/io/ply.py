@@ -1,0 +1,496 @@
+"""PLY files: ``ascii``, ``binary_little_endian`` and ``binary_big_endian``.
+
+The header is parsed (format, elements, properties including lists; ``comment`` and ``obj_info``
+lines are kept with the rest of the header, which is written back byte for byte). The vertex
+element is read into a numpy structured array (binary: :func:`numpy.frombuffer` with the file's
+byte order; ASCII: one vectorized parse of the vertex lines). Elements before the vertex element
+are skipped by size (binary; fixed-size properties only) or by line count (ASCII); elements after
+it (faces with list properties, edges, anything custom) are kept as raw bytes and written back
+verbatim. Triangles are decoded for :attr:`Geometry.faces` when every record of a ``face``
+element has the same layout with 3 vertex indices.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import IO
+
+import numpy as np
+
+from ..errors import FormatError, InputError
+from . import _text
+from ._geometry import Geometry
+
+__all__ = ["read", "write", "FORMATS"]
+
+#: PLY type names (both spellings) -> numpy type codes.
+_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+FORMATS = ("ascii", "binary_little_endian", "binary_big_endian")
+_POSITION = ("x", "y", "z")
+_NORMALS = (("nx", "ny", "nz"), ("normal_x", "normal_y", "normal_z"))
+_FACE_LISTS = ("vertex_indices", "vertex_index")
+
+
+@dataclass
+class _Prop:
+    name: str
+    type: str                       # numpy code of the value (list: of the items)
+    count_type: str | None = None   # numpy code of a list's count; None for a scalar
+
+    @property
+    def is_list(self) -> bool:
+        return self.count_type is not None
+
+
+@dataclass
+class _Element:
+    name: str
+    count: int
+    line: int
+    props: list = field(default_factory=list)
+
+    @property
+    def fixed(self) -> bool:
+        return not any(p.is_list for p in self.props)
+
+    @property
+    def itemsize(self) -> int:
+        return sum(np.dtype(p.type).itemsize for p in self.props)
+
+    def min_itemsize(self) -> int:
+        return sum(np.dtype(p.count_type or p.type).itemsize for p in self.props)
+
+
+@dataclass
+class _Header:
+    format: str
+    elements: list
+    length: int     # bytes, up to and including the newline after end_header
+    n_lines: int
+
+
+@dataclass(frozen=True)
+class _PlyState:
+    data: bytes
+    header: _Header
+    n: int
+    vstart: int                 # vertex data: data[vstart:vend]
+    vend: int
+    pos_names: tuple
+    nrm_names: tuple | None
+    types: dict                 # property name -> native numpy dtype
+    original: dict              # property name -> (N,) values as read (native dtype)
+    vdtype: np.dtype | None     # binary: record dtype with the file's byte order
+    columns: dict               # ascii: property name -> column index
+    n_columns: int
+
+
+def _fail(path: str, msg: str):
+    raise FormatError(f"{path}: {msg}")
+
+
+def _parse_header(path: str, data: bytes) -> _Header:
+    first = data.find(b"\n")
+    if first < 0 or data[:first].strip() != b"ply":
+        _fail(path, "not a PLY file (the first line is not 'ply')")
+    fmt = None
+    elements: list = []
+    pos = 0
+    line_no = 0
+    while True:
+        end = data.find(b"\n", pos)
+        if end < 0:
+            _fail(path, "PLY header has no 'end_header' line (truncated or not a PLY file)")
+        words = data[pos:end].decode("latin-1").split()
+        pos = end + 1
+        line_no += 1
+        if line_no == 1 or not words:
+            continue
+        kw = words[0]
+        where = f"PLY header line {line_no}"
+        if kw == "end_header":
+            break
+        if kw in ("comment", "obj_info"):
+            continue
+        if kw == "format":
+            if len(words) != 3 or words[1] not in FORMATS:
+                _fail(path, f"{where}: unsupported format line {' '.join(words)!r} (expected one of "
+                      f"{', '.join(FORMATS)})")
+            if fmt is not None:
+                _fail(path, f"{where}: second 'format' line")
+            fmt = words[1]
+        elif kw == "element":
+            if len(words) != 3:
+                _fail(path, f"{where}: expected 'element NAME COUNT', got {' '.join(words)!r}")
+            try:
+                count = int(words[2])
+            except ValueError:
+                count = -1
+            if count < 0:
+                _fail(path, f"{where}: element '{words[1]}' has an invalid count {words[2]!r}")
+            if any(e.name == words[1] for e in elements):
+                _fail(path, f"{where}: element '{words[1]}' is declared twice")
+            elements.append(_Element(words[1], count, line_no))
+        elif kw == "property":
+            if not elements:
+                _fail(path, f"{where}: 'property' before any 'element'")
+            el = elements[-1]
+            if len(words) == 5 and words[1] == "list":
+                ctype, itype, name = words[2], words[3], words[4]
+                for t in (ctype, itype):
+                    if t not in _TYPES:
+                        _fail(path, f"{where}: unknown property type {t!r}")
+                if _TYPES[ctype][0] == "f":
+                    _fail(path, f"{where}: list count type must be an integer type, got {ctype!r}")
+                prop = _Prop(name, _TYPES[itype], _TYPES[ctype])
+            elif len(words) == 3 and words[1] != "list":
+                if words[1] not in _TYPES:
+                    _fail(path, f"{where}: unknown property type {words[1]!r}")
+                prop = _Prop(words[2], _TYPES[words[1]])
+            else:
+                _fail(path, f"{where}: expected 'property TYPE NAME' or 'property list COUNT_TYPE "
+                      f"ITEM_TYPE NAME', got {' '.join(words)!r}")
+            if any(p.name == prop.name for p in el.props):
+                _fail(path, f"{where}: property '{prop.name}' of element '{el.name}' is declared twice")
+            el.props.append(prop)
+        else:
+            _fail(path, f"{where}: unknown keyword {kw!r}")
+    if fmt is None:
+        _fail(path, "PLY header has no 'format' line")
+    return _Header(fmt, elements, pos, line_no)
+
+
+def _pick(names: tuple, dtypes: list) -> np.dtype:
+    """dtype of points/normals: float32 when all three are float32, else float64."""
+    return np.dtype(np.float32) if all(d == np.float32 for d in dtypes) else np.dtype(np.float64)
+
+
+def _check_faces(path: str, faces: np.ndarray, n: int) -> np.ndarray:
+    faces = faces.astype(np.int64)
+    if faces.size:
+        bad = (faces < 0) | (faces >= n)
+        if bad.any():
+            i = int(np.flatnonzero(bad.any(axis=1))[0])
+            _fail(path, f"face {i} refers to vertex {faces[i][bad[i]][0]}, but there are {n} vertices")
+    return faces
+
+
+def read(path: str, data: bytes) -> Geometry:
+    """Parse the bytes of a PLY file (see :func:`metadeform.io.read`)."""
+    header = _parse_header(path, data)
+    elements = header.elements
+    vi = next((i for i, e in enumerate(elements) if e.name == "vertex"), None)
+    if vi is None:
+        names = ", ".join(e.name for e in elements) or "none"
+        _fail(path, f"PLY file has no 'vertex' element (elements: {names})")
+    vertex = elements[vi]
+    props = {p.name: p for p in vertex.props}
+    for name in _POSITION:
+        if name not in props:
+            have = ", ".join(props) or "none"
+            _fail(path, f"PLY vertex element has no property '{name}' (properties: {have})")
+    listed = [p.name for p in vertex.props if p.is_list]
+    if listed:
+        _fail(path, f"PLY vertex element has list properties ({', '.join(listed)}); not supported")
+    nrm_names = next((t for t in _NORMALS if all(name in props for name in t)), None)
+    wanted = _POSITION + (nrm_names or ())
+    types = {name: np.dtype(props[name].type) for name in wanted}
+    n = vertex.count
+    if header.format == "ascii":
+        original, vstart, vend, faces = _read_ascii(path, data, header, vi, wanted)
+        vdtype = None
+    else:
+        original, vstart, vend, faces, vdtype = _read_binary(path, data, header, vi, wanted)
+    if faces is not None:
+        faces = _check_faces(path, faces, n)
+
+    def stack(names):
+        out = np.empty((n, 3), dtype=_pick(names, [types[k] for k in names]))
+        for j, name in enumerate(names):
+            out[:, j] = original[name]
+        return out
+
+    points = stack(_POSITION)
+    normals = stack(nrm_names) if nrm_names else None
+    state = _PlyState(
+        data=data, header=header, n=n, vstart=vstart, vend=vend, pos_names=_POSITION,
+        nrm_names=nrm_names, types=types, original=original, vdtype=vdtype,
+        columns={p.name: j for j, p in enumerate(vertex.props)}, n_columns=len(vertex.props),
+    )
+    return Geometry(points, normals, faces, format="ply", source=path, _state=state)
+
+
+# --------------------------------------------------------------------------------------- binary
+
+
+def _read_binary(path, data, header, vi, wanted):
+    endian = "<" if header.format == "binary_little_endian" else ">"
+    elements = header.elements
+    off = header.length
+    for el in elements[:vi]:
+        if not el.fixed:
+            _fail(path, f"binary PLY element '{el.name}' before the vertex element has list "
+                  f"properties; not supported")
+        off += el.count * el.itemsize
+        if off > len(data):
+            _fail(path, f"truncated: the file ends inside element '{el.name}' (before the vertices)")
+    vertex = elements[vi]
+    vdtype = np.dtype([(p.name, endian + p.type) for p in vertex.props])
+    need = vertex.count * vdtype.itemsize
+    avail = len(data) - off
+    if need > avail:
+        _fail(path, f"truncated: {vertex.count} vertices need {need} bytes, the file has {max(avail, 0)} "
+              f"bytes of vertex data")
+    rec = np.frombuffer(data, dtype=vdtype, count=vertex.count, offset=off)
+    original = {name: rec[name].astype(rec.dtype[name].newbyteorder("=")) for name in wanted}
+    faces = _walk_binary_tail(path, data, off + need, elements[vi + 1:], endian)
+    return original, off, off + need, faces, vdtype
+
+
+def _walk_binary_tail(path, data, pos, after, endian):
+    """Check the elements after the vertices (sizes) and decode triangles where possible."""
+    faces = None
+    for i, el in enumerate(after):
+        remaining = len(data) - pos
+        if el.fixed:
+            size = el.count * el.itemsize
+            if size > remaining:
+                _fail(path, f"truncated: element '{el.name}' needs {size} bytes, the file has "
+                      f"{remaining} left")
+            pos += size
+            continue
+        if el.count == 0:
+            continue
+        # Layout of the first record; the element is "uniform" if every record has it.
+        fields, lists, p = [], [], pos
+        for j, prop in enumerate(el.props):
+            if not prop.is_list:
+                fields.append((f"v{j}", endian + prop.type))
+                p += np.dtype(prop.type).itemsize
+                continue
+            csize = np.dtype(prop.count_type).itemsize
+            if p + csize > len(data):
+                _fail(path, f"truncated: the file ends inside element '{el.name}'")
+            k = int(np.frombuffer(data, dtype=endian + prop.count_type, count=1, offset=p)[0])
+            if k < 0:
+                _fail(path, f"element '{el.name}' record 0: negative list length {k} for '{prop.name}'")
+            fields.append((f"c{j}", endian + prop.count_type))
+            fields.append((f"v{j}", endian + prop.type, (k,)))
+            lists.append((j, k))
+            p += csize + k * np.dtype(prop.type).itemsize
+            if p > len(data):
+                _fail(path, f"truncated or corrupt: element '{el.name}' record 0 has a list "
+                      f"'{prop.name}' of {k} items, past the end of the file")
+        size = el.count * (p - pos)
+        uniform = size <= remaining
+        if uniform:
+            rec = np.frombuffer(data, dtype=np.dtype(fields), count=el.count, offset=pos)
+            uniform = all(bool((rec[f"c{j}"] == k).all()) for j, k in lists)
+        if not uniform:
+            # Variable-length records: keep them raw; only a lower bound on the size is checked.
+            least = sum(e.count * e.min_itemsize() for e in after[i:])
+            if least > remaining:
+                _fail(path, f"truncated: elements {', '.join(repr(e.name) for e in after[i:])} need at "
+                      f"least {least} bytes, the file has {remaining} left")
+            return faces
+        if el.name == "face" and faces is None:
+            for j, k in lists:
+                if el.props[j].name in _FACE_LISTS and k == 3:
+                    faces = rec[f"v{j}"]
+        pos += size
+    trailing = data[pos:]
+    if trailing.strip(b" \t\r\n\0"):
+        last = f"element '{after[-1].name}'" if after else "the vertex element"
+        _fail(path, f"{len(trailing)} unexpected bytes after {last} (do the element counts in the "
+              f"header match the data?)")
+    return faces
+
+
+# ---------------------------------------------------------------------------------------- ascii
+
+
+def _read_ascii(path, data, header, vi, wanted):
+    elements = header.elements
+    body = np.frombuffer(data, dtype=np.uint8, offset=header.length)
+    ls = _text.line_starts(body)
+    n_lines = len(ls) - 1
+    skip = sum(e.count for e in elements[:vi])
+    vertex = elements[vi]
+    n = vertex.count
+    first_line = header.n_lines + 1  # file line number of body line 0
+    if n_lines < skip + n:
+        _fail(path, f"truncated: expected {n} vertex lines after line {first_line + skip - 1}, "
+              f"found {max(n_lines - skip, 0)}")
+    vs, ve = int(ls[skip]), int(ls[skip + n])
+    block = body[vs:ve]
+    tok = _text.Tokens(block)
+    ncol = len(vertex.props)
+    bad = np.flatnonzero(tok.per_line != ncol)
+    if bad.size:
+        k = int(bad[0])
+        _fail(path, f"line {first_line + skip + k}: vertex {k} has {tok.per_line[k]} values, expected "
+              f"{ncol} (is the vertex count in the header right?)")
+    try:
+        values = _text.parse_numbers(block, tok.starts, tok.ends, whole=True).reshape(n, ncol)
+    except _text.BadToken as exc:
+        k, c = divmod(exc.index, ncol)
+        _fail(path, f"line {first_line + skip + k}: vertex {k} property '{vertex.props[c].name}' is "
+              f"not a number: {tok.text(block, exc.index)!r}")
+    cols = {p.name: j for j, p in enumerate(vertex.props)}
+    props = {p.name: p for p in vertex.props}
+    original = {}
+    for name in wanted:
+        dt = np.dtype(props[name].type)
+        v = values[:, cols[name]]
+        if dt.kind != "f":
+            info = np.iinfo(dt)
+            bad = np.flatnonzero((v != np.round(v)) | (v < info.min) | (v > info.max))
+            if bad.size:
+                k = int(bad[0])
+                _fail(path, f"line {first_line + skip + k}: vertex {k} property '{name}' = {v[k]!r} "
+                      f"is not a valid {dt.name}")
+        with np.errstate(over="ignore"):
+            original[name] = v.astype(dt)
+    del values, tok
+    # The elements after the vertices: line counts, trailing data, triangles.
+    line = skip + n
+    faces = None
+    for el in elements[vi + 1:]:
+        if n_lines - line < el.count:
+            _fail(path, f"truncated: element '{el.name}' needs {el.count} lines, found "
+                  f"{n_lines - line}")
+        if el.name == "face" and faces is None and el.count:
+            faces = _ascii_triangles(body[ls[line]: ls[line + el.count]], el)
+        line += el.count
+    rest = body[ls[line]:]
+    if (~_text.WHITESPACE[rest]).any():
+        _fail(path, f"line {first_line + line}: unexpected data after the last element (do the "
+              f"element counts in the header match the data?)")
+    return original, header.length + vs, header.length + ve, faces
+
+
+def _ascii_triangles(block, el):
+    """Triangles of an ASCII face element whose every line is ``[fixed...] 3 a b c [fixed...]``."""
+    lists = [j for j, p in enumerate(el.props) if p.is_list]
+    if len(lists) != 1 or el.props[lists[0]].name not in _FACE_LISTS:
+        return None
+    j = lists[0]
+    tok = _text.Tokens(block)
+    if len(tok.per_line) != el.count or (tok.per_line != len(el.props) + 3).any():
+        return None
+    idx = tok.first[:, None] + j + np.arange(4)
+    try:
+        vals = _text.parse_numbers(block, tok.starts[idx.ravel()], tok.ends[idx.ravel()],
+                                   dtype=np.int64).reshape(-1, 4)
+    except _text.BadToken:
+        return None
+    if (vals[:, 0] != 3).any():
+        return None
+    return vals[:, 1:]
+
+
+# ---------------------------------------------------------------------------------------- write
+
+
+def _cast(values: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    if dtype.kind == "f":
+        return np.asarray(values, dtype=dtype)
+    info = np.iinfo(dtype)
+    return np.clip(np.rint(values), info.min, info.max).astype(dtype)
+
+
+def write(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write ``geometry`` to the open binary file ``f``.
+
+    A geometry read from a PLY file is written in the file's own format with its header and every
+    element and property kept; vertex positions (and normals) are stored in the file's property
+    types, and values that did not change keep their exact bytes (ASCII: their exact text; changed
+    values get the shortest text that reads back to the same number). Other geometries are written
+    as ``binary_little_endian`` with ``x y z`` (``nx ny nz``) and, when present, a ``face``
+    element.
+    """
+    state = geometry._state if isinstance(geometry._state, _PlyState) else None
+    if state is None:
+        _write_fresh(geometry, f)
+        return
+    points = geometry.points
+    if points.shape[0] != state.n:
+        raise InputError(f"geometry.points: expected {state.n} rows (the file's vertices), "
+                         f"got {points.shape[0]}")
+    updates = []  # (property name, new values in the property type, changed mask)
+    sources = [(state.pos_names, points)]
+    if state.nrm_names and geometry.normals is not None:
+        if geometry.normals.shape[0] != state.n:
+            raise InputError(f"geometry.normals: expected {state.n} rows (the file's vertices), "
+                             f"got {geometry.normals.shape[0]}")
+        sources.append((state.nrm_names, geometry.normals))
+    for names, arr in sources:
+        for j, name in enumerate(names):
+            new = _cast(arr[:, j], state.types[name])
+            mask = _text.changed(new, state.original[name])
+            if mask.any():
+                updates.append((name, new, mask))
+    data = state.data
+    if not updates:
+        f.write(data)
+        return
+    view = memoryview(data)
+    if state.vdtype is not None:
+        rec = np.frombuffer(data, dtype=state.vdtype, count=state.n, offset=state.vstart).copy()
+        for name, new, mask in updates:
+            col = rec[name]
+            col[mask] = new[mask]
+        block = rec.tobytes()
+    else:
+        buf = np.frombuffer(data, dtype=np.uint8)[state.vstart: state.vend]
+        tok = _text.Tokens(buf)
+        index, texts = [], []
+        for name, new, mask in updates:
+            rows = np.flatnonzero(mask)
+            index.append(rows * state.n_columns + state.columns[name])
+            texts.append(_text.format_values(new[rows]))
+        index = np.concatenate(index)
+        texts = np.concatenate(texts)
+        order = np.argsort(index, kind="stable")
+        index = index[order]
+        block = memoryview(_text.splice(buf, tok.starts[index], tok.ends[index], texts[order]))
+    f.write(view[: state.vstart])
+    f.write(block)
+    f.write(view[state.vend:])
+
+
+def _write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+    points = geometry.points
+    n = points.shape[0]
+    pt = "float" if points.dtype == np.float32 else "double"
+    lines = ["ply", "format binary_little_endian 1.0", "comment written by metadeform",
+             f"element vertex {n}", f"property {pt} x", f"property {pt} y", f"property {pt} z"]
+    fields = [("x", "<" + points.dtype.str[1:]), ("y", "<" + points.dtype.str[1:]),
+              ("z", "<" + points.dtype.str[1:])]
+    normals = geometry.normals
+    if normals is not None:
+        nt = "float" if normals.dtype == np.float32 else "double"
+        lines += [f"property {nt} nx", f"property {nt} ny", f"property {nt} nz"]
+        fields += [(k, "<" + normals.dtype.str[1:]) for k in ("nx", "ny", "nz")]
+    faces = geometry.faces
+    if faces is not None:
+        lines += [f"element face {len(faces)}", "property list uchar int vertex_indices"]
+    lines.append("end_header")
+    rec = np.empty(n, dtype=np.dtype(fields))
+    for j, k in enumerate("xyz"):
+        rec[k] = points[:, j]
+    if normals is not None:
+        for j, k in enumerate(("nx", "ny", "nz")):
+            rec[k] = normals[:, j]
+    f.write(("\n".join(lines) + "\n").encode("ascii"))
+    f.write(rec.tobytes())
+    if faces is not None:
+        frec = np.empty(len(faces), dtype=np.dtype([("n", "u1"), ("v", "<i4", (3,))]))
+        frec["n"] = 3
+        frec["v"] = faces
+        f.write(frec.tobytes())
