@@ -1,0 +1,627 @@
+"""Export a deformation as a MeshLab filter script (``.mlx``).
+
+The script performs the same deformation as :class:`metadeform.Deformer` with MeshLab's own
+filters, so it runs in the MeshLab GUI (*Filters > Show current filter script > Open script >
+Apply*) and through ``pymeshlab.MeshSet.load_filter_script`` without metadeform installed.
+
+How the script computes
+-----------------------
+MeshLab's muparser filters are used as a small register machine:
+
+* ``Define New Per Vertex Custom Scalar Attribute`` (pymeshlab:
+  ``compute_new_custom_scalar_attribute_per_vertex``) evaluates one muparser expression per vertex
+  and stores it in a double-precision custom attribute. The expression may read ``x, y, z`` and
+  every existing custom attribute, including the one it overwrites. These attributes, all named
+  ``md_*``, are the registers: distances (``md_r``), parameters of a search (``md_lo``,
+  ``md_hi``), plane coordinates of a polygon (``md_u``, ``md_v``, ``md_h``), per-constraint
+  weights ``f(r, R)`` (``md_w0`` ... ``md_w7``) and the accumulated displacement (``md_dx``,
+  ``md_dy``, ``md_dz``).
+* The vertex coordinates are not touched until the very last filter, ``Per Vertex Geometric
+  Function`` (``compute_coord_by_function``), which adds the displacement: ``x = x + md_dx``.
+  Every pass before it therefore reads the undeformed position. (One coordinate pass costs about
+  as much as fifty attribute passes, and it recomputes the normals, so there is exactly one.)
+
+muparser refuses expressions of 20,000 characters or more; every expression written here is
+measured and long sums/minima (polylines and polygons with many vertices, many constraints) are
+split across passes so that none exceeds :data:`MAX_EXPRESSION` characters.
+
+Constraint kinds a muparser expression cannot evaluate (Bezier curves, which need root finding,
+and sampled kinds such as meshes, grids or point sets) raise :class:`~metadeform.errors.SpecError`.
+
+The registers stay on the mesh as custom attributes after the script ran (MeshLab has no filter
+that deletes a custom attribute); they are not written by the usual mesh formats unless asked for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Callable
+from xml.sax.saxutils import quoteattr
+
+from .errors import FormatError, SpecError
+
+__all__ = ["mlx_text", "write_mlx", "mlx_passes", "register_cli", "MAX_EXPRESSION", "EXPRESSIBLE_KINDS"]
+
+#: Longest muparser expression written (muparser refuses 20,000 characters or more).
+MAX_EXPRESSION = 8000
+
+#: Constraint kinds the script can express.
+EXPRESSIBLE_KINDS = ("point", "segment", "polyline", "polygon", "triangle", "sphere", "box", "capsule")
+
+#: Weight registers filled before the displacement is accumulated.
+N_WEIGHT_REGISTERS = 8
+
+#: Iterations of the golden-section search for segment distances in non-Euclidean metrics
+#: (the bracket shrinks to 0.618**80 ~ 2e-17 of the segment).
+GOLDEN_ITERATIONS = 80
+
+_ATTR_FILTER = "Define New Per Vertex Custom Scalar Attribute"
+_COORD_FILTER = "Per Vertex Geometric Function"
+_INVPHI = (math.sqrt(5.0) - 1.0) / 2.0  # 0.618...
+
+
+# --------------------------------------------------------------------------------------------
+# number and vector formatting
+# --------------------------------------------------------------------------------------------
+def _n(value: float) -> str:
+    """A float as a muparser literal that round-trips exactly (negatives parenthesized)."""
+    v = float(value)
+    if not math.isfinite(v):  # pragma: no cover - validated specs are finite
+        raise SpecError(f"non-finite number {v!r} cannot be written to a MeshLab script")
+    if v == 0.0:
+        return "0"
+    text = repr(v)
+    if text.endswith(".0"):
+        text = text[:-2]
+    return f"({text})" if v < 0 else text
+
+
+def _vec(value: Any, name: str) -> list[float]:
+    try:
+        out = [float(c) for c in value]
+    except TypeError:
+        raise SpecError(f"{name}: expected 3 numbers, got {value!r}") from None
+    if len(out) != 3:
+        raise SpecError(f"{name}: expected 3 numbers, got {len(out)}")
+    return out
+
+
+def _rows(value: Any, name: str) -> list[list[float]]:
+    try:
+        out = [[float(c) for c in row] for row in value]
+    except TypeError:
+        raise SpecError(f"{name}: expected a list of 3-vectors, got {value!r}") from None
+    for k, row in enumerate(out):
+        if len(row) != 3:
+            raise SpecError(f"{name}[{k}]: expected 3 numbers, got {len(row)}")
+    return out
+
+
+def _sub(a, b):
+    return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _unit(a):
+    n = math.sqrt(_dot(a, a))
+    return [c / n for c in a]
+
+
+def _minus(var: str, c: float) -> str:
+    """``(var - c)`` written without a double sign."""
+    if c == 0.0:
+        return var
+    return f"({var}-{abs(c)!r})" if c > 0 else f"({var}+{abs(c)!r})"
+
+
+def _lin(terms: list[tuple[float, str]], const: float = 0.0) -> str:
+    """A linear combination ``sum c*e + const`` as a muparser expression (zero terms skipped)."""
+    parts: list[str] = []
+    for c, e in terms:
+        if c == 0.0:
+            continue
+        mag = "" if abs(c) == 1.0 else f"{abs(c)!r}*"
+        parts.append(("-" if c < 0 else "+") + mag + e)
+    if const != 0.0:
+        parts.append(("-" if const < 0 else "+") + repr(abs(const)))
+    if not parts:
+        return "0"
+    text = "".join(parts)
+    text = text[1:] if text[0] == "+" else text
+    return f"({text})"
+
+
+def _sq(e: str) -> str:
+    return f"{e}^2"
+
+
+# --------------------------------------------------------------------------------------------
+# the program: a list of (register, expression) passes and a final coordinate pass
+# --------------------------------------------------------------------------------------------
+class _Program:
+    def __init__(self) -> None:
+        self.passes: list[tuple[str, str]] = []
+        self.defined: set[str] = set()
+
+    def set(self, reg: str, expr: str) -> None:
+        if len(expr) >= MAX_EXPRESSION:  # pragma: no cover - every caller chunks
+            raise SpecError(f"internal: expression for {reg} is {len(expr)} characters long")
+        self.passes.append((reg, expr))
+        self.defined.add(reg)
+
+    def reduce(self, reg: str, func: str, items: list[str], empty: str) -> None:
+        """``reg = func(items...)`` (func is min or a product), split across passes by length."""
+        if not items:
+            self.set(reg, empty)
+            return
+        chunk: list[str] = []
+        first = True
+        budget = MAX_EXPRESSION - 64
+
+        def flush() -> None:
+            nonlocal first, chunk
+            args = chunk if first else [reg] + chunk
+            if func == "*":
+                expr = "*".join(args)
+            else:
+                expr = args[0] if len(args) == 1 else f"{func}({','.join(args)})"
+            self.set(reg, expr)
+            first = False
+            chunk = []
+
+        size = 0
+        for item in items:
+            if len(item) >= budget:  # pragma: no cover - single items are a few hundred chars
+                raise SpecError(f"internal: a term of {reg} is {len(item)} characters long")
+            if chunk and size + len(item) + 1 >= budget:
+                flush()
+                size = 0
+            chunk.append(item)
+            size += len(item) + 1
+        flush()
+
+
+# --------------------------------------------------------------------------------------------
+# metrics and distances
+# --------------------------------------------------------------------------------------------
+def _metric_norm(comps: list[str], metric: Any, where: str) -> str:
+    """Norm of a 3-vector whose components are the expressions ``comps``."""
+    if metric is None or metric == "euclidean":
+        return f"sqrt({'+'.join(_sq(c) for c in comps)})"
+    if metric == "manhattan":
+        return "(" + "+".join(f"abs({c})" for c in comps) + ")"
+    if metric == "chebyshev":
+        return f"max({','.join(f'abs({c})' for c in comps)})"
+    if isinstance(metric, dict) and len(metric) == 1:
+        ((key, val),) = metric.items()
+        if key == "p":
+            p = float(val)
+            if p == 2.0:
+                return _metric_norm(comps, "euclidean", where)
+            if p == 1.0:
+                return _metric_norm(comps, "manhattan", where)
+            if math.isinf(p):
+                return _metric_norm(comps, "chebyshev", where)
+            return f"({'+'.join(f'abs({c})^{p!r}' for c in comps)})^{(1.0 / p)!r}"
+        if key == "blend":
+            u = float(val)
+            l2 = _metric_norm(comps, "euclidean", where)
+            linf = _metric_norm(comps, "chebyshev", where)
+            if u == 0.0:
+                return l2
+            if u == 1.0:
+                return linf
+            return f"({(1.0 - u)!r}*{l2}+{u!r}*{linf})"
+    raise SpecError(f"{where}.metric: cannot be expressed as a MeshLab filter script: {metric!r}")
+
+
+def _is_euclidean(metric: Any) -> bool:
+    if metric is None or metric == "euclidean":
+        return True
+    if isinstance(metric, dict):
+        if metric.get("p") is not None and float(metric["p"]) == 2.0 and len(metric) == 1:
+            return True
+        if metric.get("blend") is not None and float(metric["blend"]) == 0.0 and len(metric) == 1:
+            return True
+    return False
+
+
+def _seg_d2_euclid(a: list[float], b: list[float], pv=("x", "y", "z")) -> str:
+    """Squared Euclidean distance from the point ``pv`` to segment ab, one expression."""
+    d = _sub(b, a)
+    l2 = _dot(d, d)
+    rel = [_minus(pv[k], a[k]) for k in range(3)]
+    if l2 == 0.0:
+        return "(" + "+".join(_sq(c) for c in rel) + ")"
+    # t = clamp(((P - a) . d) / |d|^2, 0, 1)
+    tt = _lin([(d[k] / l2, pv[k]) for k in range(3)], -_dot(a, d) / l2)
+    t = f"min(max({tt},0),1)"
+    comps = [_lin([(1.0, pv[k]), (-d[k], t)], -a[k]) for k in range(3)]
+    return "(" + "+".join(_sq(c) for c in comps) + ")"
+
+
+def _seg_metric_search(prog: _Program, a, b, metric, where: str, out: str, first: bool) -> None:
+    """``out = min(out, min_t ||P - a - t (b - a)||_metric)`` by golden-section search over t.
+
+    ||P - a - t d|| is convex in t, so the search converges to the minimum; ties keep a minimizer
+    in the bracket.
+    """
+    d = _sub(b, a)
+
+    def f(tvar: str) -> str:
+        comps = [_lin([(1.0, "xyz"[k]), (-d[k], tvar)], -a[k]) for k in range(3)]
+        return _metric_norm(comps, metric, where)
+
+    prog.set("md_lo", "0")
+    prog.set("md_hi", "1")
+    m1 = f"(md_hi-{_INVPHI!r}*(md_hi-md_lo))"
+    m2 = f"(md_lo+{_INVPHI!r}*(md_hi-md_lo))"
+    for _ in range(GOLDEN_ITERATIONS):
+        prog.set("md_c", f"{f(m1)}<={f(m2)}")
+        # new hi first: it reads the old lo; lo then reads hi, unchanged whenever lo moves
+        prog.set("md_hi", f"md_c?{m2}:md_hi")
+        prog.set("md_lo", f"md_c?md_lo:{m1}")
+    value = f"min({f('md_lo')},{f('md_hi')},{f('0')},{f('1')})"
+    prog.set(out, value if first else f"min({out},{value})")
+
+
+def _distance(prog: _Program, c: dict, where: str) -> tuple[float, float]:
+    """Emit passes leaving ``md_r`` = r(P, C); return (R, RU) for the potential."""
+    kind = c.get("kind")
+    radius = c.get("radius")
+    plateau = float(c.get("plateau", 0.0) or 0.0)
+    metric = c.get("metric")
+    if metric is not None and kind not in ("point", "segment", "polyline"):
+        raise SpecError(f"{where}.metric: only point, segment and polyline take a metric")
+    X = ("x", "y", "z")
+
+    if kind == "point":
+        center = _vec(c["center"], f"{where}.center")
+        radii = c.get("radii")
+        if radii is not None:
+            radii = _vec(radii, f"{where}.radii")
+            rot = c.get("rotation")
+            rot = _rows(rot, f"{where}.rotation") if rot is not None else [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]
+            # local_k = (column k of rot) . (P - C) / radii_k
+            comps = []
+            for k in range(3):
+                col = [rot[j][k] / radii[k] for j in range(3)]
+                comps.append(_lin([(col[j], X[j]) for j in range(3)], -_dot(col, center)))
+            prog.set("md_r", _metric_norm(comps, metric, where))
+            return 1.0, plateau
+        comps = [_minus(X[k], center[k]) for k in range(3)]
+        prog.set("md_r", _metric_norm(comps, metric, where))
+        return float(radius), plateau
+
+    if kind in ("segment", "polyline", "capsule"):
+        if kind == "polyline":
+            pts = _rows(c["points"], f"{where}.points")
+        else:
+            pts = [_vec(c["start"], f"{where}.start"), _vec(c["end"], f"{where}.end")]
+        segs = list(zip(pts[:-1], pts[1:])) if len(pts) > 1 else [(pts[0], pts[0])]
+        if _is_euclidean(metric):
+            prog.reduce("md_r", "min", [_seg_d2_euclid(a, b) for a, b in segs], "0")
+            prog.set("md_r", "sqrt(md_r)")
+        else:
+            for k, (a, b) in enumerate(segs):
+                _seg_metric_search(prog, a, b, metric, where, "md_r", first=(k == 0))
+        if kind == "capsule":
+            prog.set("md_r", f"max(md_r-{float(c['capsule_radius'])!r},0)")
+        return float(radius), plateau
+
+    if kind == "sphere":
+        center = _vec(c["center"], f"{where}.center")
+        rs = float(c["sphere_radius"])
+        comps = [_minus(X[k], center[k]) for k in range(3)]
+        prog.set("md_r", f"max(sqrt({'+'.join(_sq(e) for e in comps)})-{rs!r},0)")
+        return float(radius), plateau
+
+    if kind == "box":
+        center = _vec(c["center"], f"{where}.center")
+        half = _vec(c["half_extents"], f"{where}.half_extents")
+        rot = c.get("rotation")
+        rot = _rows(rot, f"{where}.rotation") if rot is not None else [[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]
+        comps = []
+        for k in range(3):
+            col = [rot[j][k] for j in range(3)]
+            local = _lin([(col[j], X[j]) for j in range(3)], -_dot(col, center))
+            comps.append(f"max(abs({local})-{half[k]!r},0)")
+        prog.set("md_r", f"sqrt({'+'.join(_sq(e) for e in comps)})")
+        return float(radius), plateau
+
+    if kind in ("polygon", "triangle"):
+        verts = _rows(c["vertices"], f"{where}.vertices")
+        if kind == "triangle" and len(verts) != 3:
+            raise SpecError(f"{where}.vertices: a triangle has 3 vertices, got {len(verts)}")
+        if len(verts) < 3:
+            raise SpecError(f"{where}.vertices: a polygon needs at least 3 vertices, got {len(verts)}")
+        n = len(verts)
+        # Newell normal, in-plane basis; plane coordinates of P in md_u, md_v, md_h
+        normal = [0.0, 0.0, 0.0]
+        for i in range(n):
+            normal = [s + t for s, t in zip(normal, _cross(verts[i], verts[(i + 1) % n]))]
+        if _dot(normal, normal) == 0.0:
+            raise SpecError(f"{where}.vertices: the polygon is degenerate (zero area)")
+        nrm = _unit(normal)
+        o = verts[0]
+        # first axis: the polygon's longest edge direction projected into the plane
+        edge = max((_sub(verts[(i + 1) % n], verts[i]) for i in range(n)), key=lambda e: _dot(e, e))
+        e1 = _unit(_sub(edge, [nrm[k] * _dot(edge, nrm) for k in range(3)]))
+        e2 = _cross(nrm, e1)
+        for reg, axis in (("md_u", e1), ("md_v", e2), ("md_h", nrm)):
+            prog.set(reg, _lin([(axis[j], X[j]) for j in range(3)], -_dot(axis, o)))
+        uv = [(_dot(_sub(v, o), e1), _dot(_sub(v, o), e2)) for v in verts]
+        # even-odd crossing test of (md_u, md_v): md_s = product of -1 per crossed edge
+        crossings = []
+        for i in range(n):
+            (ui, vi), (uj, vj) = uv[i], uv[(i + 1) % n]
+            if vi == vj:
+                continue  # a horizontal edge is never crossed
+            slope = (uj - ui) / (vj - vi)
+            xcross = _lin([(1.0, "md_v"), ], -vi)
+            xcross = f"{_n(ui)}+{_n(slope)}*{xcross}"
+            crossings.append(f"(((md_v>{_n(vi)})!=(md_v>{_n(vj)}))&&(md_u<{xcross})?(-1):1)")
+        prog.reduce("md_s", "*", crossings, "1")
+        # squared in-plane distance to the closed boundary
+        edges = [_seg_d2_euclid([uv[i][0], uv[i][1], 0.0], [uv[(i + 1) % n][0], uv[(i + 1) % n][1], 0.0],
+                                pv=("md_u", "md_v", "0")) for i in range(n)]
+        prog.reduce("md_r", "min", edges, "0")
+        prog.set("md_r", "md_s<0?abs(md_h):sqrt(md_r+md_h^2)")
+        return float(radius), plateau
+
+    raise SpecError(f"{where} ({kind}): cannot be expressed as a MeshLab filter script")
+
+
+# --------------------------------------------------------------------------------------------
+# potentials
+# --------------------------------------------------------------------------------------------
+def _potential(t: str, potential: Any, where: str) -> str:
+    """f(t) for 0 <= t < 1 as an expression of the variable/expression ``t``."""
+    if potential is None or potential == "wyvill":
+        return f"(1+{t}^2*((-22/9)+{t}^2*(17/9-4/9*{t}^2)))"
+    if potential == "murakami":
+        return f"(1-{t}^2)^2"
+    if potential == "nishimura":
+        return f"({t}<=1/3?1-3*{t}^2:1.5*(1-{t})^2)"
+    if potential == "linear":
+        return f"(1-{t})"
+    if isinstance(potential, dict) and set(potential) == {"bezier"}:
+        g = [float(v) for v in potential["bezier"]]
+        deg = len(g) - 1
+        if deg < 1:
+            raise SpecError(f"{where}.potential.bezier: needs at least 2 coefficients, got {len(g)}")
+        terms = []
+        for j, gj in enumerate(g):
+            if gj == 0.0:
+                continue
+            coef = gj * math.comb(deg, j)
+            parts = [] if coef == 1.0 else [_n(coef)]
+            if j:
+                parts.append(t if j == 1 else f"{t}^{j}")
+            if deg - j:
+                parts.append(f"(1-{t})" if deg - j == 1 else f"(1-{t})^{deg - j}")
+            terms.append("*".join(parts) or "1")
+        return "(" + ("+".join(terms) or "0") + ")"
+    raise SpecError(f"{where}.potential: cannot be expressed as a MeshLab filter script: {potential!r}")
+
+
+def _weight(r: float, ru: float, potential: Any, where: str) -> str:
+    """f(md_r) including the plateau and the cut-off at R."""
+    if ru > 0.0:
+        t = f"((md_r-{ru!r})/{(r - ru)!r})"
+        return f"md_r<={ru!r}?1:(md_r>={r!r}?0:{_potential(t, potential, where)})"
+    t = "md_r" if r == 1.0 else f"(md_r/{r!r})"
+    return f"md_r>={r!r}?0:{_potential(t, potential, where)}"
+
+
+# --------------------------------------------------------------------------------------------
+# spec handling
+# --------------------------------------------------------------------------------------------
+def _constraint_dicts(spec: Any) -> list[dict]:
+    """Validated constraint dicts from a spec dict, a .json/.toml path or a Deformer."""
+    if hasattr(spec, "to_spec") and callable(spec.to_spec):
+        spec = spec.to_spec()
+    else:
+        from . import Deformer  # validation lives in the core, one place
+
+        spec = Deformer.from_spec(spec).to_spec()
+    constraints = spec.get("constraints") if isinstance(spec, dict) else None
+    if not isinstance(constraints, (list, tuple)):
+        raise SpecError("constraints: expected a list of constraints")
+    return [dict(_plain(c)) for c in constraints]
+
+
+def _plain(value: Any) -> Any:
+    """numpy arrays and scalars to lists and floats."""
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def mlx_passes(spec: Any) -> tuple[list[tuple[str, str]], tuple[str, str, str]]:
+    """The script's computation: register passes and the final coordinate functions.
+
+    Parameters
+    ----------
+    spec : dict, str, os.PathLike or Deformer
+        A deformation spec (dict or path of a ``.json``/``.toml`` file) or a
+        :class:`metadeform.Deformer`.
+
+    Returns
+    -------
+    passes : list of (str, str)
+        ``(attribute name, muparser expression)`` in order, each one
+        ``compute_new_custom_scalar_attribute_per_vertex`` call.
+    coords : (str, str, str)
+        The ``x``, ``y``, ``z`` functions of the final ``compute_coord_by_function``.
+
+    Raises
+    ------
+    SpecError
+        If the spec is invalid or a constraint cannot be expressed with MeshLab's filters.
+    """
+    constraints = _constraint_dicts(spec)
+    unsupported = [f"constraints[{i}] ({c.get('kind')})" for i, c in enumerate(constraints)
+                   if c.get("kind") not in EXPRESSIBLE_KINDS]
+    if unsupported:
+        raise SpecError(", ".join(unsupported) + ": cannot be expressed as a MeshLab filter script")
+
+    prog = _Program()
+    pending: list[tuple[str, list[float]]] = []  # (weight register, offset)
+    started = [False, False, False]
+
+    def accumulate() -> None:
+        for k, reg in enumerate(("md_dx", "md_dy", "md_dz")):
+            terms = [(off[k], w) for w, off in pending]
+            if all(c == 0.0 for c, _ in terms):
+                continue
+            expr = _lin(terms)
+            prog.set(reg, f"{reg}+{expr}" if started[k] else expr)
+            started[k] = True
+        pending.clear()
+
+    for i, c in enumerate(constraints):
+        where = f"constraints[{i}]"
+        offset = _vec(c.get("offset", [0.0, 0.0, 0.0]), f"{where}.offset")
+        if offset == [0.0, 0.0, 0.0]:
+            continue
+        r, ru = _distance(prog, c, where)
+        reg = f"md_w{len(pending)}"
+        prog.set(reg, _weight(r, ru, c.get("potential"), where))
+        pending.append((reg, offset))
+        if len(pending) == N_WEIGHT_REGISTERS:
+            accumulate()
+    accumulate()
+    coords = tuple(f"{v}+{reg}" if started[k] else v
+                   for k, (v, reg) in enumerate(zip("xyz", ("md_dx", "md_dy", "md_dz"))))
+    return prog.passes, coords  # type: ignore[return-value]
+
+
+def _param(name: str, value: str, description: str, tooltip: str) -> str:
+    return (f'  <Param type="RichString" name={quoteattr(name)} value={quoteattr(value)} '
+            f'description={quoteattr(description)} tooltip={quoteattr(tooltip)}/>\n')
+
+
+def mlx_text(spec: Any) -> str:
+    """The MeshLab filter script (``.mlx`` XML text) performing the deformation.
+
+    Parameters
+    ----------
+    spec : dict, str, os.PathLike or Deformer
+        A deformation spec (dict or path of a ``.json``/``.toml`` file) or a
+        :class:`metadeform.Deformer`.
+
+    Returns
+    -------
+    str
+        The script. Apply it in MeshLab (*Filters > Show current filter script > Open script >
+        Apply*) or with ``pymeshlab.MeshSet.load_filter_script(path)`` and
+        ``apply_filter_script()``; it deforms the current mesh in world units, keeping its
+        faces, colors, quality and selection, and leaves ``md_*`` custom attributes behind.
+
+    Raises
+    ------
+    SpecError
+        If the spec is invalid or names a kind MeshLab cannot express, e.g.
+        ``constraints[3] (bezier): cannot be expressed as a MeshLab filter script``.
+    """
+    passes, coords = mlx_passes(spec)
+    out = ["<!DOCTYPE FilterScript>\n<FilterScript>\n"]
+    for reg, expr in passes:
+        out.append(f" <filter name={quoteattr(_ATTR_FILTER)}>\n")
+        out.append(_param("name", reg, "Name", "the name of new attribute. you can access attribute "
+                                                 "in other filters through this name"))
+        out.append(_param("expr", expr, "Scalar function =",
+                          "function to calculate custom scalar attribute value for each vertex"))
+        out.append(" </filter>\n")
+    out.append(f" <filter name={quoteattr(_COORD_FILTER)}>\n")
+    for axis, expr in zip("xyz", coords):
+        out.append(_param(axis, expr, f"func {axis} = ", f"insert function to generate new coord for {axis}"))
+    out.append('  <Param type="RichBool" name="onselected" value="false" description="only on selection" '
+               'tooltip="if checked, only affects selected vertices"/>\n')
+    out.append(" </filter>\n</FilterScript>\n")
+    return "".join(out)
+
+
+def write_mlx(spec_or_deformer: Any, path: str | os.PathLike) -> Path:
+    """Write the MeshLab filter script of a deformation to ``path`` (atomically).
+
+    Parameters
+    ----------
+    spec_or_deformer : dict, str, os.PathLike or Deformer
+        A deformation spec (dict or path of a ``.json``/``.toml`` file) or a
+        :class:`metadeform.Deformer`.
+    path : str or os.PathLike
+        Output ``.mlx`` file. Written to a temporary file in the same directory and renamed.
+
+    Returns
+    -------
+    pathlib.Path
+        The written path.
+
+    Raises
+    ------
+    SpecError
+        See :func:`mlx_text`.
+    FormatError
+        If the file cannot be written.
+    """
+    text = mlx_text(spec_or_deformer)
+    target = Path(path)
+    directory = target.parent if str(target.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise FormatError(f"path: cannot write {str(target)!r} ({exc.strerror or exc})") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+        os.replace(tmp, target)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(exc, OSError):
+            raise FormatError(f"path: cannot write {str(target)!r} ({exc.strerror or exc})") from None
+        raise
+    return target
+
+
+# --------------------------------------------------------------------------------------------
+# command line
+# --------------------------------------------------------------------------------------------
+def _cli(args: argparse.Namespace) -> int:
+    out = write_mlx(args.spec, args.output)
+    passes, _ = mlx_passes(args.spec)
+    print(f"wrote {out} ({len(passes) + 1} filters)")
+    return 0
+
+
+def register_cli(subparsers: Any) -> Callable[[argparse.Namespace], int]:
+    """Add the ``mlx SPEC -o OUT.mlx`` subcommand to an argparse subparsers object."""
+    p = subparsers.add_parser(
+        "mlx",
+        help="write a MeshLab filter script (.mlx) performing the deformation",
+        description="Write a MeshLab filter script that performs the deformation of SPEC with "
+                    "MeshLab's own filters (Filters > Show current filter script > Open script).",
+    )
+    p.add_argument("spec", metavar="SPEC", help="deformation spec (.json or .toml)")
+    p.add_argument("-o", "--output", metavar="OUT.mlx", required=True, help="output filter script")
+    p.set_defaults(func=_cli)
+    return _cli

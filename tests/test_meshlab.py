@@ -1,0 +1,163 @@
+"""The pymeshlab MeshSet adapter (plugins/meshlab, metadeform_meshlab) and its core shim."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import metadeform as md
+from metadeform.errors import InputError, MissingDependencyError
+
+pymeshlab = pytest.importorskip("pymeshlab")
+
+PLUGIN = Path(__file__).resolve().parent.parent / "plugins" / "meshlab"
+try:
+    import metadeform_meshlab  # noqa: F401  (installed with pip install ./plugins/meshlab)
+except ImportError:  # run from the source tree
+    sys.path.insert(0, str(PLUGIN))
+    import metadeform_meshlab  # noqa: F401
+
+from metadeform_meshlab import bench_rows, deform_meshset  # noqa: E402
+
+SPEC = {"constraints": [
+    {"kind": "segment", "start": [0.0, 0.3, -0.45], "end": [0.0, 0.3, 0.35], "radius": 0.25,
+     "offset": [0.0, 0.12, 0.0]},
+    {"kind": "sphere", "center": [0.0, 0.25, 0.75], "sphere_radius": 0.05, "radius": 0.3,
+     "offset": [0.05, 0.08, 0.1], "potential": "murakami"},
+    {"kind": "point", "center": [0.1, -0.3, -0.6], "radii": [0.3, 0.2, 0.25], "offset": [0.03, 0.0, 0.02]},
+]}
+
+
+@pytest.fixture
+def cow_set():
+    path = Path(pymeshlab.__file__).parent / "tests" / "sample_meshes" / "cow.obj"
+    if not path.exists():
+        pytest.skip(f"pymeshlab sample mesh not found: {path}")
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(path))
+    return ms
+
+
+def _decorate(ms, rng):
+    """Give the current mesh colors, quality, selections and custom attributes."""
+    m = ms.current_mesh()
+    nv, nf = m.vertex_number(), m.face_number()
+    ms.compute_color_by_function_per_vertex(x="255*(x>0)", y="128", z="200*(y>0)", a="255")
+    ms.compute_color_by_function_per_face(r="255*(fi>100)", g="64", b="200", a="255")
+    ms.compute_scalar_by_function_per_vertex(q="y*3+vi")
+    ms.compute_scalar_by_function_per_face(q="fi*0.5")
+    ms.compute_selection_by_condition_per_vertex(condselect="z>0.2")
+    ms.compute_selection_by_condition_per_face(condselect="x0<0")
+    m = ms.current_mesh()
+    m.add_vertex_custom_scalar_attribute(rng.random(nv), "myvattr")
+    m.add_face_custom_scalar_attribute(rng.random(nf), "myfattr")
+    m.add_vertex_custom_point_attribute(rng.random((nv, 3)), "myvpoint")
+
+
+def _snapshot(m):
+    return {
+        "faces": m.face_matrix().copy(),
+        "vcolor": m.vertex_color_matrix().copy(),
+        "fcolor": m.face_color_matrix().copy(),
+        "vq": m.vertex_scalar_array().copy(),
+        "fq": m.face_scalar_array().copy(),
+        "vsel": m.vertex_selection_array().copy(),
+        "fsel": m.face_selection_array().copy(),
+        "myvattr": m.vertex_custom_scalar_attribute_array("myvattr").copy(),
+        "myfattr": m.face_custom_scalar_attribute_array("myfattr").copy(),
+        "myvpoint": m.vertex_custom_point_attribute_matrix("myvpoint").copy(),
+    }
+
+
+def test_adapter_deforms_and_keeps_attributes(cow_set):
+    ms = cow_set
+    _decorate(ms, np.random.default_rng(1))
+    m = ms.current_mesh()
+    before_v = m.vertex_matrix().copy()
+    before_n = m.vertex_normal_matrix().copy()
+    keep = _snapshot(m)
+    assert keep["vsel"].any() and not keep["vsel"].all() and keep["fsel"].any()
+
+    d = md.Deformer.from_spec(SPEC)
+    out = deform_meshset(ms, d)
+    assert out.vertex_number() == len(before_v)
+
+    expected = d(before_v)
+    assert np.abs(before_v - expected).max() > 0.05
+    assert np.abs(out.vertex_matrix() - expected).max() < 1e-12
+    after = _snapshot(ms.current_mesh())
+    for key, value in keep.items():
+        np.testing.assert_array_equal(after[key], value, err_msg=key)
+
+    # normals: J^-T n, renormalized
+    jac = d.jacobian(before_v)
+    n = np.einsum("nji,nj->ni", np.linalg.inv(jac), before_n)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    got = ms.current_mesh().vertex_normal_matrix()
+    assert np.abs(got - n).max() < 1e-9
+    assert np.allclose(np.linalg.norm(got, axis=1), 1.0)
+
+
+def test_adapter_between_filters_and_with_spec(cow_set, tmp_path):
+    ms = cow_set
+    ms.meshing_surface_subdivision_midpoint(iterations=1)
+    before = ms.current_mesh().vertex_matrix().copy()
+    deform_meshset(ms, SPEC, normals=False)  # a spec dict is accepted too
+    np.testing.assert_allclose(ms.current_mesh().vertex_matrix(), md.Deformer.from_spec(SPEC)(before),
+                               rtol=0, atol=1e-12)
+    ms.apply_coord_laplacian_smoothing(stepsmoothnum=1)  # MeshLab filters keep working afterwards
+    ms.save_current_mesh(str(tmp_path / "out.ply"))
+    assert (tmp_path / "out.ply").stat().st_size > 0
+
+
+def test_adapter_agrees_with_mlx_route(cow_set, tmp_path):
+    from metadeform.mlx import write_mlx
+
+    ms = cow_set
+    before = ms.current_mesh().vertex_matrix().copy()
+    ms2 = pymeshlab.MeshSet()
+    ms2.add_mesh(pymeshlab.Mesh(before, ms.current_mesh().face_matrix()))
+    deform_meshset(ms, SPEC)
+    script = write_mlx(SPEC, tmp_path / "s.mlx")
+    ms2.load_filter_script(str(script))
+    ms2.apply_filter_script()
+    assert np.abs(ms.current_mesh().vertex_matrix() - ms2.current_mesh().vertex_matrix()).max() < 1e-9
+
+
+def test_adapter_mesh_id_and_errors(cow_set):
+    ms = cow_set
+    ms.generate_copy_of_current_mesh()  # mesh 1 becomes current
+    first = ms.mesh(0).vertex_matrix().copy()
+    deform_meshset(ms, SPEC, mesh_id=0)
+    assert ms.current_mesh_id() == 0
+    assert np.abs(ms.mesh(0).vertex_matrix() - first).max() > 0.05
+    np.testing.assert_array_equal(ms.mesh(1).vertex_matrix(), first)
+    with pytest.raises(InputError, match="mesh_id"):
+        deform_meshset(ms, SPEC, mesh_id=7)
+    with pytest.raises(InputError, match="ms: expected a pymeshlab.MeshSet"):
+        deform_meshset(ms.current_mesh(), SPEC)
+    with pytest.raises(InputError, match="no mesh"):
+        deform_meshset(pymeshlab.MeshSet(), SPEC)
+
+
+def test_bench_rows_small():
+    rows = bench_rows(n_vertices=10_000)
+    assert [r["method"] for r in rows] == ["Deformer(points)", "deform_meshset (adapter)", ".mlx filter script"]
+    for r in rows:
+        assert r["n_points"] == 10_000 and r["n_constraints"] == 8 and r["seconds"] > 0
+        assert r["max_abs_diff"] < 1e-6
+
+
+def test_core_shim_reexports_and_reports_missing_plugin(monkeypatch):
+    import metadeform.meshlab as shim
+
+    assert shim.deform_meshset is deform_meshset and shim.bench_rows is bench_rows
+    monkeypatch.setitem(sys.modules, "metadeform_meshlab", None)  # as if not installed
+    monkeypatch.delitem(sys.modules, "metadeform.meshlab")
+    with pytest.raises(MissingDependencyError, match=r"pip install \./plugins/meshlab"):
+        importlib.import_module("metadeform.meshlab")
+    monkeypatch.delitem(sys.modules, "metadeform.meshlab", raising=False)

@@ -1,0 +1,244 @@
+"""The MeshLab filter-script writer (metadeform.mlx).
+
+The scripts are applied by pymeshlab to the cow of pymeshlab's sample meshes and must agree with
+the native Deformer to 1e-6 (they agree to ~1e-15: MeshLab stores coordinates and custom
+attributes in double precision and muparser computes in double).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import sys
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import metadeform as md
+from metadeform import mlx
+from metadeform.errors import SpecError
+
+TOL = 1e-6
+
+
+def _rot(axis, angle):
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return (np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k).tolist()
+
+
+# every expressible kind, every potential, plateaus, every metric, anisotropic points
+ALL_KINDS = {"constraints": [
+    {"kind": "point", "center": [0.0, 0.2, 0.7], "radius": 0.35, "offset": [0.05, 0.1, 0.02]},
+    {"kind": "point", "center": [0.1, 0.0, -0.5], "radius": 0.3, "offset": [0.0, 0.08, 0.0],
+     "potential": "murakami", "metric": "manhattan"},
+    {"kind": "point", "center": [-0.1, 0.1, -0.2], "radius": 0.3, "offset": [0.03, 0, 0.05],
+     "potential": "nishimura", "metric": "chebyshev", "plateau": 0.1},
+    {"kind": "point", "center": [0.0, -0.3, 0.0], "radius": 0.4, "offset": [0.0, -0.05, 0.04],
+     "potential": "linear", "metric": {"p": 3.0}},
+    {"kind": "point", "center": [0.0, 0.3, 0.2], "radius": 0.4, "offset": [0.04, 0.0, 0.0],
+     "potential": {"bezier": [1, 0.9, 0.3, 0.1, 0]}, "metric": {"blend": 0.4}},
+    {"kind": "point", "center": [0.1, 0.1, 0.4], "radii": [0.2, 0.3, 0.5], "rotation": _rot([1, 2, 3], 0.7),
+     "offset": [0.0, 0.05, 0.05], "plateau": 0.2, "metric": {"p": 1.5}},
+    {"kind": "point", "center": [0.0, -0.2, -0.6], "radii": [0.3, 0.2, 0.25], "offset": [0.02, 0.0, 0.03]},
+    {"kind": "segment", "start": [0, 0.3, -0.6], "end": [0, 0.35, 0.5], "radius": 0.2, "offset": [0, 0.1, 0]},
+    {"kind": "segment", "start": [0.2, -0.4, -0.6], "end": [-0.1, -0.3, 0.5], "radius": 0.25,
+     "offset": [0.05, 0, 0], "metric": "manhattan", "potential": "murakami"},
+    {"kind": "segment", "start": [-0.2, 0.0, -0.6], "end": [0.1, 0.2, 0.4], "radius": 0.2,
+     "offset": [0.0, 0.0, 0.03], "metric": "chebyshev"},
+    {"kind": "polyline", "points": [[0.2, 0, -0.8], [0, 0.1, -0.3], [-0.2, 0, 0.2], [0.1, -0.2, 0.8]],
+     "radius": 0.2, "offset": [0.0, 0.0, 0.06], "plateau": 0.05},
+    {"kind": "polyline", "points": [[-0.3, -0.5, -0.5], [0.3, -0.5, 0.0], [0, -0.4, 0.6]], "radius": 0.2,
+     "offset": [0.03, 0.03, 0], "metric": {"blend": 0.5}, "potential": "linear"},
+    {"kind": "polyline", "points": [[0.3, 0.0, -0.3], [0.3, 0.2, 0.3]], "radius": 0.2,
+     "offset": [0.02, 0.0, 0.0], "metric": {"p": 4.0}, "potential": {"bezier": [1, 0.5, 0]}},
+    {"kind": "polygon", "vertices": [[-0.3, 0.45, -0.3], [0.3, 0.45, -0.35], [0.0, 0.45, 0.0],
+                                     [0.3, 0.45, 0.35], [-0.3, 0.45, 0.3]],
+     "radius": 0.25, "offset": [0, 0.08, 0]},
+    {"kind": "triangle", "vertices": [[0.3, -0.6, 0.6], [0.3, 0.3, 0.9], [0.3, 0.3, 0.3]], "radius": 0.2,
+     "offset": [0.1, 0, 0], "potential": "nishimura"},
+    {"kind": "sphere", "center": [0, 0.1, 0.8], "sphere_radius": 0.1, "radius": 0.3, "offset": [0, 0.05, 0.1]},
+    {"kind": "box", "center": [0, -0.5, -0.6], "half_extents": [0.1, 0.05, 0.1], "rotation": _rot([0, 1, 1], 0.5),
+     "radius": 0.3, "offset": [0, -0.05, 0], "plateau": 0.05},
+    {"kind": "box", "center": [0.2, 0.2, 0.0], "half_extents": [0.05, 0.1, 0.2], "radius": 0.15,
+     "offset": [0.02, 0.02, 0.0], "potential": "murakami"},
+    {"kind": "capsule", "start": [0, 0, -0.3], "end": [0, 0, 0.3], "capsule_radius": 0.1, "radius": 0.3,
+     "offset": [0.02, 0.0, 0.0], "potential": {"bezier": [1, 1, 0, 0]}},
+]}
+
+
+def _many_segments(n, seed=0):
+    rng = np.random.default_rng(seed)
+    return {"constraints": [
+        {"kind": "segment", "start": (rng.random(3) - 0.5).tolist(), "end": (rng.random(3) - 0.5).tolist(),
+         "radius": float(0.1 + 0.2 * rng.random()), "offset": (0.05 * (rng.random(3) - 0.5)).tolist(),
+         "potential": ["wyvill", "murakami", "nishimura", "linear"][i % 4]}
+        for i in range(n)]}
+
+
+def _long_polygon_and_polyline(n=120):
+    ang = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    rad = 0.3 + 0.15 * np.cos(5 * ang)  # non-convex star
+    poly = np.stack([rad * np.cos(ang), np.full(n, 0.1), 0.8 * rad * np.sin(ang) / 0.3], 1)
+    line = np.stack([0.2 * np.cos(ang), np.full(n, -0.2), 0.8 * np.sin(ang)], 1)
+    return {"constraints": [
+        {"kind": "polygon", "vertices": poly.tolist(), "radius": 0.3, "offset": [0, 0.1, 0]},
+        {"kind": "polyline", "points": line.tolist(), "radius": 0.15, "offset": [0.05, 0, 0]},
+    ]}
+
+
+@contextlib.contextmanager
+def _quiet_fd1():
+    """pymeshlab prints 'Reading filter with name ...' on the C stdout for each filter."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    with open(os.devnull, "w") as devnull:
+        os.dup2(devnull.fileno(), 1)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@pytest.fixture(scope="module")
+def cow():
+    pymeshlab = pytest.importorskip("pymeshlab")
+    path = Path(pymeshlab.__file__).parent / "tests" / "sample_meshes" / "cow.obj"
+    if not path.exists():
+        pytest.skip(f"pymeshlab sample mesh not found: {path}")
+    return path
+
+
+def _apply_mlx(mesh_path, script):
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(mesh_path))
+    before = ms.current_mesh().vertex_matrix().copy()
+    with _quiet_fd1():
+        ms.load_filter_script(str(script))
+        ms.apply_filter_script()
+    return before, ms.current_mesh().vertex_matrix().copy()
+
+
+def _check_against_native(spec, cow, tmp_path, name):
+    script = mlx.write_mlx(spec, tmp_path / f"{name}.mlx")
+    before, after = _apply_mlx(cow, script)
+    native = md.Deformer.from_spec(spec)(before)
+    moved = np.abs(native - before).max()
+    assert moved > 1e-3, "the test spec should move the cow"
+    err = np.abs(after - native).max()
+    assert err < TOL, f"{name}: .mlx and Deformer differ by {err}"
+    return err
+
+
+def test_every_kind_potential_metric_agrees_with_deformer(cow, tmp_path):
+    _check_against_native(ALL_KINDS, cow, tmp_path, "all")
+
+
+@pytest.mark.parametrize("index", range(len(ALL_KINDS["constraints"])))
+def test_each_constraint_alone_agrees(cow, tmp_path, index):
+    # one constraint at a time: an error in one kind cannot hide behind the others
+    c = ALL_KINDS["constraints"][index]
+    _check_against_native({"constraints": [c]}, cow, tmp_path, f"c{index}")
+
+
+def test_64_constraints_split_across_passes(cow, tmp_path):
+    spec = _many_segments(64)
+    passes, coords = mlx.mlx_passes(spec)
+    longest = max(len(e) for _, e in passes + [("", c) for c in coords])
+    assert longest < mlx.MAX_EXPRESSION < 20000
+    # the displacement is accumulated in several passes (8 weight registers per pass)
+    assert sum(1 for reg, _ in passes if reg == "md_dx") == 8
+    _check_against_native(spec, cow, tmp_path, "many64")
+
+
+def test_long_polygon_and_polyline_are_chunked(cow, tmp_path):
+    spec = _long_polygon_and_polyline(120)
+    passes, _ = mlx.mlx_passes(spec)
+    assert max(len(e) for _, e in passes) < mlx.MAX_EXPRESSION
+    # the crossing product and the boundary minimum need more than one pass each
+    assert sum(1 for reg, _ in passes if reg == "md_s") > 1
+    assert sum(1 for reg, e in passes if reg == "md_r" and e.startswith("min(md_r,")) > 1
+    _check_against_native(spec, cow, tmp_path, "longpoly")
+
+
+def test_unsupported_kind_names_the_constraint():
+    spec = {"constraints": [dict(ALL_KINDS["constraints"][0]) for _ in range(3)] + [
+        {"kind": "bezier", "control_points": [[0, 0, 0], [0.1, 0.2, 0], [0.3, 0.1, 0.1]], "radius": 0.2,
+         "offset": [0, 0.1, 0]}]}
+    with pytest.raises(SpecError, match=r"constraints\[3\] \(bezier\): cannot be expressed as a MeshLab filter script"):
+        mlx.mlx_text(spec)
+
+
+def test_invalid_spec_is_a_spec_error(tmp_path):
+    with pytest.raises(SpecError, match=r"constraints\[0\]\.radius"):
+        mlx.write_mlx({"constraints": [{"kind": "point", "center": [0, 0, 0], "radius": -1,
+                                        "offset": [0, 0, 1]}]}, tmp_path / "x.mlx")
+    assert not list(tmp_path.iterdir())
+
+
+def test_script_is_wellformed_xml_with_meshlab_filter_names(tmp_path):
+    out = mlx.write_mlx(ALL_KINDS, tmp_path / "s.mlx")
+    assert [p.name for p in tmp_path.iterdir()] == ["s.mlx"]  # no temporary file left
+    root = ET.parse(out).getroot()
+    assert root.tag == "FilterScript"
+    names = [f.get("name") for f in root]
+    assert names[-1] == "Per Vertex Geometric Function"
+    assert set(names[:-1]) == {"Define New Per Vertex Custom Scalar Attribute"}
+    params = {p.get("name"): p.get("value") for p in root[-1]}
+    assert params == {"x": "x+md_dx", "y": "y+md_dy", "z": "z+md_dz", "onselected": "false"}
+    # the text round-trips the expressions (XML escaping of <, >, &&)
+    passes, _ = mlx.mlx_passes(ALL_KINDS)
+    assert [(f[0].get("value"), f[1].get("value")) for f in root[:-1]] == passes
+
+
+def test_deformer_spec_and_file_inputs_give_the_same_script(tmp_path):
+    import json
+
+    path = tmp_path / "spec.json"
+    path.write_text(json.dumps(ALL_KINDS))
+    d = md.Deformer.from_spec(ALL_KINDS)
+    assert mlx.mlx_text(d) == mlx.mlx_text(ALL_KINDS) == mlx.mlx_text(path)
+
+
+def test_zero_offset_constraints_leave_coordinates_alone():
+    spec = {"constraints": [{"kind": "point", "center": [0, 0, 0], "radius": 1, "offset": [0, 0, 0]}]}
+    passes, coords = mlx.mlx_passes(spec)
+    assert passes == [] and coords == ("x", "y", "z")
+    spec["constraints"][0]["offset"] = [0, 0.5, 0]
+    passes, coords = mlx.mlx_passes(spec)
+    assert coords == ("x", "y+md_dy", "z")
+
+
+def test_cli_subcommand(tmp_path, capsys):
+    import json
+
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(ALL_KINDS))
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers()
+    mlx.register_cli(sub)
+    args = parser.parse_args(["mlx", str(spec), "-o", str(tmp_path / "out.mlx")])
+    assert args.func(args) == 0
+    assert (tmp_path / "out.mlx").read_text() == mlx.mlx_text(ALL_KINDS)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"constraints": [{"kind": "bezier", "control_points": [[0, 0, 0], [1, 0, 0]],
+                                                "radius": 1, "offset": [0, 0, 1]}]}))
+    args = parser.parse_args(["mlx", str(bad), "-o", str(tmp_path / "bad.mlx")])
+    with pytest.raises(md.errors.MetadeformError):
+        args.func(args)
+    assert not (tmp_path / "bad.mlx").exists()
+
+
+def test_experiment_scripts_are_up_to_date():
+    # plugins/meshlab/experiments/*.mlx are generated from the *.json specs next to them
+    exp = Path(__file__).resolve().parent.parent / "plugins" / "meshlab" / "experiments"
+    specs = sorted(exp.glob("*.json"))
+    assert specs, f"no experiment specs in {exp}"
+    for spec in specs:
+        assert spec.with_suffix(".mlx").read_text() == mlx.mlx_text(spec), f"{spec.name}: regenerate the .mlx"
