@@ -9,7 +9,7 @@ STAMPS := .stamps
 APT_PACKAGES := g++ cmake ninja-build libopenvdb-dev libboost-iostreams-dev libtbb-dev \
                 libusb-1.0-0 libegl1 libgl1 libvulkan1 mesa-vulkan-drivers
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-PY_DEPS := scikit-build-core nanobind numpy pytest jsonschema open3d pymeshlab "dask[array,distributed]"
+PY_DEPS := setuptools wheel scikit-build-core nanobind numpy pytest jsonschema open3d pymeshlab "dask[array,distributed]"
 SOURCES := pyproject.toml $(shell find metadeform plugins -type f -not -path '*/__pycache__/*' 2>/dev/null)
 
 .PHONY: all demo test bench setup clean distclean
