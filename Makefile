@@ -45,7 +45,7 @@ $(STAMPS)/venv: $(STAMPS)/apt
 $(STAMPS)/install: $(STAMPS)/venv $(SOURCES)
 	$(BIN)/python -m pip install -q --no-build-isolation --no-deps .
 	[ ! -f plugins/meshlab/pyproject.toml ] || $(BIN)/python -m pip install -q --no-build-isolation --no-deps ./plugins/meshlab
-	$(BIN)/python -c "import metadeform, metadeform._core"
+	cd / && $(abspath $(BIN))/python -c "import metadeform, metadeform._core"
 	@touch $@
 
 clean:
