@@ -15,7 +15,7 @@ set(CORE_SOURCES src/bindings.cpp src/evaluate.cpp src/bind_extra.cpp)
 nanobind_add_module(_ext NB_STATIC ${CORE_SOURCES})
 target_include_directories(_ext PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(_ext PRIVATE TBB::tbb)
-target_compile_options(_ext PRIVATE -O3 -Wall -Wextra -Wno-unused-parameter)
+target_compile_options(_ext PRIVATE -O3 -fno-math-errno -Wall -Wextra -Wno-unused-parameter)
 
 nanobind_add_stub(_ext_stub MODULE _ext OUTPUT _ext.pyi
                   PYTHON_PATH $<TARGET_FILE_DIR:_ext> DEPENDS _ext MARKER_FILE py.typed)

@@ -11,6 +11,8 @@
 
 #include <cstring>
 
+#include <openvdb/io/File.h>
+
 #include "vdb_bake.h"
 
 namespace nb = nanobind;
@@ -110,8 +112,36 @@ void bind_vdb(nb::module_& parent) {
                     mm.insertMeta(it->first, *it->second);
             return meta_to_dict(mm);
         })
+        .def("set_grid_class", [](md::GridShape& g, const std::string& c) {
+            auto cls = openvdb::GridBase::stringToGridClass(c);
+            if (cls == openvdb::GRID_UNKNOWN && c != "unknown")
+                throw md::InputError("grid_class: expected 'level set', 'fog volume', 'staggered' or 'unknown', got '" + c + "'");
+            g.grid_ptr()->setGridClass(cls);
+        }, nb::arg("grid_class"))
         .def("set_metadata", [](md::GridShape& g, const std::string& k, nb::handle v) { set_meta(*g.grid_ptr(), k, v); },
              nb::arg("key"), nb::arg("value"));
+
+    // For tests of the error paths: a small grid of another value type (vec3s or int32).
+    m.def("_write_test_grid", [](const std::string& path, const std::string& name, const std::string& type) {
+        md::vdb_init();
+        openvdb::GridPtrVec grids;
+        if (type == "vec3s") {
+            auto g = openvdb::Vec3SGrid::create(openvdb::Vec3s(0));
+            g->tree().setValue(openvdb::Coord(0, 0, 0), openvdb::Vec3s(1, 2, 3));
+            g->setName(name);
+            grids.push_back(g);
+        } else if (type == "int32") {
+            auto g = openvdb::Int32Grid::create(0);
+            g->tree().setValue(openvdb::Coord(0, 0, 0), 7);
+            g->setName(name);
+            grids.push_back(g);
+        } else {
+            throw md::InputError("type: expected 'vec3s' or 'int32'");
+        }
+        openvdb::io::File f(path);
+        f.write(grids);
+        f.close();
+    }, nb::arg("path"), nb::arg("name"), nb::arg("type"));
 
     m.def("band_voxels_for", &md::band_voxels_for, nb::arg("radius"), nb::arg("voxel_size"));
 

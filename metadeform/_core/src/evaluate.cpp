@@ -151,16 +151,16 @@ void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int th
     // inlined into the loop) and skipped when the block's bounds miss its influence bounds.
     constexpr int64_t B = 256;
     auto block = [&](int64_t b, int64_t e) {
-        Vec3 P[B], D[B];
-        double Rr[B];
+        // Structure of arrays: points (double), displacements, per-constraint distances/weights.
+        double px[B], py[B], pz[B], dx[B], dy[B], dz[B], w[B];
+        const int64_t n = e - b;
         AABB bb;
-        for (int64_t i = b; i < e; ++i) {
-            Vec3 p = pts.at(i);
-            P[i - b] = p;
-            D[i - b] = Vec3{};
+        for (int64_t j = 0; j < n; ++j) {
+            Vec3 p = pts.at(b + j);
+            px[j] = p.x; py[j] = p.y; pz[j] = p.z;
+            dx[j] = dy[j] = dz[j] = 0;
             if (finite(p)) bb.expand(p);
         }
-        const int64_t n = e - b;
         for (const Constraint& c : cs_) {
             if (bb.hi.x < c.box.lo.x || bb.lo.x > c.box.hi.x || bb.hi.y < c.box.lo.y || bb.lo.y > c.box.hi.y ||
                 bb.hi.z < c.box.lo.z || bb.lo.z > c.box.hi.z)
@@ -168,22 +168,32 @@ void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int th
             // Three simple loops (distance, potential, accumulation) rather than one branchy one,
             // so that the compiler can unswitch and vectorize each.
             std::visit([&](const auto& k) {
-                for (int64_t j = 0; j < n; ++j)  // outside the bounds (or NaN): r = R, so f = 0
-                    Rr[j] = c.box.contains(P[j]) ? k.distance(P[j], c.metric, nullptr) : c.profile.R;
+                for (int64_t j = 0; j < n; ++j) {  // outside the bounds (or NaN): r = R, so f = 0
+                    Vec3 p{px[j], py[j], pz[j]};
+                    w[j] = c.box.contains(p) ? k.distance(p, c.metric, nullptr) : c.profile.R;
+                }
             }, c.kind);
-            for (int64_t j = 0; j < n; ++j) Rr[j] = c.profile.eval(Rr[j], nullptr);
-            const Vec3 off = c.offset;
+            c.profile.eval_block(w, w, n);
+            const double ox = c.offset.x, oy = c.offset.y, oz = c.offset.z;
             for (int64_t j = 0; j < n; ++j) {
-                D[j].x += Rr[j] * off.x;
-                D[j].y += Rr[j] * off.y;
-                D[j].z += Rr[j] * off.z;
+                dx[j] += w[j] * ox;
+                dy[j] += w[j] * oy;
+                dz[j] += w[j] * oz;
             }
         }
-        for (int64_t j = 0; j < n; ++j) {
-            Vec3 d = deformed ? D[j] + P[j] : D[j];
-            if (deformed && !finite(P[j])) d = P[j];
-            T* o = out + 3 * (b + j);
-            o[0] = T(d.x); o[1] = T(d.y); o[2] = T(d.z);
+        T* o = out + 3 * b;
+        if (deformed) {  // a non-finite point has a zero displacement, and stays what it was
+            for (int64_t j = 0; j < n; ++j) {
+                o[3 * j] = T(px[j] + dx[j]);
+                o[3 * j + 1] = T(py[j] + dy[j]);
+                o[3 * j + 2] = T(pz[j] + dz[j]);
+            }
+        } else {
+            for (int64_t j = 0; j < n; ++j) {
+                o[3 * j] = T(dx[j]);
+                o[3 * j + 1] = T(dy[j]);
+                o[3 * j + 2] = T(dz[j]);
+            }
         }
     };
     auto body = [&](const tbb::blocked_range<int64_t>& r) {

@@ -1,6 +1,7 @@
 // Potential functions f(t), t = r / R in [0, 1], f(0) = 1, f(1) = 0 (paper eq. 2 and section 2),
 // and the plateau extension: f = 1 for r <= R_U, then the potential of (r - R_U) / (R - R_U).
 #pragma once
+#include <cstdint>
 #include <vector>
 
 #include "vec.h"
@@ -74,6 +75,29 @@ struct Profile {
     Potential potential;
 
     void set(double radius, double plateau) { R = radius; RU = plateau; inv_width = 1.0 / (R - RU); }
+
+    // f[j] = f(r[j]) for a block of distances; the potential's switch is outside the loops so
+    // that each loop is branch-free and vectorizable.
+    void eval_block(const double* r, double* f, int64_t n) const {
+        const double R_ = R, RU_ = RU, iw = inv_width;
+        auto run = [&](auto pot) {
+            for (int64_t j = 0; j < n; ++j) {
+                double t = (r[j] - RU_) * iw;
+                t = t < 0 ? 0 : t;
+                double v = pot(t);
+                f[j] = r[j] >= R_ ? 0.0 : (r[j] <= RU_ ? 1.0 : v);
+            }
+        };
+        switch (potential.type) {
+            case Potential::WYVILL:
+                run([](double t) { double t2 = t * t; return 1 + t2 * (-22.0 / 9 + t2 * (17.0 / 9 - t2 * (4.0 / 9))); });
+                break;
+            case Potential::MURAKAMI: run([](double t) { double s = 1 - t * t; return s * s; }); break;
+            case Potential::LINEAR: run([](double t) { return 1 - t; }); break;
+            default:
+                for (int64_t j = 0; j < n; ++j) f[j] = eval(r[j], nullptr);
+        }
+    }
 
     // f(r) and df/dr (written when df != nullptr). Zero for r >= R.
     MD_INLINE double eval(double r, double* df) const {

@@ -16,6 +16,7 @@
 #include <cmath>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "../errors.h"
 #include "../vec.h"
@@ -201,6 +202,11 @@ private:
 struct GridKind {
     static constexpr const char* name = "grid";
     std::shared_ptr<const GridShape> shape;
+
+    // Grid constraints carry a grid, not packed numbers: they are added with Evaluator add_grid.
+    static GridKind make(const std::vector<double>&) {
+        throw SpecError("grid: constraints of this kind are added with add_grid (a baked grid), not add");
+    }
 
     AABB bounds() const { return shape->bounds(); }
     AABB influence_bounds(double R) const { return shape->influence_bounds(R); }
