@@ -13,6 +13,27 @@ namespace {
 constexpr size_t kLinearScanMax = 8;      // up to this many constraints: no index
 constexpr int64_t kMaxCells = 1 << 21;     // grid size cap
 constexpr int64_t kGlobalCells = 1 << 14;  // a constraint covering more cells goes to the global list
+// Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
+// serially for small n or threads == 1.
+template <class Fn>
+void parallel_ranges(int64_t n, int64_t grain, int threads, Fn&& fn) {
+    if (n <= 0) return;
+    if (threads == 1 || n < 2 * grain) {
+        fn(int64_t(0), n);
+        return;
+    }
+    auto run = [&] {
+        tbb::parallel_for(tbb::blocked_range<int64_t>(0, n, grain),
+                          [&](const tbb::blocked_range<int64_t>& r) { fn(r.begin(), r.end()); });
+    };
+    if (threads > 0) {
+        tbb::task_arena arena(threads);
+        arena.execute(run);
+    } else {
+        run();
+    }
+}
+
 inline bool finite(Vec3 p) { return std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.z); }
 }  // namespace
 
@@ -113,21 +134,9 @@ inline void Evaluator::visit_candidates(Vec3 p, Fn&& fn) const {
 template <class T, class Fn>
 void Evaluator::for_each_point(const PointsView<T>& pts, int threads, Fn&& fn) const {
     if (!index_ready_) throw std::logic_error("Evaluator::prepare() was not called");
-    auto body = [&](const tbb::blocked_range<int64_t>& r) {
-        for (int64_t i = r.begin(); i < r.end(); ++i) fn(i, pts.at(i));
-    };
-    if (pts.n == 0) return;
-    if (threads == 1 || pts.n < 2048) {
-        body(tbb::blocked_range<int64_t>(0, pts.n));
-        return;
-    }
-    auto run = [&] { tbb::parallel_for(tbb::blocked_range<int64_t>(0, pts.n, 1024), body); };
-    if (threads > 0) {
-        tbb::task_arena arena(threads);
-        arena.execute(run);
-    } else {
-        run();
-    }
+    parallel_ranges(pts.n, 1024, threads, [&](int64_t b, int64_t e) {
+        for (int64_t i = b; i < e; ++i) fn(i, pts.at(i));
+    });
 }
 
 
@@ -196,21 +205,9 @@ void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int th
             }
         }
     };
-    auto body = [&](const tbb::blocked_range<int64_t>& r) {
-        for (int64_t b = r.begin(); b < r.end(); b += B) block(b, std::min(b + B, r.end()));
-    };
-    if (pts.n == 0) return;
-    if (threads == 1 || pts.n < 4 * B) {
-        body(tbb::blocked_range<int64_t>(0, pts.n));
-        return;
-    }
-    auto run = [&] { tbb::parallel_for(tbb::blocked_range<int64_t>(0, pts.n, 4 * B), body); };
-    if (threads > 0) {
-        tbb::task_arena arena(threads);
-        arena.execute(run);
-    } else {
-        run();
-    }
+    parallel_ranges(pts.n, 4 * B, threads, [&](int64_t b, int64_t e) {
+        for (int64_t s = b; s < e; s += B) block(s, std::min(s + B, e));
+    });
 }
 
 template <class T>
