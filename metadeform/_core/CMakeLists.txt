@@ -16,6 +16,12 @@ nanobind_add_module(_ext NB_STATIC ${CORE_SOURCES})
 target_include_directories(_ext PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(_ext PRIVATE TBB::tbb)
 target_compile_options(_ext PRIVATE -O3 -fno-math-errno -Wall -Wextra -Wno-unused-parameter)
+# The package is built from source on the machine that runs it (make, pip install .): use its
+# vector units. Turn off for portable binaries: pip install . -Ccmake.define.METADEFORM_NATIVE=OFF
+option(METADEFORM_NATIVE "Optimize for the building machine's CPU (-march=native)" ON)
+if(METADEFORM_NATIVE)
+  target_compile_options(_ext PRIVATE -march=native)
+endif()
 
 nanobind_add_stub(_ext_stub MODULE _ext OUTPUT _ext.pyi
                   PYTHON_PATH $<TARGET_FILE_DIR:_ext> DEPENDS _ext MARKER_FILE py.typed)

@@ -177,9 +177,12 @@ void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int th
             // Three simple loops (distance, potential, accumulation) rather than one branchy one,
             // so that the compiler can unswitch and vectorize each.
             std::visit([&](const auto& k) {
+                const AABB box = c.box;  // local copies: provably loop-invariant, so the loop unswitches
+                const Metric metric = c.metric;
+                const double R = c.profile.R;
                 for (int64_t j = 0; j < n; ++j) {  // outside the bounds (or NaN): r = R, so f = 0
                     Vec3 p{px[j], py[j], pz[j]};
-                    w[j] = c.box.contains(p) ? k.distance(p, c.metric, nullptr) : c.profile.R;
+                    w[j] = box.contains(p) ? k.distance(p, metric, nullptr) : R;
                 }
             }, c.kind);
             c.profile.eval_block(w, w, n);
