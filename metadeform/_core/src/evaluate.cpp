@@ -10,9 +10,11 @@
 namespace md {
 
 namespace {
-constexpr size_t kLinearScanMax = 8;      // up to this many constraints: no index
-constexpr int64_t kMaxCells = 1 << 21;     // grid size cap
-constexpr int64_t kGlobalCells = 1 << 14;  // a constraint covering more cells goes to the global list
+constexpr size_t kLinearScanMax = 1;      // up to this many constraints: no index
+constexpr int64_t kMaxCells = 1 << 15;     // grid size cap (a chunk's counting sort histogram)
+constexpr int64_t kGlobalCells = 1 << 12;  // a constraint covering more cells goes to the global list
+constexpr int64_t kBlock = 256;            // points evaluated together (structure of arrays)
+constexpr int64_t kChunk = 16384;          // points bucketed together by grid cell
 // Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
 // serially for small n or threads == 1.
 template <class Fn>
@@ -109,6 +111,16 @@ Evaluator::IndexStats Evaluator::index_stats() const {
     return s;
 }
 
+inline int64_t Evaluator::cell_of(Vec3 p) const {
+    int64_t idx[3];
+    for (int k = 0; k < 3; ++k) {
+        double f = std::floor((p[k] - glo_[k]) * inv_cell_);
+        if (!(f >= 0 && f < double(dims_[k]))) return dims_[0] * dims_[1] * dims_[2];
+        idx[k] = int64_t(f);
+    }
+    return (idx[2] * dims_[1] + idx[1]) * dims_[0] + idx[0];
+}
+
 template <class Fn>
 inline void Evaluator::visit_candidates(Vec3 p, Fn&& fn) const {
     if (!use_index_) {
@@ -118,13 +130,8 @@ inline void Evaluator::visit_candidates(Vec3 p, Fn&& fn) const {
     }
     for (uint32_t i : global_items_)
         if (cs_[i].box.contains(p)) fn(cs_[i]);
-    int64_t idx[3];
-    for (int k = 0; k < 3; ++k) {
-        double f = std::floor((p[k] - glo_[k]) * inv_cell_);
-        if (!(f >= 0 && f < double(dims_[k]))) return;
-        idx[k] = int64_t(f);
-    }
-    int64_t cidx = (idx[2] * dims_[1] + idx[1]) * dims_[0] + idx[0];
+    const int64_t cidx = cell_of(p);
+    if (cidx == dims_[0] * dims_[1] * dims_[2]) return;
     for (uint32_t j = cell_start_[cidx]; j < cell_start_[cidx + 1]; ++j) {
         const Constraint& c = cs_[cell_items_[j]];
         if (c.box.contains(p)) fn(c);
@@ -140,76 +147,95 @@ void Evaluator::for_each_point(const PointsView<T>& pts, int threads, Fn&& fn) c
 }
 
 
+// Evaluates the constraints cand[0 .. ncand) (all constraints when cand == nullptr) at the points
+// idx[0 .. n), n <= kBlock, and writes their displacement (or deformed position) to out.
+template <class T>
+void Evaluator::eval_block(const PointsView<T>& pts, const int64_t* idx, int64_t n, const uint32_t* cand,
+                           int64_t ncand, T* out, bool deformed) const {
+    // Structure of arrays: points (double), displacements, per-constraint distances/weights.
+    double px[kBlock], py[kBlock], pz[kBlock], dx[kBlock], dy[kBlock], dz[kBlock], w[kBlock];
+    AABB bb;
+    for (int64_t j = 0; j < n; ++j) {
+        Vec3 p = pts.at(idx[j]);
+        px[j] = p.x; py[j] = p.y; pz[j] = p.z;
+        dx[j] = dy[j] = dz[j] = 0;
+        if (finite(p)) bb.expand(p);
+    }
+    const int64_t K = cand ? ncand : int64_t(cs_.size());
+    for (int64_t ci = 0; ci < K; ++ci) {
+        const Constraint& c = cs_[cand ? cand[ci] : ci];
+        if (bb.hi.x < c.box.lo.x || bb.lo.x > c.box.hi.x || bb.hi.y < c.box.lo.y || bb.lo.y > c.box.hi.y ||
+            bb.hi.z < c.box.lo.z || bb.lo.z > c.box.hi.z)
+            continue;
+        // Three simple loops (distance, potential, accumulation) rather than one branchy one, so
+        // that the compiler can unswitch and vectorize each.
+        std::visit([&](const auto& k) {
+            const AABB box = c.box;  // local copies: provably loop-invariant
+            const Metric metric = c.metric;
+            const double R = c.profile.R;
+            for (int64_t j = 0; j < n; ++j) {  // outside the bounds (or NaN): r = R, so f = 0
+                Vec3 p{px[j], py[j], pz[j]};
+                w[j] = box.contains(p) ? k.distance(p, metric, nullptr) : R;
+            }
+        }, c.kind);
+        c.profile.eval_block(w, w, n);
+        const double ox = c.offset.x, oy = c.offset.y, oz = c.offset.z;
+        for (int64_t j = 0; j < n; ++j) {
+            dx[j] += w[j] * ox;
+            dy[j] += w[j] * oy;
+            dz[j] += w[j] * oz;
+        }
+    }
+    for (int64_t j = 0; j < n; ++j) {  // a non-finite point has a zero displacement
+        T* o = out + 3 * idx[j];
+        o[0] = T(deformed ? px[j] + dx[j] : dx[j]);
+        o[1] = T(deformed ? py[j] + dy[j] : dy[j]);
+        o[2] = T(deformed ? pz[j] + dz[j] : dz[j]);
+    }
+}
+
 template <class T>
 void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int threads) const {
     if (!index_ready_) throw std::logic_error("Evaluator::prepare() was not called");
-    if (use_index_) {  // many constraints: per point, the short candidate list of its grid cell
-        for_each_point(pts, threads, [&](int64_t i, Vec3 p) {
-            Vec3 d{};
-            if (finite(p))
-                visit_candidates(p, [&](const Constraint& c) {
-                    d += c.profile.eval(c.distance(p, nullptr), nullptr) * c.offset;
-                });
-            T* o = out + 3 * i;
-            if (deformed) d += p;
-            o[0] = T(d.x); o[1] = T(d.y); o[2] = T(d.z);
+    if (!use_index_) {  // one constraint: blocks of consecutive points
+        parallel_ranges(pts.n, 4 * kBlock, threads, [&](int64_t b, int64_t e) {
+            int64_t idx[kBlock];
+            for (int64_t s = b; s < e; s += kBlock) {
+                const int64_t n = std::min(kBlock, e - s);
+                for (int64_t j = 0; j < n; ++j) idx[j] = s + j;
+                eval_block(pts, idx, n, nullptr, 0, out, deformed);
+            }
         });
         return;
     }
-    // Few constraints: blocks of points, each constraint dispatched once per block (its distance
-    // inlined into the loop) and skipped when the block's bounds miss its influence bounds.
-    constexpr int64_t B = 256;
-    auto block = [&](int64_t b, int64_t e) {
-        // Structure of arrays: points (double), displacements, per-constraint distances/weights.
-        double px[B], py[B], pz[B], dx[B], dy[B], dz[B], w[B];
-        const int64_t n = e - b;
-        AABB bb;
-        for (int64_t j = 0; j < n; ++j) {
-            Vec3 p = pts.at(b + j);
-            px[j] = p.x; py[j] = p.y; pz[j] = p.z;
-            dx[j] = dy[j] = dz[j] = 0;
-            if (finite(p)) bb.expand(p);
-        }
-        for (const Constraint& c : cs_) {
-            if (bb.hi.x < c.box.lo.x || bb.lo.x > c.box.hi.x || bb.hi.y < c.box.lo.y || bb.lo.y > c.box.hi.y ||
-                bb.hi.z < c.box.lo.z || bb.lo.z > c.box.hi.z)
-                continue;
-            // Three simple loops (distance, potential, accumulation) rather than one branchy one,
-            // so that the compiler can unswitch and vectorize each.
-            std::visit([&](const auto& k) {
-                const AABB box = c.box;  // local copies: provably loop-invariant, so the loop unswitches
-                const Metric metric = c.metric;
-                const double R = c.profile.R;
-                for (int64_t j = 0; j < n; ++j) {  // outside the bounds (or NaN): r = R, so f = 0
-                    Vec3 p{px[j], py[j], pz[j]};
-                    w[j] = box.contains(p) ? k.distance(p, metric, nullptr) : R;
-                }
-            }, c.kind);
-            c.profile.eval_block(w, w, n);
-            const double ox = c.offset.x, oy = c.offset.y, oz = c.offset.z;
-            for (int64_t j = 0; j < n; ++j) {
-                dx[j] += w[j] * ox;
-                dy[j] += w[j] * oy;
-                dz[j] += w[j] * oz;
+    // Many constraints: each chunk of points is bucketed by grid cell (a counting sort), and the
+    // points of a cell are evaluated in blocks against that cell's short candidate list only.
+    const int64_t ncell = dims_[0] * dims_[1] * dims_[2];
+    parallel_ranges(pts.n, kChunk, threads, [&](int64_t b, int64_t e) {
+        for (int64_t s = b; s < e; s += kChunk) {
+            const int64_t m = std::min(kChunk, e - s);
+            std::vector<uint32_t> key(m), count(ncell + 2, 0);
+            std::vector<int64_t> order(m);
+            for (int64_t j = 0; j < m; ++j) {
+                int64_t cidx = cell_of(pts.at(s + j));  // ncell: outside the grid (or NaN)
+                key[j] = uint32_t(cidx);
+                ++count[cidx + 1];
+            }
+            for (int64_t c = 0; c <= ncell; ++c) count[c + 1] += count[c];
+            for (int64_t j = 0; j < m; ++j) order[count[key[j]]++] = s + j;  // count[c] now ends cell c
+            std::vector<uint32_t> cand;
+            int64_t start = 0;
+            for (int64_t c = 0; c <= ncell && start < m; ++c) {
+                const int64_t end = count[c];
+                if (end == start) continue;
+                cand.assign(global_items_.begin(), global_items_.end());
+                if (c < ncell) cand.insert(cand.end(), cell_items_.begin() + cell_start_[c], cell_items_.begin() + cell_start_[c + 1]);
+                for (int64_t q = start; q < end; q += kBlock)
+                    eval_block(pts, order.data() + q, std::min(kBlock, end - q), cand.data(), int64_t(cand.size()),
+                               out, deformed);
+                start = end;
             }
         }
-        T* o = out + 3 * b;
-        if (deformed) {  // a non-finite point has a zero displacement, and stays what it was
-            for (int64_t j = 0; j < n; ++j) {
-                o[3 * j] = T(px[j] + dx[j]);
-                o[3 * j + 1] = T(py[j] + dy[j]);
-                o[3 * j + 2] = T(pz[j] + dz[j]);
-            }
-        } else {
-            for (int64_t j = 0; j < n; ++j) {
-                o[3 * j] = T(dx[j]);
-                o[3 * j + 1] = T(dy[j]);
-                o[3 * j + 2] = T(dz[j]);
-            }
-        }
-    };
-    parallel_ranges(pts.n, 4 * B, threads, [&](int64_t b, int64_t e) {
-        for (int64_t s = b; s < e; s += B) block(s, std::min(s + B, e));
     });
 }
 

@@ -45,6 +45,10 @@ private:
     void for_each_point(const PointsView<T>& pts, int threads, Fn&& fn) const;
     template <class Fn>
     void visit_candidates(Vec3 p, Fn&& fn) const;
+    int64_t cell_of(Vec3 p) const;  // grid cell of p; the cell count when outside (or NaN)
+    template <class T>
+    void eval_block(const PointsView<T>& pts, const int64_t* idx, int64_t n, const uint32_t* cand, int64_t ncand,
+                    T* out, bool deformed) const;
     void build_index() const;
 
     std::vector<Constraint> cs_;
