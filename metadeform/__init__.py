@@ -2,7 +2,8 @@
 
 Every point P of space moves to ``P + sum_i dD_i f(r(P, C_i), R_i)`` (Jin and Peng, "General
 Constrained Deformations Based on Generalized Metaballs"): C_i is a constraint (point, segment,
-polyline, Bezier curve, polygon, triangle, sphere, box, capsule), R_i its influence radius, dD_i
+polyline, Bezier curve, polygon, triangle, sphere, box, capsule, or any mesh, point set
+or level set baked into an OpenVDB grid), R_i its influence radius, dD_i
 its offset, r the distance from P to C_i and f a potential that is 1 on the constraint and 0 from
 R_i on. The same deformer serves point clouds, meshes, scans and volumes.
 
@@ -20,12 +21,14 @@ from .errors import FormatError, InputError, MetadeformError, MissingDependencyE
 from .metrics import Metric
 from .potentials import Potential
 from .spec import load_spec, parse_constraints, schema
+from .vdb import Mesh, Points, Vdb  # grid-backed kinds (OpenVDB), registered with the spec parser
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Deformer", "CheckReport", "FoldWarning",
     "Constraint", "Point", "Segment", "Polyline", "Bezier", "Polygon", "Triangle", "Sphere", "Box", "Capsule",
+    "Mesh", "Points", "Vdb",
     "Potential", "Metric",
     "load_spec", "parse_constraints", "schema",
     "MetadeformError", "SpecError", "InputError", "FormatError", "ResourceError", "MissingDependencyError",

@@ -50,6 +50,26 @@ def spec_path(path: str):
         _PATH.reset(token)
 
 
+# The directory that relative file paths of constraints (mesh, points, vdb) are resolved against:
+# the spec file's directory while a spec file is parsed, else the current directory.
+_BASE_DIR: contextvars.ContextVar[str | None] = contextvars.ContextVar("metadeform_base_dir", default=None)
+
+
+@contextlib.contextmanager
+def spec_base_dir(directory: str | None):
+    """Resolve relative file paths of constraints built inside against ``directory``."""
+    token = _BASE_DIR.set(directory)
+    try:
+        yield
+    finally:
+        _BASE_DIR.reset(token)
+
+
+def spec_base_dir_now() -> str | None:
+    """The directory relative constraint paths are resolved against (None: the current one)."""
+    return _BASE_DIR.get()
+
+
 def register(cls):
     """Class decorator: make a constraint kind known to specs by its ``kind`` name."""
     KINDS[cls.kind] = cls

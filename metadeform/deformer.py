@@ -18,7 +18,7 @@ from . import _core
 from ._arrays import as_points
 from .constraints import Constraint
 from .errors import InputError, SpecError
-from .spec import load_spec, parse_constraints
+from .spec import load_spec, parse_constraints, spec_dir
 
 __all__ = ["Deformer", "CheckReport", "FoldWarning"]
 
@@ -111,7 +111,7 @@ class Deformer:
         threads : int, optional
             Number of worker threads; all cores by default.
         """
-        return cls(parse_constraints(load_spec(spec)), threads=threads)
+        return cls(parse_constraints(load_spec(spec), base_dir=spec_dir(spec)), threads=threads)
 
     # -- properties ------------------------------------------------------------------------------
     @property

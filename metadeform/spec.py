@@ -18,7 +18,7 @@ import os
 from importlib import resources
 from typing import Any
 
-from .constraints import KINDS, Constraint
+from .constraints import KINDS, Constraint, spec_base_dir
 from .errors import FormatError, SpecError
 
 __all__ = ["load_spec", "parse_constraints", "schema", "TOP_LEVEL_KEYS"]
@@ -29,6 +29,13 @@ TOP_LEVEL_KEYS = ("constraints", "description", "$schema")
 def schema() -> dict:
     """The JSON Schema of the spec format (``metadeform/schema.json``)."""
     return json.loads(resources.files("metadeform").joinpath("schema.json").read_text(encoding="utf-8"))
+
+
+def spec_dir(source: Any) -> str | None:
+    """The directory of a spec file (None for a dict)."""
+    if isinstance(source, (str, os.PathLike)):
+        return os.path.dirname(os.path.abspath(os.fspath(source)))
+    return None
 
 
 def load_spec(source: Any) -> dict:
@@ -77,13 +84,16 @@ def load_spec(source: Any) -> dict:
     return spec
 
 
-def parse_constraints(spec: dict) -> list[Constraint]:
+def parse_constraints(spec: dict, base_dir: str | os.PathLike | None = None) -> list[Constraint]:
     """Check a spec and build its constraints.
 
     Parameters
     ----------
     spec : dict
         A spec (see the module docstring).
+    base_dir : path, optional
+        Directory that relative file paths in the spec (mesh, points, vdb constraints) are
+        resolved against; the current directory by default.
 
     Returns
     -------
@@ -108,17 +118,19 @@ def parse_constraints(spec: dict) -> list[Constraint]:
     items = spec["constraints"]
     if not isinstance(items, list):
         raise SpecError(f"constraints: expected a list, got {type(items).__name__}")
-    out = []
-    for i, item in enumerate(items):
-        path = f"constraints[{i}]"
-        if not isinstance(item, dict):
-            raise SpecError(f"{path}: expected an object with a 'kind', got {type(item).__name__}")
-        kind = item.get("kind")
-        if kind is None:
-            raise SpecError(f"{path}.kind: is required; one of {', '.join(KINDS)}")
-        if kind not in KINDS:
-            close = difflib.get_close_matches(str(kind), list(KINDS), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ""
-            raise SpecError(f"{path}.kind: unknown kind {kind!r}{hint}; one of {', '.join(KINDS)}")
-        out.append(KINDS[kind].from_dict(item, path))
-    return out
+    with spec_base_dir(None if base_dir is None else os.fspath(base_dir)):
+        return [_parse_one(item, i) for i, item in enumerate(items)]
+
+
+def _parse_one(item: Any, i: int) -> Constraint:
+    path = f"constraints[{i}]"
+    if not isinstance(item, dict):
+        raise SpecError(f"{path}: expected an object with a 'kind', got {type(item).__name__}")
+    kind = item.get("kind")
+    if kind is None:
+        raise SpecError(f"{path}.kind: is required; one of {', '.join(KINDS)}")
+    if kind not in KINDS:
+        close = difflib.get_close_matches(str(kind), list(KINDS), n=1)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        raise SpecError(f"{path}.kind: unknown kind {kind!r}{hint}; one of {', '.join(KINDS)}")
+    return KINDS[kind].from_dict(item, path)

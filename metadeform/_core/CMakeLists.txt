@@ -10,11 +10,20 @@ endif()
 find_package(Python 3.9 REQUIRED COMPONENTS Interpreter Development.Module)
 find_package(nanobind CONFIG REQUIRED)
 find_package(TBB REQUIRED)
+# OpenVDB (Debian's libopenvdb-dev ships FindOpenVDB.cmake in <libdir>/cmake/OpenVDB; it needs
+# Boost iostreams).
+list(APPEND CMAKE_MODULE_PATH /usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenVDB /usr/lib/cmake/OpenVDB
+     /usr/local/lib/cmake/OpenVDB)
+find_package(OpenVDB REQUIRED)
 
-set(CORE_SOURCES src/bindings.cpp src/evaluate.cpp src/bind_extra.cpp)
+set(CORE_SOURCES src/bindings.cpp src/evaluate.cpp src/bind_extra.cpp
+                 src/bindings_vdb.cpp src/vdb_bake.cpp src/vdb_volume.cpp)
 nanobind_add_module(_ext NB_STATIC ${CORE_SOURCES})
 target_include_directories(_ext PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(_ext PRIVATE TBB::tbb)
+target_link_libraries(_ext PRIVATE TBB::tbb OpenVDB::openvdb)
+# Export only PyInit__ext: the module's weak copies of OpenVDB template symbols must not interpose
+# on libopenvdb's own (openvdb::initialize() segfaults otherwise).
+target_link_options(_ext PRIVATE "-Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/exports.map")
 target_compile_options(_ext PRIVATE -O3 -fno-math-errno -Wall -Wextra -Wno-unused-parameter)
 # The package is built from source on the machine that runs it (make, pip install .): use its
 # vector units. Turn off for portable binaries: pip install . -Ccmake.define.METADEFORM_NATIVE=OFF

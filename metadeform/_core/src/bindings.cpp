@@ -5,7 +5,10 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include <nanobind/stl/shared_ptr.h>
+
 #include "evaluate.h"
+#include "vdb_bake.h"
 
 namespace nb = nanobind;
 using namespace nb::literals;
@@ -55,10 +58,10 @@ void jacobian(const md::Evaluator& ev, const Points<T>& pts, JacOut out, int thr
     ev.jacobian(v, out.data(), threads);
 }
 
-void add(md::Evaluator& ev, const std::string& kind, const std::vector<double>& params, double radius,
-         double plateau, const std::vector<double>& offset, int potential, const std::vector<double>& bezier,
-         int metric, double metric_param) {
-    md::Constraint c{md::make_kind(kind, params), {}, {}, {}, {}};
+// The common part of every constraint: profile (radius, plateau, potential), metric, offset.
+void add_constraint(md::Evaluator& ev, md::Kind kind, double radius, double plateau, const std::vector<double>& offset,
+                    int potential, const std::vector<double>& bezier, int metric, double metric_param) {
+    md::Constraint c{std::move(kind), {}, {}, {}, {}};
     if (!(radius > 0)) throw md::SpecError("radius: must be > 0");
     if (!(plateau >= 0 && plateau < radius)) throw md::SpecError("plateau: must be in [0, radius)");
     if (offset.size() != 3) throw md::SpecError("offset: expected 3 numbers");
@@ -75,6 +78,35 @@ void add(md::Evaluator& ev, const std::string& kind, const std::vector<double>& 
     c.offset = {offset[0], offset[1], offset[2]};
     c.box = std::visit([&](const auto& k) { return k.influence_bounds(radius); }, c.kind);
     ev.add(std::move(c));
+}
+
+void add(md::Evaluator& ev, const std::string& kind, const std::vector<double>& params, double radius,
+         double plateau, const std::vector<double>& offset, int potential, const std::vector<double>& bezier,
+         int metric, double metric_param) {
+    add_constraint(ev, md::make_kind(kind, params), radius, plateau, offset, potential, bezier, metric, metric_param);
+}
+
+void add_grid(md::Evaluator& ev, std::shared_ptr<md::GridShape> grid, double radius, double plateau,
+              const std::vector<double>& offset, int potential, const std::vector<double>& bezier) {
+    if (!grid) throw md::SpecError("grid: missing");
+    add_constraint(ev, md::Kind{md::GridKind{std::move(grid)}}, radius, plateau, offset, potential, bezier,
+                   md::Metric::L2, 2.0);
+}
+
+// Resamples a grid through the inverse of the deformation (see vdb_volume.cpp).
+nb::tuple deform_grid(const md::Evaluator& ev, const md::GridShape& g, double tol, int max_iter, int threads) {
+    ev.prepare();
+    md::DeformFn fn = [&ev, threads](const double* pts, size_t n, double* disp, double* jac) {
+        md::PointsView<double> v{pts, int64_t(n), 3, 1};
+        ev.displace(v, disp, false, threads);
+        ev.jacobian(v, jac, threads);
+    };
+    md::DeformGridResult r;
+    {
+        nb::gil_scoped_release release;
+        r = md::deform_grid(g, fn, tol, max_iter);
+    }
+    return nb::make_tuple(r.grid, r.voxels, r.folded, r.max_iterations);
 }
 
 }  // namespace
@@ -100,6 +132,8 @@ NB_MODULE(_ext, m) {
         .def(nb::init<>())
         .def("add", &add, "kind"_a, "params"_a, "radius"_a, "plateau"_a, "offset"_a, "potential"_a,
              "bezier"_a, "metric"_a, "metric_param"_a)
+        .def("add_grid", &add_grid, "grid"_a, "radius"_a, "plateau"_a, "offset"_a, "potential"_a, "bezier"_a)
+        .def("deform_grid", &deform_grid, "grid"_a, "tol_voxels"_a, "max_iter"_a, "threads"_a)
         .def("__len__", &md::Evaluator::size)
         .def("displace", &displace<double>, "points"_a, "out"_a, "deformed"_a, "threads"_a)
         .def("displace", &displace<float>, "points"_a, "out"_a, "deformed"_a, "threads"_a)

@@ -118,6 +118,8 @@ void bind_vdb(nb::module_& parent) {
                 throw md::InputError("grid_class: expected 'level set', 'fog volume', 'staggered' or 'unknown', got '" + c + "'");
             g.grid_ptr()->setGridClass(cls);
         }, nb::arg("grid_class"))
+        .def("remove_metadata", [](md::GridShape& g, const std::string& k) { g.grid_ptr()->removeMeta(k); },
+             nb::arg("key"))
         .def("set_metadata", [](md::GridShape& g, const std::string& k, nb::handle v) { set_meta(*g.grid_ptr(), k, v); },
              nb::arg("key"), nb::arg("value"));
 

@@ -10,6 +10,7 @@
 #include "kinds/bezier.h"
 #include "kinds/box.h"
 #include "kinds/capsule.h"
+#include "kinds/grid.h"
 #include "kinds/point.h"
 #include "kinds/polygon.h"
 #include "kinds/polyline.h"
@@ -22,7 +23,7 @@
 namespace md {
 
 using Kind = std::variant<PointKind, SegmentKind, PolylineKind, BezierKind, PolygonKind, TriangleKind,
-                          SphereKind, BoxKind, CapsuleKind>;
+                          SphereKind, BoxKind, CapsuleKind, GridKind>;
 
 template <size_t I = 0>
 inline Kind make_kind(const std::string& name, const std::vector<double>& params) {

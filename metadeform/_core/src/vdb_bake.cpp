@@ -152,11 +152,12 @@ MemoryEstimate estimate_from_tube(double tube_volume, const AABB& b, double voxe
     for (int k = 0; k < 3; ++k) dense *= (b.hi[k] - b.lo[k] + 2 * rho) / voxel + 1;
     MemoryEstimate m;
     m.voxels = std::min(tube_volume / (voxel * voxel * voxel), dense);
-    // Calibrated on the cow and a 1M-triangle sphere (see bench_rows): the result grid costs about
-    // 6 bytes per active voxel (leaf nodes of 512 floats, partly filled); meshToVolume holds the
-    // distance grid, the closest-primitive Int32 grid and boolean masks at once.
-    m.grid_bytes = 6.0 * m.voxels + 1e5;
-    m.peak_bytes = 16.0 * m.voxels + 1e6;
+    // Calibrated on the cow and a 2M-triangle sphere (vdb.bench_rows): the result grid costs about
+    // 5.5 bytes per active voxel (leaf nodes of 512 floats, partly filled) plus ~2.5 MB of upper
+    // tree nodes; meshToVolume holds the distance grid, the closest-primitive Int32 grid and
+    // boolean masks at once (about 3x).
+    m.grid_bytes = 5.5 * m.voxels + 2.5e6;
+    m.peak_bytes = 16.0 * m.voxels + 8e6;
     return m;
 }
 
@@ -341,6 +342,7 @@ std::shared_ptr<GridShape> read_vdb(const std::string& path, const std::string& 
     const double band = shape->band_distance();
     if (min_band > band) {
         const auto& g = shape->grid();
+        // Level sets (foreign or baked in volume mode) are rebuilt; unsigned grids cannot be.
         if (g.getGridClass() != openvdb::GRID_LEVEL_SET || shape->mode() != GridMode::Volume)
             throw InputError("grid: '" + name + "' in " + path + " has a band of " + fmt(band) +
                              " world units; the radius needs at least " + fmt(min_band) +
