@@ -148,6 +148,18 @@ class Constraint:
     def _profile_radius(self) -> float:
         return self.radius
 
+    #: True for a kind evaluated outside the core (it then implements _external_displacement and
+    #: _external_jacobian, vectorized over the points).
+    @property
+    def external(self) -> bool:
+        return False
+
+    def _external_displacement(self, points: np.ndarray) -> np.ndarray:  # (N, 3)
+        raise NotImplementedError
+
+    def _external_jacobian(self, points: np.ndarray) -> np.ndarray:  # (N, 3, 3): dD grad f^T
+        raise NotImplementedError
+
     def _add_to(self, evaluator, path: str) -> None:
         """Add this constraint to a core ``Evaluator``; core errors are prefixed with ``path``."""
         pot_id, coeffs = self.potential._core()

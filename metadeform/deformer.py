@@ -90,8 +90,13 @@ class Deformer:
         self._threads = _threads(threads)
         self._constraints = items
         self._ev = _core.Evaluator()
+        # Constraints the core evaluates go into the evaluator; an "external" constraint (one whose
+        # distance comes from another library, e.g. an exact mesh distance by Open3D) adds its own
+        # vectorized terms in _run and jacobian.
+        self._external = tuple(c for c in items if c.external)
         for i, c in enumerate(items):
-            c._add_to(self._ev, f"constraints[{i}]")
+            if not c.external:
+                c._add_to(self._ev, f"constraints[{i}]")
         for i, c in enumerate(items):
             slope = c.max_slope() * float(np.linalg.norm(c.offset))
             if slope >= 1.0:
@@ -147,6 +152,8 @@ class Deformer:
         pts = as_points(points)
         out = np.empty(pts.shape, dtype=pts.dtype)
         self._ev.displace(pts, out, deformed, self._threads)
+        for c in self._external:
+            out += c._external_displacement(pts).astype(out.dtype, copy=False)
         return out
 
     def __call__(self, points: Any) -> np.ndarray:
@@ -198,6 +205,8 @@ class Deformer:
         pts = as_points(points)
         out = np.empty((pts.shape[0], 3, 3), dtype=np.float64)
         self._ev.jacobian(pts, out, self._threads)
+        for c in self._external:
+            out += c._external_jacobian(pts)
         return out
 
     def transform_normals(self, points: Any, normals: Any) -> np.ndarray:
