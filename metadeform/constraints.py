@@ -160,6 +160,9 @@ class Constraint:
     def _external_jacobian(self, points: np.ndarray) -> np.ndarray:  # (N, 3, 3): dD grad f^T
         raise NotImplementedError
 
+    def _external_bounds(self) -> np.ndarray:  # (2, 3) influence bounds [lo, hi]
+        raise NotImplementedError
+
     def _add_to(self, evaluator, path: str) -> None:
         """Add this constraint to a core ``Evaluator``; core errors are prefixed with ``path``."""
         pot_id, coeffs = self.potential._core()

@@ -145,7 +145,9 @@ class Deformer:
 
         Points outside every box do not move.
         """
-        return np.asarray(self._ev.bounds(), dtype=np.float64).reshape(-1, 2, 3)
+        core = iter(np.asarray(self._ev.bounds(), dtype=np.float64).reshape(-1, 2, 3))
+        rows = [c._external_bounds() if c.external else next(core) for c in self._constraints]
+        return np.array(rows, dtype=np.float64).reshape(-1, 2, 3)
 
     # -- evaluation ------------------------------------------------------------------------------
     def _run(self, points: Any, deformed: bool) -> np.ndarray:

@@ -776,6 +776,29 @@ def grid_for_constraint(entry: dict, base_dir: str | os.PathLike = ".", path: st
 
 GRID_KINDS = ("mesh", "points", "vdb")
 
+
+def _potential_derivative(potential: Any, t: np.ndarray) -> np.ndarray:
+    """df/dt of a :class:`~metadeform.potentials.Potential` at t in [0, 1] (analytic)."""
+    t = np.clip(np.asarray(t, dtype=np.float64), 0.0, 1.0)
+    name = potential.name
+    if name == "wyvill":
+        d = -44 / 9 * t + 68 / 9 * t**3 - 24 / 9 * t**5
+    elif name == "murakami":
+        d = -4 * t * (1 - t**2)
+    elif name == "nishimura":
+        d = np.where(t <= 1 / 3, -6 * t, -3 * (1 - t))
+    elif name == "linear":
+        d = -np.ones_like(t)
+    else:  # Bezier: n sum_j (g_{j+1} - g_j) B_j^{n-1}(t)
+        from math import comb
+
+        g = potential.control_values
+        n = len(g) - 1
+        d = sum(n * (g[j + 1] - g[j]) * comb(n - 1, j) * t**j * (1 - t) ** (n - 1 - j) for j in range(n))
+        d = np.asarray(d, dtype=np.float64) + np.zeros_like(t)
+    return np.where(t >= 1, 0.0, d)
+
+
 def _grid_constraint_classes():
     """Mesh, Points and Vdb: constraint kinds backed by a grid (registered with the spec parser)."""
     from ._arrays import fmt
@@ -848,21 +871,31 @@ def _grid_constraint_classes():
             mesh, the distance to it outside.
         voxel_size : float, optional
             World units; default :func:`default_voxel_size` (from the radius and the mesh size).
+            Not used with ``exact=True``.
+        exact : bool, default False
+            Exact distances by Open3D's ``RaycastingScene`` (``compute_distance``, or
+            ``compute_signed_distance`` in volume mode; float32 geometry) instead of a baked grid:
+            nothing is baked, and the constraint is evaluated in vectorized numpy outside the core
+            (slower per point than the grid, see ``metadeform bench``). Needs open3d.
         radius, offset, potential, plateau
             As for every kind.
         """
 
         kind: ClassVar[str] = "mesh"
         geometry: ClassVar[tuple[str, ...]] = ()
-        _fields_: ClassVar[tuple[str, ...]] = ("path", "vertices", "faces", "mode", "voxel_size")
+        _fields_: ClassVar[tuple[str, ...]] = ("path", "vertices", "faces", "mode", "voxel_size", "exact")
         path: Any = None
         vertices: Any = None
         faces: Any = None
         mode: str = "surface"
         voxel_size: Any = None
+        exact: Any = False
 
         def _check_geometry(self, p: str) -> None:
             super()._check_geometry(p)
+            if not isinstance(self.exact, (bool, np.bool_)):
+                raise SpecError(f"{p}.exact: expected true or false, got {fmt(self.exact)}")
+            self._set("exact", bool(self.exact))
             if self.mode not in ("surface", "volume"):
                 raise SpecError(f"{p}.mode: must be 'surface' or 'volume', got {fmt(self.mode)}")
             if (self.path is None) == (self.vertices is None):
@@ -877,6 +910,10 @@ def _grid_constraint_classes():
                     raise SpecError(str(exc)) from None
             elif not isinstance(self.path, (str, os.PathLike)):
                 raise SpecError(f"{p}.path: expected a file path, got {fmt(self.path)}")
+            if self.exact:
+                self._set("_spec_path", p)
+                if self.path is not None and not os.path.isfile(self._resolve(p)):
+                    raise FormatError(f"{p}: {self._resolve(p)}: no such file")
 
         def _make_grid(self) -> Grid:
             if self.vertices is not None:
@@ -884,6 +921,109 @@ def _grid_constraint_classes():
                                  voxel_size=self.voxel_size)
             return bake_mesh_file(self._resolve(self._path), radius=self.radius, mode=self.mode,
                                   voxel_size=self.voxel_size)
+
+        def to_dict(self) -> dict:
+            d = super().to_dict()
+            if not d.get("exact"):
+                d.pop("exact", None)
+            return d
+
+        # -- exact distances (Open3D RaycastingScene), evaluated outside the core --------------
+        @property
+        def external(self) -> bool:
+            """True with ``exact=True``: the deformer evaluates this constraint through
+            :meth:`_external_displacement` and :meth:`_external_jacobian` (nothing is baked)."""
+            return bool(self.exact)
+
+        def _scene(self):
+            """(RaycastingScene, (2, 3) influence bounds): built once, on first use."""
+            cached = self.__dict__.get("_exact_scene")
+            if cached is not None:
+                return cached
+            o3d = require("open3d", "metadeform.Mesh(exact=True)", "pip install open3d")
+            p = self.__dict__.get("_spec_path") or self._path
+            try:
+                if self.vertices is not None:
+                    V, F = self.vertices, self.faces
+                else:
+                    V, F = load_mesh(self._resolve(p))
+                if len(V) == 0 or len(F) == 0:
+                    raise InputError(f"mesh: empty mesh ({len(V)} vertices, {len(F)} faces)")
+                if not np.isfinite(V).all():
+                    raise InputError("vertices: non-finite coordinates")
+                if F.min() < 0 or F.max() >= len(V):
+                    raise InputError(f"faces: vertex index out of range [0, {len(V)})")
+            except InputError as exc:
+                raise SpecError(f"{p}: {exc}") from None
+            except FormatError as exc:
+                raise FormatError(f"{p}: {exc}") from None
+            scene = o3d.t.geometry.RaycastingScene()
+            scene.add_triangles(o3d.core.Tensor(np.ascontiguousarray(V, dtype=np.float32)),
+                                o3d.core.Tensor(np.ascontiguousarray(F, dtype=np.uint32)))
+            bounds = np.stack([V.min(axis=0) - self.radius, V.max(axis=0) + self.radius])
+            cached = (o3d, scene, bounds)
+            self._set("_exact_scene", cached)
+            return cached
+
+        def _external_bounds(self) -> np.ndarray:
+            """(2, 3) influence bounds [lo, hi], world units."""
+            return self._scene()[2]
+
+        def _exact_eval(self, points: np.ndarray, grad: bool):
+            """Culled indices, r and (with grad) dr/dp at the points inside the influence bounds."""
+            o3d, scene, (lo, hi) = self._scene()
+            P = np.asarray(points)
+            idx = np.flatnonzero(np.all((P >= lo) & (P <= hi), axis=1))  # NaN/inf fail the test
+            Q = o3d.core.Tensor(np.ascontiguousarray(P[idx], dtype=np.float32))
+            if self.mode == "volume":
+                r = np.maximum(scene.compute_signed_distance(Q).numpy().astype(np.float64), 0.0)
+            else:
+                r = scene.compute_distance(Q).numpy().astype(np.float64)
+            if not grad:
+                return idx, r, None
+            q = scene.compute_closest_points(Q)["points"].numpy().astype(np.float64)
+            v = P[idx].astype(np.float64) - q
+            n = np.linalg.norm(v, axis=1)
+            ok = n > 0
+            if self.mode == "volume":
+                ok &= r > 0
+            g = np.zeros_like(v)
+            g[ok] = v[ok] / n[ok, None]
+            return idx, r, g
+
+        def _profile(self, r: np.ndarray, derivative: bool):
+            """f(r) (and df/dr per world unit) with the plateau: f = 1 for r <= RU, else
+            potential((r - RU) / (R - RU))."""
+            R, RU = float(self.radius), float(self.plateau)
+            t = np.clip((r - RU) / (R - RU), 0.0, None)
+            f = self.potential(t)
+            if not derivative:
+                return f, None
+            dfdt = _potential_derivative(self.potential, t)
+            dfdt = np.where((t > 0) & (t < 1), dfdt, 0.0)
+            return f, dfdt / (R - RU)
+
+        def _external_displacement(self, points: np.ndarray) -> np.ndarray:
+            """Displacement offset * f(r) of each point, (N, 3) float64 ndarray, world units."""
+            P = np.asarray(points)
+            out = np.zeros((len(P), 3), dtype=np.float64)
+            if len(P) == 0:
+                return out
+            idx, r, _ = self._exact_eval(P, grad=False)
+            f, _ = self._profile(r, False)
+            out[idx] = f[:, None] * self.offset[None, :]
+            return out
+
+        def _external_jacobian(self, points: np.ndarray) -> np.ndarray:
+            """This constraint's term offset grad f^T of the Jacobian, (N, 3, 3) float64 ndarray."""
+            P = np.asarray(points)
+            out = np.zeros((len(P), 3, 3), dtype=np.float64)
+            if len(P) == 0:
+                return out
+            idx, r, g = self._exact_eval(P, grad=True)
+            _, dfdr = self._profile(r, True)
+            out[idx] = self.offset[None, :, None] * (dfdr[:, None] * g)[:, None, :]
+            return out
 
     @register
     @dataclasses.dataclass(frozen=True, kw_only=True, eq=False, repr=False)
