@@ -150,16 +150,34 @@ void Evaluator::for_each_point(const PointsView<T>& pts, int threads, Fn&& fn) c
 // Evaluates the constraints cand[0 .. ncand) (all constraints when cand == nullptr) at the points
 // idx[0 .. n), n <= kBlock, and writes their displacement (or deformed position) to out.
 template <class T>
-void Evaluator::eval_block(const PointsView<T>& pts, const int64_t* idx, int64_t n, const uint32_t* cand,
-                           int64_t ncand, T* out, bool deformed) const {
+void Evaluator::eval_block(const PointsView<T>& pts, const int64_t* idx, int64_t first, int64_t n,
+                           const uint32_t* cand, int64_t ncand, T* out, bool deformed) const {
     // Structure of arrays: points (double), displacements, per-constraint distances/weights.
     double px[kBlock], py[kBlock], pz[kBlock], dx[kBlock], dy[kBlock], dz[kBlock], w[kBlock];
-    AABB bb;
-    for (int64_t j = 0; j < n; ++j) {
-        Vec3 p = pts.at(idx[j]);
-        px[j] = p.x; py[j] = p.y; pz[j] = p.z;
+    if (!idx && pts.s0 == 3 && pts.s1 == 1) {  // consecutive points of a C-contiguous array
+        const T* src = pts.data + 3 * first;
+        for (int64_t j = 0; j < n; ++j) {
+            px[j] = double(src[3 * j]); py[j] = double(src[3 * j + 1]); pz[j] = double(src[3 * j + 2]);
+        }
+    } else {
+        for (int64_t j = 0; j < n; ++j) {
+            Vec3 p = pts.at(idx ? idx[j] : first + j);
+            px[j] = p.x; py[j] = p.y; pz[j] = p.z;
+        }
+    }
+    double lo[3] = {px[0], py[0], pz[0]}, hi[3] = {px[0], py[0], pz[0]};
+    for (int64_t j = 0; j < n; ++j) {  // the block's bounds (NaN never wins a comparison)
         dx[j] = dy[j] = dz[j] = 0;
-        if (finite(p)) bb.expand(p);
+        lo[0] = px[j] < lo[0] ? px[j] : lo[0]; hi[0] = px[j] > hi[0] ? px[j] : hi[0];
+        lo[1] = py[j] < lo[1] ? py[j] : lo[1]; hi[1] = py[j] > hi[1] ? py[j] : hi[1];
+        lo[2] = pz[j] < lo[2] ? pz[j] : lo[2]; hi[2] = pz[j] > hi[2] ? pz[j] : hi[2];
+    }
+    AABB bb;
+    if (std::isnan(lo[0] + lo[1] + lo[2] + hi[0] + hi[1] + hi[2])) {  // a NaN first point: slow path
+        for (int64_t j = 0; j < n; ++j)
+            if (finite(Vec3{px[j], py[j], pz[j]})) bb.expand({px[j], py[j], pz[j]});
+    } else {
+        bb = AABB{{lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]}};
     }
     const int64_t K = cand ? ncand : int64_t(cs_.size());
     for (int64_t ci = 0; ci < K; ++ci) {
@@ -186,11 +204,16 @@ void Evaluator::eval_block(const PointsView<T>& pts, const int64_t* idx, int64_t
             dz[j] += w[j] * oz;
         }
     }
-    for (int64_t j = 0; j < n; ++j) {  // a non-finite point has a zero displacement
-        T* o = out + 3 * idx[j];
-        o[0] = T(deformed ? px[j] + dx[j] : dx[j]);
-        o[1] = T(deformed ? py[j] + dy[j] : dy[j]);
-        o[2] = T(deformed ? pz[j] + dz[j] : dz[j]);
+    if (deformed)
+        for (int64_t j = 0; j < n; ++j) { dx[j] += px[j]; dy[j] += py[j]; dz[j] += pz[j]; }
+    if (!idx) {  // a non-finite point has a zero displacement
+        T* o = out + 3 * first;
+        for (int64_t j = 0; j < n; ++j) { o[3 * j] = T(dx[j]); o[3 * j + 1] = T(dy[j]); o[3 * j + 2] = T(dz[j]); }
+    } else {
+        for (int64_t j = 0; j < n; ++j) {
+            T* o = out + 3 * idx[j];
+            o[0] = T(dx[j]); o[1] = T(dy[j]); o[2] = T(dz[j]);
+        }
     }
 }
 
@@ -199,12 +222,8 @@ void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int th
     if (!index_ready_) throw std::logic_error("Evaluator::prepare() was not called");
     if (!use_index_) {  // one constraint: blocks of consecutive points
         parallel_ranges(pts.n, 4 * kBlock, threads, [&](int64_t b, int64_t e) {
-            int64_t idx[kBlock];
-            for (int64_t s = b; s < e; s += kBlock) {
-                const int64_t n = std::min(kBlock, e - s);
-                for (int64_t j = 0; j < n; ++j) idx[j] = s + j;
-                eval_block(pts, idx, n, nullptr, 0, out, deformed);
-            }
+            for (int64_t s = b; s < e; s += kBlock)
+                eval_block(pts, nullptr, s, std::min(kBlock, e - s), nullptr, 0, out, deformed);
         });
         return;
     }
@@ -231,8 +250,8 @@ void Evaluator::displace(const PointsView<T>& pts, T* out, bool deformed, int th
                 cand.assign(global_items_.begin(), global_items_.end());
                 if (c < ncell) cand.insert(cand.end(), cell_items_.begin() + cell_start_[c], cell_items_.begin() + cell_start_[c + 1]);
                 for (int64_t q = start; q < end; q += kBlock)
-                    eval_block(pts, order.data() + q, std::min(kBlock, end - q), cand.data(), int64_t(cand.size()),
-                               out, deformed);
+                    eval_block(pts, order.data() + q, 0, std::min(kBlock, end - q), cand.data(),
+                               int64_t(cand.size()), out, deformed);
                 start = end;
             }
         }

@@ -47,8 +47,8 @@ private:
     void visit_candidates(Vec3 p, Fn&& fn) const;
     int64_t cell_of(Vec3 p) const;  // grid cell of p; the cell count when outside (or NaN)
     template <class T>
-    void eval_block(const PointsView<T>& pts, const int64_t* idx, int64_t n, const uint32_t* cand, int64_t ncand,
-                    T* out, bool deformed) const;
+    void eval_block(const PointsView<T>& pts, const int64_t* idx, int64_t first, int64_t n, const uint32_t* cand,
+                    int64_t ncand, T* out, bool deformed) const;  // points idx[0..n), or first..first+n
     void build_index() const;
 
     std::vector<Constraint> cs_;
