@@ -66,9 +66,12 @@ def _cmd_schema(args) -> int:
 
 
 def _cmd_demo(args) -> int:
-    from .demo import run_demo
+    from .demo import run_animation, run_demo
 
-    paths = run_demo(out_dir=args.out)
+    if args.animation:
+        paths = run_animation(args.animation, out_dir=args.out)
+    else:
+        paths = run_demo(out_dir=args.out, spec=args.spec, image=not args.no_image)
     for name, path in paths.items():
         print(f"{name}: {path}")
     return 0
@@ -110,6 +113,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Deform pymeshlab's sample cow with a segment constraint along its back "
                                    "(the paper's figure 3); write the mesh and a before/after PNG.")
     p.add_argument("--out", default="out", help="output folder (default: ./out)")
+    p.add_argument("--spec", default=None, help="another spec for the cow (e.g. data/fig6_cow_sphere.json)")
+    p.add_argument("--animation", default=None, help="an animation file (data/*_animation.json): one mesh per frame and a PNG strip")
+    p.add_argument("--no-image", action="store_true", help="write the mesh only (no rendering)")
     p.set_defaults(func=_cmd_demo)
 
     p = sub.add_parser("bench", help="run the benchmark table",

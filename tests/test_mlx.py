@@ -236,9 +236,15 @@ def test_cli_subcommand(tmp_path, capsys):
 
 
 def test_experiment_scripts_are_up_to_date():
-    # plugins/meshlab/experiments/*.mlx are generated from the *.json specs next to them
+    # plugins/meshlab/experiments/*.mlx are generated from the specs in data/ (generate.py)
+    import importlib.util
+
     exp = Path(__file__).resolve().parent.parent / "plugins" / "meshlab" / "experiments"
-    specs = sorted(exp.glob("*.json"))
-    assert specs, f"no experiment specs in {exp}"
-    for spec in specs:
-        assert spec.with_suffix(".mlx").read_text() == mlx.mlx_text(spec), f"{spec.name}: regenerate the .mlx"
+    spec = importlib.util.spec_from_file_location("generate", exp / "generate.py")
+    gen = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gen)
+    names = gen.experiments()
+    assert len(names) >= 9, names
+    for name, s in names.items():
+        path = exp / f"{name}.mlx"
+        assert path.exists() and path.read_text() == mlx.mlx_text(s), f"{name}: run {exp / 'generate.py'}"

@@ -206,7 +206,8 @@ def test_schema_rejects_what_validation_rejects(spec):
 
 
 def test_data_specs_are_valid():
-    specs = sorted(DATA.glob("*.json")) + sorted(DATA.glob("*.toml"))
+    specs = [p for p in sorted(DATA.glob("*.json")) + sorted(DATA.glob("*.toml"))
+             if not p.stem.endswith("_animation")]  # animations name a spec and list offsets
     assert specs, "data/ holds the paper's experiment specs"
     for p in specs:
         d = md.Deformer.from_spec(p)

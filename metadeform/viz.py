@@ -1,0 +1,486 @@
+"""Open3D geometries that show constraints: the constraint, its region of influence, its offset.
+
+As in the paper's figure 6: each constraint is drawn (point: small sphere; segment, polyline,
+Bezier curve: line set; polygon, triangle: filled mesh plus outline; sphere, box, capsule:
+meshes), its region of influence (the points within distance R, where it moves space) as a
+wireframe, and its offset as an arrow from the constraint. Open3D is imported inside the
+functions; the shapes are built with numpy.
+
+>>> from metadeform.viz import constraint_geometry                      # doctest: +SKIP
+>>> geoms = constraint_geometry("data/fig3_cow_segment.json")           # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import os
+from math import comb
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError, require
+
+__all__ = ["constraint_geometry", "constraint_dicts", "COLORS"]
+
+#: Colors (RGB in [0, 1]) of the drawn parts.
+COLORS = {
+    "constraint": (0.85, 0.10, 0.10),
+    "influence": (0.45, 0.62, 0.95),
+    "offset": (0.10, 0.65, 0.20),
+    "control": (0.55, 0.55, 0.55),
+}
+
+
+def _o3d():
+    return require("open3d", "metadeform.viz", "pip install open3d")
+
+
+# -- spec access -------------------------------------------------------------------------------
+def constraint_dicts(spec_or_deformer: Any) -> list[dict]:
+    """The constraints of a spec, a spec file, a Deformer or a list of constraints, as spec dicts.
+
+    Parameters
+    ----------
+    spec_or_deformer : dict, str, os.PathLike, Deformer, Constraint or list of Constraint
+
+    Returns
+    -------
+    list of dict
+        One spec dict per constraint (validated through :class:`metadeform.Deformer` where the
+        input is a spec, so defaults are filled in).
+    """
+    obj = spec_or_deformer
+    if hasattr(obj, "to_spec"):
+        return [dict(c) for c in obj.to_spec()["constraints"]]
+    if hasattr(obj, "to_dict") and hasattr(obj, "kind"):
+        return [obj.to_dict()]
+    if isinstance(obj, (list, tuple)) and all(hasattr(c, "to_dict") for c in obj):
+        return [c.to_dict() for c in obj]
+    if isinstance(obj, (str, os.PathLike, dict)):
+        from .spec import load_spec, parse_constraints
+
+        spec = load_spec(obj)
+        return [c.to_dict() for c in parse_constraints(spec)]
+    raise InputError(f"spec_or_deformer: expected a spec dict, a spec file path or a Deformer, "
+                     f"got {type(obj).__name__}")
+
+
+# -- primitive builders (numpy) ------------------------------------------------------------------
+def _frame(axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors orthogonal to ``axis`` and to each other."""
+    a = axis / np.linalg.norm(axis)
+    helper = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    u = np.cross(a, helper)
+    u /= np.linalg.norm(u)
+    return u, np.cross(a, u)
+
+
+def _lineset(o3d, points: np.ndarray, lines: np.ndarray, color) -> Any:
+    ls = o3d.geometry.LineSet(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)),
+                              o3d.utility.Vector2iVector(np.asarray(lines, dtype=np.int32)))
+    ls.paint_uniform_color(np.asarray(color, dtype=np.float64))
+    return ls
+
+
+def _polyline_lines(n: int, closed: bool = False) -> np.ndarray:
+    idx = np.arange(n)
+    lines = np.stack([idx[:-1], idx[1:]], axis=1)
+    if closed and n > 2:
+        lines = np.vstack([lines, [[n - 1, 0]]])
+    return lines
+
+
+def _circle(center, normal, radius, n=48) -> np.ndarray:
+    u, v = _frame(np.asarray(normal, float))
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    return np.asarray(center, float) + radius * (np.cos(a)[:, None] * u + np.sin(a)[:, None] * v)
+
+
+def _merge_lines(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    pts, lines, base = [], [], 0
+    for p, l in parts:
+        pts.append(p)
+        lines.append(l + base)
+        base += len(p)
+    return np.vstack(pts), np.vstack(lines)
+
+
+def _ring_parts(center, normal, radius, n=48):
+    return _circle(center, normal, radius, n), _polyline_lines(n, closed=True)
+
+
+def _sphere_wire(center, radius, rotation=None, radii=None, n_lat=7, n_lon=8, n=48):
+    """Latitude/longitude wireframe of a sphere (or ellipsoid) as (points, lines)."""
+    parts = []
+    a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    for phi in np.linspace(-np.pi / 2, np.pi / 2, n_lat + 2)[1:-1]:
+        ring = np.stack([np.cos(phi) * np.cos(a), np.cos(phi) * np.sin(a), np.full_like(a, np.sin(phi))], 1)
+        parts.append((ring, _polyline_lines(n, closed=True)))
+    b = np.linspace(0.0, np.pi, n // 2 + 1)
+    for lon in np.linspace(0.0, np.pi, n_lon, endpoint=False):
+        half = np.stack([np.sin(b) * np.cos(lon), np.sin(b) * np.sin(lon), np.cos(b)], 1)
+        full = np.vstack([half, (half * [-1, -1, 1])[1:-1][::-1]])
+        parts.append((full, _polyline_lines(len(full), closed=True)))
+    pts, lines = _merge_lines(parts)
+    scale = np.asarray(radii, float) if radii is not None else np.full(3, float(radius))
+    pts = pts * scale
+    if rotation is not None:
+        pts = pts @ np.asarray(rotation, float).T
+    return pts + np.asarray(center, float), lines
+
+
+def _unit_ball_wire(metric, center, radius, rotation=None, radii=None):
+    """Wireframe of the unit ball of a metric (sphere, octahedron, cube, or a sampled p-ball)."""
+    name = metric if isinstance(metric, str) else next(iter(metric))
+    scale = np.asarray(radii, float) if radii is not None else np.full(3, float(radius))
+    rot = np.eye(3) if rotation is None else np.asarray(rotation, float)
+    c = np.asarray(center, float)
+    if name == "manhattan":
+        v = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+        lines = np.array([[i, j] for i in range(6) for j in range(i + 1, 6) if not (v[i] + v[j] == 0).all()])
+        return (v * scale) @ rot.T + c, lines
+    if name == "chebyshev":
+        v = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        lines = np.array([[i, j] for i in range(8) for j in range(i + 1, 8) if np.abs(v[i] - v[j]).sum() == 2])
+        return (v * scale) @ rot.T + c, lines
+    if name in ("p", "blend"):
+        pts, lines = _sphere_wire(np.zeros(3), 1.0)
+        if name == "p":
+            p = float(metric["p"])
+            norm = (np.abs(pts) ** p).sum(axis=1) ** (1.0 / p)
+        else:
+            u = float(metric["blend"])
+            norm = (1 - u) * np.linalg.norm(pts, axis=1) + u * np.abs(pts).max(axis=1)
+        pts = pts / norm[:, None]
+        return (pts * scale) @ rot.T + c, lines
+    return _sphere_wire(c, radius, rotation=rot, radii=scale)
+
+
+def _tube_wire(path: np.ndarray, radius: float, closed: bool = False, n=32, n_long=8, max_rings=24):
+    """Wireframe of the set of points within ``radius`` of a polyline (rings, rails, end caps)."""
+    path = np.asarray(path, float)
+    parts = []
+    seg_pts = np.vstack([path, path[:1]]) if closed else path
+    # rings at the vertices and along each segment; rails between consecutive rings
+    for a, b in zip(seg_pts[:-1], seg_pts[1:]):
+        axis = b - a
+        length = float(np.linalg.norm(axis))
+        if length == 0:
+            continue
+        k = int(np.clip(np.ceil(length / radius * 1.5), 1, max_rings))
+        u, v = _frame(axis)
+        ang = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+        ring = radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v)
+        centers = a + np.linspace(0.0, 1.0, k + 1)[:, None] * axis
+        pts = (centers[:, None, :] + ring[None]).reshape(-1, 3)
+        rings = np.vstack([_polyline_lines(n, closed=True) + i * n for i in range(k + 1)])
+        sel = np.arange(0, n, n // n_long)
+        rails = np.stack([sel, sel + k * n], axis=1)
+        parts.append((pts, np.vstack([rings, rails])))
+    if not closed:
+        for end in (path[0], path[-1]):
+            parts.append(_sphere_wire(end, radius, n_lat=3, n_lon=4, n=n))
+    else:
+        for vtx in path:
+            parts.append(_sphere_wire(vtx, radius, n_lat=1, n_lon=2, n=n))
+    if not parts:
+        return _sphere_wire(path[0], radius)
+    return _merge_lines(parts)
+
+
+def _rounded_rect(center, a, b, ha, hb, radius, n=12):
+    """Closed contour of a rectangle (half sides ha, hb along unit a, b) grown by radius."""
+    pts = []
+    for k, (sa, sb) in enumerate([(1, 1), (-1, 1), (-1, -1), (1, -1)]):
+        start = k * np.pi / 2
+        ang = np.linspace(start, start + np.pi / 2, n)
+        corner = center + sa * ha * a + sb * hb * b
+        pts.append(corner + radius * (np.cos(ang)[:, None] * a + np.sin(ang)[:, None] * b))
+    pts = np.vstack(pts)
+    return pts, _polyline_lines(len(pts), closed=True)
+
+
+def _bezier_curve(ctrl: np.ndarray, n: int = 96) -> np.ndarray:
+    deg = len(ctrl) - 1
+    u = np.linspace(0.0, 1.0, n)[:, None]
+    basis = np.hstack([comb(deg, j) * u ** j * (1 - u) ** (deg - j) for j in range(deg + 1)])
+    return basis @ ctrl
+
+
+def _polygon_frame(vertices: np.ndarray):
+    c = vertices.mean(axis=0)
+    normal = np.zeros(3)
+    for p, q in zip(vertices, np.roll(vertices, -1, axis=0)):  # Newell's method (K vertices)
+        normal += np.cross(p - c, q - c)
+    normal /= np.linalg.norm(normal)
+    u, v = _frame(normal)
+    return c, normal, u, v
+
+
+def _ear_clip(xy: np.ndarray) -> np.ndarray:
+    """Triangulate a simple (possibly non-convex) 2-D polygon by ear clipping; (K-2, 3) indices."""
+    idx = list(range(len(xy)))
+    area = 0.5 * np.sum(xy[:, 0] * np.roll(xy[:, 1], -1) - np.roll(xy[:, 0], -1) * xy[:, 1])
+    if area < 0:
+        idx.reverse()
+    tris = []
+
+    def cross(o, a, b):
+        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+    guard = 0
+    while len(idx) > 3 and guard < 10 * len(xy) ** 2:
+        guard += 1
+        for k in range(len(idx)):
+            i0, i1, i2 = idx[k - 1], idx[k], idx[(k + 1) % len(idx)]
+            a, b, c = xy[i0], xy[i1], xy[i2]
+            if cross(a, b, c) <= 0:
+                continue
+            inside = False
+            for j in idx:
+                if j in (i0, i1, i2):
+                    continue
+                p = xy[j]
+                if cross(a, b, p) >= 0 and cross(b, c, p) >= 0 and cross(c, a, p) >= 0:
+                    inside = True
+                    break
+            if not inside:
+                tris.append((i0, i1, i2))
+                idx.pop(k)
+                break
+        else:  # degenerate input: fall back to a fan
+            break
+    for k in range(1, len(idx) - 1):
+        tris.append((idx[0], idx[k], idx[k + 1]))
+    return np.asarray(tris, dtype=np.int32)
+
+
+def _mesh(o3d, vertices: np.ndarray, triangles: np.ndarray, color, two_sided: bool = False):
+    v = np.asarray(vertices, float)
+    t = np.asarray(triangles, np.int32)
+    if two_sided:  # back faces on their own vertices, so vertex normals do not cancel
+        t = np.vstack([t, t[:, ::-1] + len(v)])
+        v = np.vstack([v, v])
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(v), o3d.utility.Vector3iVector(t))
+    m.compute_vertex_normals()
+    m.paint_uniform_color(np.asarray(color, float))
+    return m
+
+
+def _sphere_mesh(o3d, center, radius, color, radii=None, rotation=None):
+    m = o3d.geometry.TriangleMesh.create_sphere(radius=1.0, resolution=20)
+    v = np.asarray(m.vertices)
+    scale = np.asarray(radii, float) if radii is not None else np.full(3, float(radius))
+    v = v * scale
+    if rotation is not None:
+        v = v @ np.asarray(rotation, float).T
+    m.vertices = o3d.utility.Vector3dVector(v + np.asarray(center, float))
+    m.compute_vertex_normals()
+    m.paint_uniform_color(np.asarray(color, float))
+    return m
+
+
+def _capsule_mesh(o3d, start, end, radius, color, n=32, n_cap=8):
+    """Closed capsule surface (cylinder with hemispherical ends) as a TriangleMesh."""
+    start, end = np.asarray(start, float), np.asarray(end, float)
+    axis = end - start
+    length = float(np.linalg.norm(axis))
+    if length == 0:
+        return _sphere_mesh(o3d, start, radius, color)
+    a = axis / length
+    u, v = _frame(a)
+    # profile (distance along the axis, ring radius): start cap, then end cap
+    th = np.linspace(-np.pi / 2, 0.0, n_cap + 1)
+    prof = [(radius * np.sin(t), radius * np.cos(t)) for t in th]
+    prof += [(length + radius * np.sin(t), radius * np.cos(t)) for t in -th[::-1]]
+    ang = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    ring = np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * v
+    verts = np.vstack([start + z * a + rr * ring for z, rr in prof])
+    rings = len(prof)
+    i = np.arange(rings - 1)[:, None] * n
+    j = np.arange(n)[None, :]
+    p00, p01 = i + j, i + (j + 1) % n
+    p10, p11 = p00 + n, p01 + n
+    tris = np.vstack([np.stack([p00, p10, p11], -1).reshape(-1, 3), np.stack([p00, p11, p01], -1).reshape(-1, 3)])
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(verts), o3d.utility.Vector3iVector(tris))
+    m.remove_duplicated_vertices()
+    m.remove_degenerate_triangles()
+    m.compute_vertex_normals()
+    m.paint_uniform_color(np.asarray(color, float))
+    return m
+
+
+def _arrow(o3d, origin, offset, scale, color):
+    """Arrow mesh from ``origin`` to ``origin + offset`` (None for a zero offset)."""
+    d = np.asarray(offset, float)
+    length = float(np.linalg.norm(d))
+    if length == 0 or not np.isfinite(length):
+        return None
+    shaft_r = max(0.015 * scale, 0.04 * length)
+    cone_r = 2.2 * shaft_r
+    cone_h = min(0.35 * length, 4.0 * cone_r)
+    m = o3d.geometry.TriangleMesh.create_arrow(cylinder_radius=shaft_r, cone_radius=cone_r,
+                                               cylinder_height=length - cone_h, cone_height=cone_h,
+                                               resolution=16)
+    # create_arrow points along +z from the origin; rotate +z onto d
+    z = np.array([0.0, 0.0, 1.0])
+    a = d / length
+    w = np.cross(z, a)
+    s, c = np.linalg.norm(w), float(z @ a)
+    if s < 1e-12:
+        rot = np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
+    else:
+        k = w / s
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        rot = np.eye(3) + s * kx + (1 - c) * (kx @ kx)
+    v = np.asarray(m.vertices) @ rot.T + np.asarray(origin, float)
+    m.vertices = o3d.utility.Vector3dVector(v)
+    m.compute_vertex_normals()
+    m.paint_uniform_color(np.asarray(color, float))
+    return m
+
+
+# -- public ---------------------------------------------------------------------------------------
+def constraint_geometry(spec_or_deformer: Any, influence: bool = True, offsets: bool = True,
+                        colors: dict | None = None, solid: bool = True) -> list:
+    """Open3D geometries showing each constraint, its region of influence and its offset.
+
+    Parameters
+    ----------
+    spec_or_deformer : dict, str, os.PathLike, Deformer or list of constraints
+        The constraints (see :func:`constraint_dicts`).
+    influence : bool
+        Draw the region of influence (points within distance R of the constraint, in the
+        constraint's metric: sphere, octahedron, cube, ellipsoid; tube around curves; slab with
+        rounded boundary around polygons; grown sphere, rounded box, grown capsule around
+        volumes) as a wireframe :class:`open3d.geometry.LineSet`.
+    offsets : bool
+        Draw each offset as an arrow mesh starting at the constraint (at its center, midpoint or
+        centroid) with the offset's length.
+    colors : dict, optional
+        Overrides of :data:`COLORS` (keys "constraint", "influence", "offset", "control").
+    solid : bool
+        If False, polygons are drawn as outlines and spheres, boxes and capsules as wireframes
+        (so that a surface behind them stays visible).
+
+    Returns
+    -------
+    list of open3d.geometry.TriangleMesh / open3d.geometry.LineSet
+        Legacy geometries in world units, colored (constraint red, influence blue, offset green).
+        A Bezier curve is sampled (96 points) for display only. Kinds other than the nine
+        analytic ones (the grid-backed kinds of :mod:`metadeform.vdb`) are not drawn.
+    """
+    o3d = _o3d()
+    col = dict(COLORS, **(colors or {}))
+    out = []
+    cons = constraint_dicts(spec_or_deformer)
+    all_pts = []
+    for c in cons:
+        for key in ("center", "start", "end"):
+            if key in c:
+                all_pts.append(np.asarray(c[key], float))
+        for key in ("points", "control_points", "vertices"):
+            if key in c:
+                all_pts.extend(np.asarray(c[key], float))
+    span = float(np.ptp(np.asarray(all_pts), axis=0).max()) if len(all_pts) > 1 else 0.0
+    for c in cons:
+        R = float(c["radius"]) if c.get("radius") is not None else float(np.max(c["radii"]))
+        scale = max(span, R)
+        kind = c["kind"]
+        metric = c.get("metric", "euclidean")
+        anchor = None
+        if kind == "point":
+            center = np.asarray(c["center"], float)
+            radii, rot = c.get("radii"), c.get("rotation")
+            rr = 0.05 * (float(np.min(radii)) if radii is not None else R)
+            out.append(_sphere_mesh(o3d, center, rr, col["constraint"]))
+            if influence:
+                out.append(_lineset(o3d, *_unit_ball_wire(metric, center, R, rotation=rot, radii=radii),
+                                    col["influence"]))
+            anchor = center
+        elif kind in ("segment", "polyline", "bezier"):
+            if kind == "segment":
+                path = np.asarray([c["start"], c["end"]], float)
+            elif kind == "polyline":
+                path = np.asarray(c["points"], float)
+            else:
+                ctrl = np.asarray(c["control_points"], float)
+                path = _bezier_curve(ctrl)
+                out.append(_lineset(o3d, ctrl, _polyline_lines(len(ctrl)), col["control"]))
+            out.append(_lineset(o3d, path, _polyline_lines(len(path)), col["constraint"]))
+            # a thin tube makes the curve visible where wide lines are not supported
+            for a, b in zip(path[:-1], path[1:]):
+                out.append(_capsule_mesh(o3d, a, b, 0.012 * scale, col["constraint"], n=12, n_cap=2))
+            if influence:
+                if kind == "bezier":
+                    tube_path = path[:: max(1, len(path) // 12)]
+                    if not np.array_equal(tube_path[-1], path[-1]):
+                        tube_path = np.vstack([tube_path, path[-1:]])
+                else:
+                    tube_path = path
+                out.append(_lineset(o3d, *_tube_wire(tube_path, R), col["influence"]))
+            lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
+            half = 0.5 * lengths.sum()
+            k = int(np.searchsorted(np.cumsum(lengths), half))
+            k = min(k, len(lengths) - 1)
+            before = np.cumsum(lengths)[k] - lengths[k]
+            t = (half - before) / lengths[k] if lengths[k] > 0 else 0.0
+            anchor = path[k] + t * (path[k + 1] - path[k])
+        elif kind in ("polygon", "triangle"):
+            verts = np.asarray(c["vertices"], float)
+            center, normal, u, v = _polygon_frame(verts)
+            xy = np.stack([(verts - center) @ u, (verts - center) @ v], axis=1)
+            if solid:
+                out.append(_mesh(o3d, verts, _ear_clip(xy), col["constraint"], two_sided=True))
+            out.append(_lineset(o3d, verts, _polyline_lines(len(verts), closed=True), col["constraint"]))
+            if influence:
+                parts = [(verts + s * R * normal, _polyline_lines(len(verts), closed=True)) for s in (-1, 1)]
+                parts.append(_tube_wire(verts, R, closed=True, n_long=4))
+                out.append(_lineset(o3d, *_merge_lines(parts), col["influence"]))
+            anchor = center
+        elif kind == "sphere":
+            center = np.asarray(c["center"], float)
+            rs = float(c["sphere_radius"])
+            if solid:
+                out.append(_sphere_mesh(o3d, center, rs, col["constraint"]))
+            else:
+                out.append(_lineset(o3d, *_sphere_wire(center, rs, n_lat=3, n_lon=4), col["constraint"]))
+            if influence:
+                out.append(_lineset(o3d, *_sphere_wire(center, rs + R), col["influence"]))
+            anchor = center
+        elif kind == "box":
+            center = np.asarray(c["center"], float)
+            h = np.asarray(c["half_extents"], float)
+            rot = np.asarray(c.get("rotation", np.eye(3)), float)
+            m = o3d.geometry.TriangleMesh.create_box(*(2 * h))
+            v = (np.asarray(m.vertices) - h) @ rot.T + center
+            m.vertices = o3d.utility.Vector3dVector(v)
+            m.compute_vertex_normals()
+            m.paint_uniform_color(np.asarray(col["constraint"], float))
+            if solid:
+                out.append(m)
+            else:
+                out.append(o3d.geometry.LineSet.create_from_triangle_mesh(m).paint_uniform_color(col["constraint"]))
+            if influence:
+                axes = rot.T  # rows: the box axes in world coordinates
+                parts = [_rounded_rect(center, axes[i], axes[j], h[i], h[j], R)
+                         for i, j in ((0, 1), (1, 2), (2, 0))]
+                out.append(_lineset(o3d, *_merge_lines(parts), col["influence"]))
+            anchor = center
+        elif kind == "capsule":
+            start, end = np.asarray(c["start"], float), np.asarray(c["end"], float)
+            rc = float(c["capsule_radius"])
+            if solid:
+                out.append(_capsule_mesh(o3d, start, end, rc, col["constraint"]))
+            else:
+                out.append(_lineset(o3d, *_tube_wire(np.stack([start, end]), rc), col["constraint"]))
+            if influence:
+                out.append(_lineset(o3d, *_tube_wire(np.stack([start, end]), rc + R), col["influence"]))
+            anchor = 0.5 * (start + end)
+        else:  # grid-backed kinds (metadeform.vdb) and future kinds: not drawn
+            continue
+        if offsets:
+            arrow = _arrow(o3d, anchor, c["offset"], scale, col["offset"])
+            if arrow is not None:
+                out.append(arrow)
+    return out

@@ -1,0 +1,142 @@
+"""The demo (paper's figure 3 on pymeshlab's cow) and the figures' specs in data/."""
+
+import json
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+import metadeform as md
+from metadeform import io as mdio
+
+DATA = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data")
+SPECS = sorted(f for f in os.listdir(DATA) if f.endswith(".json") and "animation" not in f) if os.path.isdir(DATA) else []
+ANIMATIONS = sorted(f for f in os.listdir(DATA) if f.endswith("_animation.json")) if os.path.isdir(DATA) else []
+
+
+def _cow():
+    pytest.importorskip("pymeshlab")
+    from metadeform.demo import cow_path
+
+    return mdio.read(cow_path())
+
+
+@pytest.mark.parametrize("name", SPECS)
+def test_data_specs_are_valid_and_do_not_fold(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", md.FoldWarning)
+        d = md.Deformer.from_spec(os.path.join(DATA, name))
+    assert len(d) >= 1
+
+
+@pytest.mark.parametrize("name", ANIMATIONS)
+def test_animations_reference_valid_specs(name):
+    with open(os.path.join(DATA, name), encoding="utf-8") as f:
+        anim = json.load(f)
+    spec = md.load_spec(os.path.join(DATA, anim["spec"]))
+    assert 0 <= anim["constraint"] < len(spec["constraints"])
+    assert len(anim["offsets"]) >= 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", md.FoldWarning)
+        for off in anim["offsets"]:
+            spec["constraints"][anim["constraint"]]["offset"] = off
+            md.Deformer.from_spec(spec)
+
+
+def test_builtin_fig3_spec_matches_data_file():
+    from metadeform.demo import FIG3_SPEC
+
+    path = os.path.join(DATA, "fig3_cow_segment.json")
+    if not os.path.isfile(path):
+        pytest.skip("no data/ folder")
+    assert md.Deformer.from_spec(path).to_spec() == md.Deformer.from_spec(FIG3_SPEC).to_spec()
+
+
+def test_fig3_segment_lies_on_the_back_and_moves_only_the_upper_body():
+    from metadeform.demo import FIG3_SPEC
+
+    g = _cow()
+    pts = g.points
+    d = md.Deformer.from_spec(FIG3_SPEC)
+    seg = d.constraints[0]
+    # the segment runs along the top of the back (within 3 cm of the highest vertices there)
+    for t in np.linspace(0, 1, 5):
+        q = seg.start + t * (seg.end - seg.start)
+        near = pts[np.abs(pts[:, 2] - q[2]) < 0.05]
+        assert abs(near[:, 1].max() - q[1]) < 0.03
+    disp = d.displacement(pts)
+    moved = np.linalg.norm(disp, axis=1) > 1e-12
+    assert 100 < moved.sum() < len(pts) // 2
+    assert (disp[moved, 1] > 0).all() and np.allclose(disp[:, [0, 2]], 0)
+    assert pts[moved, 1].min() > -0.2  # legs and hooves stay
+    top = np.argmax(np.where(np.abs(pts[:, 2]) < 0.1, pts[:, 1], -np.inf))
+    assert disp[top, 1] > 0.8 * seg.offset[1]
+
+
+def test_run_demo_writes_mesh_spec_and_picture(tmp_path):
+    o3d = pytest.importorskip("open3d")
+    from metadeform.demo import run_demo
+
+    g = _cow()
+    try:
+        paths = run_demo(tmp_path / "out", width=160, height=120)
+    except md.MissingDependencyError as exc:
+        if "OffscreenRenderer" in str(exc):
+            pytest.skip(str(exc))
+        raise
+    assert set(paths) == {"mesh", "image", "spec"}
+    assert os.path.basename(paths["mesh"]) == "cow_fig3_deformed.obj"
+    assert os.path.basename(paths["image"]) == "cow_fig3.png"
+    out = mdio.read(paths["mesh"])
+    assert out.points.shape == g.points.shape
+    np.testing.assert_array_equal(out.faces, g.faces)
+    d = md.Deformer.from_spec(paths["spec"])
+    np.testing.assert_allclose(out.points, d(g.points), atol=1e-6)
+    img = np.asarray(o3d.io.read_image(paths["image"]))
+    assert img.shape == (120, 2 * 160 + 8, 3)
+    left, right = img[:, :160], img[:, -160:]
+    for panel in (left, right):
+        assert 0.05 < (panel < 250).any(axis=2).mean() < 0.9  # a cow on a white background
+    assert not np.array_equal(left, right)
+    # the constraint is drawn: red pixels (segment) and blue ones (region of influence) on the left
+    red = (left[:, :, 0] > 150) & (left[:, :, 1] < 90) & (left[:, :, 2] < 90)
+    blue = (left[:, :, 2] > 180) & (left[:, :, 0] < 170)
+    assert red.sum() > 0 and blue.sum() > 20
+    assert sorted(os.listdir(tmp_path / "out")) == ["cow_fig3.png", "cow_fig3_deformed.obj", "cow_fig3_spec.json"]
+
+
+def test_run_demo_other_figure_without_picture(tmp_path):
+    from metadeform.demo import run_demo
+
+    g = _cow()
+    if not os.path.isfile(os.path.join(DATA, "fig6_cow_sphere.json")):
+        pytest.skip("no data/ folder")
+    paths = run_demo(tmp_path, spec=os.path.join(DATA, "fig6_cow_sphere.json"), image=False)
+    assert set(paths) == {"mesh", "spec"}
+    out = mdio.read(paths["mesh"])
+    moved = np.linalg.norm(out.points - g.points, axis=1) > 1e-9
+    assert moved.any() and (g.points[moved, 2] > 0.3).all()  # only the head moves
+
+
+def test_run_animation_strip(tmp_path):
+    o3d = pytest.importorskip("open3d")
+    from metadeform.demo import run_animation
+
+    _cow()
+    path = os.path.join(DATA, "fig8_cow_sphere_animation.json")
+    if not os.path.isfile(path):
+        pytest.skip("no data/ folder")
+    with open(path, encoding="utf-8") as f:
+        anim = json.load(f)
+    anim["spec"] = os.path.join(DATA, anim["spec"])
+    anim["offsets"] = anim["offsets"][::2]
+    try:
+        paths = run_animation(anim, tmp_path, name="fig8", width=80, height=60)
+    except md.MissingDependencyError as exc:
+        if "OffscreenRenderer" in str(exc):
+            pytest.skip(str(exc))
+        raise
+    assert len(paths["frames"]) == len(anim["offsets"])
+    img = np.asarray(o3d.io.read_image(paths["image"]))
+    assert img.shape[1] == len(anim["offsets"]) * 80 + (len(anim["offsets"]) - 1) * 8
