@@ -236,10 +236,10 @@ class Deformer:
         if moved.size:
             n = nrm[moved].astype(np.float64)
             length = np.linalg.norm(n, axis=1)
-            jt = jac[moved].transpose(0, 2, 1)
-            ok = np.abs(np.linalg.det(jt)) > 1e-300
-            t = np.zeros_like(n)
-            t[ok] = np.linalg.solve(jt[ok], n[ok][:, :, None])[:, :, 0]
+            # J^-T = cof(J) / det(J); with J's columns a, b, c, cof(J)'s are b x c, c x a, a x b.
+            a, b, c = jac[moved, :, 0], jac[moved, :, 1], jac[moved, :, 2]
+            t = (np.cross(b, c) * n[:, :1] + np.cross(c, a) * n[:, 1:2] + np.cross(a, b) * n[:, 2:])
+            t *= np.sign(np.einsum("ij,ij->i", a, np.cross(b, c)))[:, None]  # / det J, up to a positive scale
             tl = np.linalg.norm(t, axis=1)
             scale = np.divide(length, tl, out=np.zeros_like(tl), where=tl > 0)
             out[moved] = (t * scale[:, None]).astype(nrm.dtype)
