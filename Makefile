@@ -21,7 +21,7 @@ demo: $(STAMPS)/install
 	$(BIN)/metadeform demo
 
 test: $(STAMPS)/install
-	$(BIN)/pytest -q tests
+	cd tests && ../$(BIN)/pytest -q .   # from tests/: the source tree must not shadow the installed package
 
 bench: $(STAMPS)/install
 	$(BIN)/metadeform bench

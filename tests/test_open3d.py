@@ -24,9 +24,9 @@ def _sphere_points(rng, n=400):
     return p / np.linalg.norm(p, axis=1, keepdims=True)
 
 
-def test_import_metadeform_does_not_import_open3d():
+def test_import_metadeform_does_not_import_open3d(tmp_path):
     code = "import sys, metadeform; assert 'open3d' not in sys.modules, 'open3d imported'"
-    subprocess.run([sys.executable, "-c", code], check=True)
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path)  # not the source tree
 
 
 def test_legacy_pointcloud_keeps_attributes_and_copies():
