@@ -58,7 +58,7 @@ void Evaluator::build_index() const {
         ext.push_back(std::max(e.x, std::max(e.y, e.z)));
     }
     std::nth_element(ext.begin(), ext.begin() + ext.size() / 2, ext.end());
-    double cell = std::max(ext[ext.size() / 2], 1e-300);
+    double cell = std::max(ext[ext.size() / 2] / 3.0, 1e-300);  // a third of the typical influence box
     Vec3 span = all.hi - all.lo;
     auto cells_for = [&](double h) {
         double n = 1;
