@@ -48,7 +48,6 @@ import dataclasses
 import hashlib
 import json
 import os
-import secrets
 import sys
 import threading
 import time
@@ -667,22 +666,6 @@ def read_grids(path: str | os.PathLike) -> tuple[list[Grid], dict]:
     return [Grid(h) for h in hs], dict(meta)
 
 
-def _atomic_path_write(path: str, write: Callable[[str], None]) -> None:
-    target = os.path.realpath(path)
-    if os.path.isdir(target):
-        raise InputError(f"{path}: cannot write: is a directory")
-    directory = os.path.dirname(target) or "."
-    if not os.path.isdir(directory):
-        raise InputError(f"{path}: cannot write: no such directory {directory}")
-    tmp = os.path.join(directory, f".{os.path.basename(target)}.{secrets.token_hex(6)}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, target)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
 def write_grids(path: str | os.PathLike, grids: Sequence[Grid], metadata: dict | None = None) -> None:
     """Write grids to a .vdb file (atomically: a temporary file in the target directory, renamed).
 
@@ -700,7 +683,10 @@ def write_grids(path: str | os.PathLike, grids: Sequence[Grid], metadata: dict |
     names = [h.name for h in hs]
     if len(set(names)) != len(names):
         raise InputError(f"grids: names must be unique, got {names}")
-    _atomic_path_write(p, lambda tmp: _vdb().write_vdb(tmp, hs, dict(metadata or {})))
+    from .io._atomic import atomic_path
+
+    with atomic_path(p) as tmp:
+        _vdb().write_vdb(tmp, hs, dict(metadata or {}))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -30,10 +30,10 @@ import os
 
 from ..errors import FormatError, InputError
 from . import expe, npy, obj, ply, xyz
-from ._atomic import atomic_output
+from ._atomic import atomic_output, atomic_path
 from ._geometry import Geometry
 
-__all__ = ["Geometry", "read", "write", "atomic_output", "EXTENSIONS", "FORMATS"]
+__all__ = ["Geometry", "read", "write", "atomic_output", "atomic_path", "EXTENSIONS", "FORMATS"]
 
 #: File extension -> format family.
 EXTENSIONS = {".npy": "npy", ".xyz": "xyz", ".txt": "xyz", ".pts": "xyz", ".ply": "ply",

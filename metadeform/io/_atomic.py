@@ -9,19 +9,65 @@ from typing import IO, Iterator
 
 from ..errors import InputError
 
-__all__ = ["atomic_output"]
+__all__ = ["atomic_output", "atomic_path"]
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[str]:
+    """Reserve a temporary file in ``path``'s directory; on success rename it onto ``path``.
+
+    For writers that take a path (OpenVDB's): the block writes the yielded path. The target is
+    replaced with :func:`os.replace` only when the ``with`` block ends without an exception; on any
+    exception (including ``KeyboardInterrupt``) the temporary file is removed. A symbolic link at
+    ``path`` is written through; an existing target's permission bits are kept.
+
+    Raises
+    ------
+    InputError
+        If the temporary file cannot be created (missing directory, no permission, ...).
+    """
+    target = os.path.realpath(os.fspath(path))
+    if os.path.isdir(target):
+        raise InputError(f"{os.fspath(path)}: cannot write: is a directory")
+    directory = os.path.dirname(target) or "."
+    if not os.path.isdir(directory):
+        raise InputError(f"{os.fspath(path)}: cannot write: no such directory {directory}")
+    base = os.path.basename(target)
+    try:
+        old_mode = os.stat(target).st_mode & 0o7777
+    except OSError:
+        old_mode = None
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        tmp = os.path.join(directory, f".{base}.{secrets.token_hex(6)}.tmp")
+        try:
+            os.close(os.open(tmp, flags, 0o666))
+            break
+        except FileExistsError:  # pragma: no cover - astronomically unlikely
+            continue
+        except OSError as exc:
+            raise InputError(f"{os.fspath(path)}: cannot write: {exc.strerror}") from None
+    else:  # pragma: no cover
+        raise InputError(f"{os.fspath(path)}: cannot create a temporary file in {directory}")
+    try:
+        if old_mode is not None:
+            with contextlib.suppress(OSError):
+                os.chmod(tmp, old_mode)
+        yield tmp
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
 
 
 @contextlib.contextmanager
 def atomic_output(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     """Open a temporary file in ``path``'s directory; on success rename it onto ``path``.
 
-    The target is replaced with :func:`os.replace` only when the ``with`` block ends without an
-    exception, so readers never see a half-written file and a failed write leaves the previous
-    target (if any) untouched. On any exception (including ``KeyboardInterrupt``) the temporary
-    file is removed. Writing onto the file that was read is safe: the old file is replaced, never
-    modified in place. A symbolic link at ``path`` is written through (its target is replaced).
-    An existing target's permission bits are kept.
+    See :func:`atomic_path`: readers never see a half-written file, a failed write leaves the
+    previous target (if any) untouched, and writing onto the file that was read is safe (the old
+    file is replaced, never modified in place).
 
     Parameters
     ----------
@@ -41,46 +87,9 @@ def atomic_output(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
     """
     if mode not in ("wb", "w"):
         raise InputError(f"mode: expected 'wb' or 'w', got {mode!r}")
-    target = os.path.realpath(os.fspath(path))
-    if os.path.isdir(target):
-        raise InputError(f"{os.fspath(path)}: cannot write: is a directory")
-    directory = os.path.dirname(target) or "."
-    base = os.path.basename(target)
-    try:
-        old_mode = os.stat(target).st_mode & 0o7777
-    except OSError:
-        old_mode = None
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
-    for _ in range(100):
-        tmp = os.path.join(directory, f".{base}.{secrets.token_hex(6)}.tmp")
-        try:
-            fd = os.open(tmp, flags, 0o666)
-            break
-        except FileExistsError:  # pragma: no cover - astronomically unlikely
-            continue
-        except OSError as exc:
-            raise InputError(f"{os.fspath(path)}: cannot write: {exc.strerror}") from None
-    else:  # pragma: no cover
-        raise InputError(f"{os.fspath(path)}: cannot create a temporary file in {directory}")
-    owned = False  # True once the file object owns (and will close) fd
-    try:
-        if old_mode is not None:
-            with contextlib.suppress(OSError):
-                os.chmod(tmp, old_mode)
-        if mode == "wb":
-            f = os.fdopen(fd, "wb")
-        else:
-            f = os.fdopen(fd, "w", encoding="utf-8", newline="")
-        owned = True
+    with atomic_path(path) as tmp:
+        f = open(tmp, "wb") if mode == "wb" else open(tmp, "w", encoding="utf-8", newline="")
         with f:
             yield f
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        if not owned:
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
