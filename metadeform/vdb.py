@@ -1228,6 +1228,13 @@ def _read_spec_raw(path: str) -> dict:
 
 def _cli_bake(args: Any) -> int:
     try:
+        from .spec import load_spec, parse_constraints, spec_dir
+
+        # check the whole spec and the output folder before any (possibly long) bake
+        parse_constraints(load_spec(args.spec), base_dir=spec_dir(args.spec))
+        out_dir = os.path.dirname(os.path.abspath(args.output))
+        if not os.path.isdir(out_dir):
+            raise InputError(f"{args.output}: cannot write: no such directory {out_dir}")
         spec = _read_spec_raw(args.spec)
         cons = spec.get("constraints") if isinstance(spec, dict) else None
         if not isinstance(cons, list):
