@@ -73,7 +73,7 @@ def core_rows(sizes, repeat=5):
     for n in sizes:
         pts = rng.random((int(n), 3))
         floor = time_median(lambda: pts.copy(), repeat)
-        for k, centers, radius in _cases(np.random.default_rng(k_seed := 7)):
+        for k, centers, radius in _cases(np.random.default_rng(7)):
             offsets = np.random.default_rng(k + 1).uniform(-0.1, 0.1, (k, 3)) * radius
             d = Deformer([Point(center=c, radius=radius, offset=o) for c, o in zip(centers, offsets)])
             ours = time_median(lambda: d(pts), repeat)

@@ -16,17 +16,16 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import dataclasses
 import difflib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ._arrays import as_matrix3, as_rows, as_scalar, as_vec3, fmt
 from .errors import SpecError
-from .metrics import EUCLIDEAN, Metric, parse_metric
-from .potentials import Potential, parse_potential
+from .metrics import EUCLIDEAN, parse_metric
+from .potentials import parse_potential
 
 __all__ = [
     "Constraint", "Point", "Segment", "Polyline", "Bezier", "Polygon", "Triangle", "Sphere", "Box",

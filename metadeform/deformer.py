@@ -17,7 +17,7 @@ import numpy as np
 from . import _core
 from ._arrays import as_points
 from .constraints import Constraint
-from .errors import InputError, SpecError
+from .errors import InputError
 from .spec import load_spec, parse_constraints, spec_dir
 
 __all__ = ["Deformer", "CheckReport", "FoldWarning"]

@@ -42,13 +42,9 @@ Command line (added to ``metadeform`` by :func:`register_cli`)::
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import dataclasses
 import hashlib
-import json
 import os
-import sys
 import threading
 import time
 from collections import OrderedDict
@@ -56,13 +52,12 @@ from typing import Any, Callable, ClassVar, Sequence
 
 import numpy as np
 
-from .errors import FormatError, InputError, MetadeformError, ResourceError, SpecError, require
+from .errors import FormatError, InputError, SpecError, require
 
 __all__ = [
     "Mesh",
     "Points",
     "Vdb",
-    "spec_base_dir",
     "Grid",
     "DeformReport",
     "default_voxel_size",
@@ -76,7 +71,6 @@ __all__ = [
     "bake_points_file",
     "load_mesh",
     "load_points",
-    "grid_for_constraint",
     "list_grids",
     "read_grid",
     "read_grids",
@@ -693,73 +687,6 @@ def write_grids(path: str | os.PathLike, grids: Sequence[Grid], metadata: dict |
 # spec constraints of kind mesh / points / vdb
 
 
-def grid_for_constraint(entry: dict, base_dir: str | os.PathLike = ".", path: str = "constraint") -> Grid:
-    """The grid of a spec constraint of kind ``mesh``, ``points`` or ``vdb`` (baked or read, cached).
-
-    Parameters
-    ----------
-    entry : dict
-        The spec entry: ``{"kind": "mesh", "path": ..., "mode": "surface" | "volume",
-        "voxel_size": v, "radius": R, ...}``, ``{"kind": "points", "path": ... | "points": [...],
-        "voxel_size": v, "radius": R}`` or ``{"kind": "vdb", "path": ..., "grid": name, "radius": R}``.
-        Relative paths are relative to ``base_dir``.
-    base_dir : str or os.PathLike
-        Directory of the spec file.
-    path : str
-        Spec path for error messages (e.g. ``"constraints[2]"``).
-
-    Returns
-    -------
-    Grid
-    """
-    kind = entry.get("kind")
-    R = entry.get("radius")
-    if R is None:
-        raise SpecError(f"{path}.radius: missing")
-    try:
-        R = _positive(R, f"{path}.radius")
-    except InputError as exc:
-        raise SpecError(str(exc)) from None
-    vs = entry.get("voxel_size")
-
-    def resolve(p: Any) -> str:
-        if not isinstance(p, (str, os.PathLike)):
-            raise SpecError(f"{path}.path: expected a file path, got {_fmt(p)}")
-        p = os.fspath(p)
-        return p if os.path.isabs(p) else os.path.join(os.fspath(base_dir), p)
-
-    def spec_err(fn: Callable[[], Grid]) -> Grid:
-        try:
-            return fn()
-        except InputError as exc:
-            raise SpecError(f"{path}: {exc}") from None
-        except FormatError as exc:
-            raise FormatError(f"{path}: {exc}") from None
-
-    if kind == "mesh":
-        mode = entry.get("mode", "surface")
-        if mode not in ("surface", "volume"):
-            raise SpecError(f"{path}.mode: must be 'surface' or 'volume', got {_fmt(mode)}")
-        if vs is not None and not (isinstance(vs, (int, float)) and vs > 0):
-            raise SpecError(f"{path}.voxel_size: must be > 0, got {_fmt(vs)}")
-        f = resolve(entry.get("path"))
-        return spec_err(lambda: bake_mesh_file(f, radius=R, mode=mode, voxel_size=vs))
-    if kind == "points":
-        if vs is not None and not (isinstance(vs, (int, float)) and vs > 0):
-            raise SpecError(f"{path}.voxel_size: must be > 0, got {_fmt(vs)}")
-        if "points" in entry and "path" in entry:
-            raise SpecError(f"{path}: give either points or path, not both")
-        if "points" in entry:
-            return spec_err(lambda: bake_points(entry["points"], radius=R, voxel_size=vs))
-        f = resolve(entry.get("path"))
-        return spec_err(lambda: bake_points_file(f, radius=R, voxel_size=vs))
-    if kind == "vdb":
-        f = resolve(entry.get("path"))
-        name = entry.get("grid")
-        return spec_err(lambda: read_grid(f, name, radius=R))
-    raise SpecError(f"{path}.kind: not a grid kind: {_fmt(kind)}")
-
-
 GRID_KINDS = ("mesh", "points", "vdb")
 
 
@@ -1210,69 +1137,49 @@ def deform_vdb(deformer: Any, in_path: str | os.PathLike, out_path: str | os.Pat
 # command line
 
 
-def _read_spec_raw(path: str) -> dict:
-    try:
-        from .spec import load_spec
-
-        return load_spec(path)
-    except ImportError:  # pragma: no cover
-        pass
-    with open(path, "rb") as fh:
-        data = fh.read()
-    if path.endswith(".toml"):
-        import tomllib
-
-        return tomllib.loads(data.decode())
-    return json.loads(data)
-
-
 def _cli_bake(args: Any) -> int:
-    try:
-        from .spec import load_spec, parse_constraints, spec_dir
+    """Bake every mesh/points constraint of the spec; the spec is checked whole first (one place:
+    the constraint classes), and the output folder before any (possibly long) bake."""
+    from .spec import load_spec, parse_constraints, spec_dir
 
-        # check the whole spec and the output folder before any (possibly long) bake
-        parse_constraints(load_spec(args.spec), base_dir=spec_dir(args.spec))
-        out_dir = os.path.dirname(os.path.abspath(args.output))
-        if not os.path.isdir(out_dir):
-            raise InputError(f"{args.output}: cannot write: no such directory {out_dir}")
-        spec = _read_spec_raw(args.spec)
-        cons = spec.get("constraints") if isinstance(spec, dict) else None
-        if not isinstance(cons, list):
-            raise SpecError("constraints: missing or not a list")
-        base = os.path.dirname(os.path.abspath(args.spec))
-        grids = []
-        for i, c in enumerate(cons):
-            if not isinstance(c, dict) or c.get("kind") not in ("mesh", "points"):
-                continue
-            t = time.perf_counter()
-            if args.voxel_size is not None and "voxel_size" not in c:
-                c = dict(c, voxel_size=args.voxel_size)
-            g = grid_for_constraint(c, base, f"constraints[{i}]")
-            g.name = f"constraints[{i}]"
-            grids.append(g)
-            print(f"constraints[{i}]: {c['kind']} baked in {time.perf_counter() - t:.2f} s: {g}")
-        if not grids:
-            raise SpecError(f"{args.spec}: no mesh or points constraints to bake")
-        write_grids(args.output, grids, {"metadeform_spec": os.path.basename(args.spec)})
-        print(f"wrote {len(grids)} grid(s) to {args.output}")
-        return 0
-    except (MetadeformError, OSError) as exc:
-        print(f"metadeform bake: error: {exc}", file=sys.stderr)
-        return 2
+    spec = load_spec(args.spec)
+    if args.voxel_size is not None:
+        if not args.voxel_size > 0:
+            raise InputError(f"--voxel-size: must be > 0, got {args.voxel_size}")
+        items = spec.get("constraints")
+        if isinstance(items, list):
+            spec = dict(spec, constraints=[
+                dict(c, voxel_size=args.voxel_size)
+                if isinstance(c, dict) and c.get("kind") in ("mesh", "points") and "voxel_size" not in c else c
+                for c in items])
+    constraints = parse_constraints(spec, base_dir=spec_dir(args.spec))
+    out_dir = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(out_dir):
+        raise InputError(f"{args.output}: cannot write: no such directory {out_dir}")
+    grids = []
+    for i, c in enumerate(constraints):
+        if c.kind not in ("mesh", "points"):
+            continue
+        t = time.perf_counter()
+        g = c.grid(f"constraints[{i}]")
+        g.name = f"constraints[{i}]"
+        grids.append(g)
+        print(f"constraints[{i}]: {c.kind} baked in {time.perf_counter() - t:.2f} s: {g}")
+    if not grids:
+        raise SpecError(f"{args.spec}: no mesh or points constraints to bake")
+    write_grids(args.output, grids, {"metadeform_spec": os.path.basename(args.spec)})
+    print(f"wrote {len(grids)} grid(s) to {args.output}")
+    return 0
 
 
 def _cli_deform_volume(args: Any) -> int:
-    try:
-        reports = deform_vdb(args.spec, args.input, args.output, tol=args.tol, max_iter=args.max_iter,
-                             on_fold="error" if args.fail_on_fold else "count")
-        for r in reports:
-            print(f"{r['name']}: {r['voxels']} voxels, folded {r['folded']}, "
-                  f"max {r['max_iterations']} Newton steps, {r['seconds']:.2f} s")
-        print(f"wrote {args.output}")
-        return 0
-    except (MetadeformError, OSError) as exc:
-        print(f"metadeform deform-volume: error: {exc}", file=sys.stderr)
-        return 2
+    reports = deform_vdb(args.spec, args.input, args.output, tol=args.tol, max_iter=args.max_iter,
+                         on_fold="error" if args.fail_on_fold else "count")
+    for r in reports:
+        print(f"{r['name']}: {r['voxels']} voxels, folded {r['folded']}, "
+              f"max {r['max_iterations']} Newton steps, {r['seconds']:.2f} s")
+    print(f"wrote {args.output}")
+    return 0
 
 
 def register_cli(subparsers: Any) -> None:

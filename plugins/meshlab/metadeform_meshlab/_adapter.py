@@ -187,7 +187,7 @@ def _bench_spec() -> dict:
     ]}
 
 
-def bench_rows(n_vertices: int = 1_000_000, repeat: int = 1) -> list[dict]:
+def bench_rows(n_vertices: int = 1_000_000, repeat: int = 3) -> list[dict]:
     """Time the MeshSet adapter against the ``.mlx`` filter-script route.
 
     A wavy grid surface of about ``n_vertices`` vertices is deformed by 8 constraints (point x2,
@@ -201,7 +201,7 @@ def bench_rows(n_vertices: int = 1_000_000, repeat: int = 1) -> list[dict]:
     n_vertices : int
         Approximate vertex count (rounded to a square grid).
     repeat : int
-        Timings are the best of ``repeat`` runs.
+        Timings are the median of ``repeat`` runs (set-up, such as building the MeshSet, not timed).
 
     Returns
     -------
@@ -227,37 +227,42 @@ def bench_rows(n_vertices: int = 1_000_000, repeat: int = 1) -> list[dict]:
                      "points_per_second": n / seconds if seconds > 0 else float("inf"),
                      "max_abs_diff": float(np.abs(result - ref).max()), **extra})
 
-    best = float("inf")
-    for _ in range(repeat):
-        t = time.perf_counter()
-        ref = d(V)
-        best = min(best, time.perf_counter() - t)
-    row("Deformer(points)", best, ref, ref)
+    def timed(run, setup=lambda: None):
+        """Median seconds of run(setup()) over `repeat` runs (set-up not timed), and its last result."""
+        times, result = [], None
+        for _ in range(repeat):
+            state = setup()
+            t = time.perf_counter()
+            with _quiet():
+                result = run(state)
+            times.append(time.perf_counter() - t)
+        return float(np.median(times)), result
 
-    best = float("inf")
-    for _ in range(repeat):
+    def fresh_meshset():
         ms = pymeshlab.MeshSet()
         ms.add_mesh(pymeshlab.Mesh(V, F))
-        t = time.perf_counter()
-        with _quiet():
-            deform_meshset(ms, d)
-        best = min(best, time.perf_counter() - t)
-        out = ms.current_mesh().vertex_matrix()
-    row("deform_meshset (adapter)", best, out, ref)
+        return ms
+
+    seconds, ref = timed(lambda _: d(V))
+    row("Deformer(points)", seconds, ref, ref)
+
+    def adapter(ms):
+        deform_meshset(ms, d)
+        return ms.current_mesh().vertex_matrix()
+
+    seconds, out = timed(adapter, fresh_meshset)
+    row("deform_meshset (adapter)", seconds, out, ref)
 
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "bench.mlx")
         write_mlx(d, path)
         n_filters = len(mlx_passes(d)[0]) + 1
-        best = float("inf")
-        for _ in range(repeat):
-            ms = pymeshlab.MeshSet()
-            ms.add_mesh(pymeshlab.Mesh(V, F))
-            t = time.perf_counter()
-            with _quiet():
-                ms.load_filter_script(path)
-                ms.apply_filter_script()
-            best = min(best, time.perf_counter() - t)
-            out = ms.current_mesh().vertex_matrix()
-    row(".mlx filter script", best, out, ref, n_filters=n_filters)
+
+        def script(ms):
+            ms.load_filter_script(path)
+            ms.apply_filter_script()
+            return ms.current_mesh().vertex_matrix()
+
+        seconds, out = timed(script, fresh_meshset)
+    row(".mlx filter script", seconds, out, ref, n_filters=n_filters)
     return rows
