@@ -1,7 +1,6 @@
 """OpenVDB grid constraints (issue 3): accuracy against Open3D's exact distances, bad input,
 .vdb round trips, deform-volume, the spec kinds and the command line."""
 
-import argparse
 import json
 import os
 
@@ -363,11 +362,9 @@ def test_mesh_points_vdb_constraints_in_a_deformer(tmp_path):
 
 
 def _cli(argv):
-    parser = argparse.ArgumentParser(prog="metadeform")
-    sub = parser.add_subparsers(dest="command", required=True)
-    vdb.register_cli(sub)
-    args = parser.parse_args(argv)
-    return args.func(args)
+    from metadeform.cli import main  # the real entry point: its one error printer, exit status 2
+
+    return main(argv)
 
 
 def test_cli_bake_and_deform_volume(tmp_path, capsys):
