@@ -321,6 +321,60 @@ class Deformer:
             self._ev.deform_normals(pts, nrm, res, nout, w, self._threads)
         return res, nout
 
+    def _deform_records(
+        self, records: Any, *, start: int = 0, weights: Any = None, normals: bool = True
+    ) -> tuple[int, int] | None:
+        """Deform a chunk's fixed-size records in place (:class:`metadeform.io.Records`): the
+        positions, and the normals carried by J^-T unless ``normals`` is false, written back in
+        their fields' types where they changed; every other byte stays as it was.
+
+        Returns ``(moved, nonfinite)``, or None (nothing done) where the core cannot do it alone
+        (terms outside the core, fields of other types): the caller then deforms arrays. A value
+        that does not fit its field is an :class:`~metadeform.errors.InputError` naming the point
+        (``start`` is the index of the first record in the file).
+        """
+        arr = records.array
+        if self._external or not (arr.ndim == 1 and arr.flags.c_contiguous and arr.flags.writeable):
+            return None
+        fields: dict[str, Any] = dict(arr.dtype.fields or {})
+
+        def layout(names: tuple[str, ...] | None, allowed: tuple[str, ...]) -> tuple[list[int], str] | None:
+            if names is None:
+                return [], "f8"
+            types = {np.dtype(fields[k][0]) for k in names if k in fields}
+            if len(types) != 1 or len(names) != 3 or not all(k in fields for k in names):
+                return None
+            t = types.pop()
+            code = f"{t.kind}{t.itemsize}"
+            if not t.isnative or code not in allowed:
+                return None
+            return [int(fields[k][1]) for k in names], code
+
+        pos = layout(records.position, ("f4", "f8", "i4") if records.scale is not None else ("f4", "f8"))
+        nrm = layout(records.normals if normals else None, ("f4", "f8"))
+        if pos is None or nrm is None:
+            return None
+        w = None if weights is None else as_weights(weights, arr.shape[0])
+        scale = list(records.scale) if records.scale is not None else [1.0, 1.0, 1.0]
+        offset = list(records.offset) if records.offset is not None else [0.0, 0.0, 0.0]
+        moved, nonfinite, bad, axis, is_normal, value = _core.records.deform(
+            self._ev,
+            arr.view(np.uint8).reshape(-1),
+            arr.dtype.itemsize,
+            pos[0],
+            pos[1],
+            scale,
+            offset,
+            nrm[0],
+            nrm[1],
+            w,
+            self._threads,
+            self._f32,
+        )
+        if bad >= 0:
+            raise InputError(records.overflow(start + int(bad), int(axis), bool(is_normal), float(value)))
+        return int(moved), int(nonfinite)
+
     def _jacobian(self, pts: np.ndarray, w: np.ndarray | None) -> np.ndarray:
         out = np.empty((pts.shape[0], 3, 3), dtype=np.float64)
         self._ev.jacobian(pts, out, self._threads)

@@ -20,7 +20,7 @@ from .deformer import Deformer, as_deformer
 from .errors import InputError
 from .io._whole import WholeFileReader
 
-__all__ = ["FileReport", "Tally", "deform_file"]
+__all__ = ["FileReport", "Tally", "deform_chunk", "deform_file"]
 
 
 @dataclass
@@ -76,6 +76,13 @@ class Tally:
         if self.check:
             self.r.min_det, self.r.folded = 1.0, 0
 
+    def count(self, points: int, moved: int, nonfinite: int) -> None:
+        """Counts of a chunk deformed in place (no fold check: :func:`deform_chunk` does not use it
+        when checking)."""
+        self.r.points += points
+        self.r.moved += moved
+        self.r.nonfinite += nonfinite
+
     def add(self, start: int, old: np.ndarray, new: np.ndarray, weights: np.ndarray | None = None) -> None:
         self.r.points += len(old)
         if new.dtype == old.dtype and np.isfinite(old.sum()):
@@ -100,6 +107,37 @@ class Tally:
                     f"{self.r.input}: the deformation folds space (det J <= 0) at points[{first}]; "
                     f"nothing written (use a larger radius or a smaller offset)"
                 )
+
+
+def deform_chunk(
+    d: Deformer,
+    chunk: io.Chunk,
+    writer: io.ChunkWriter,
+    tally: Tally,
+    weights: np.ndarray | None = None,
+    keep_normals: bool = False,
+) -> None:
+    """Deform one chunk of a streamed file and write it: its records in place where the reader
+    gives them (:class:`metadeform.io.Records`) and no fold check is asked, else through arrays.
+    The normals are carried in the same pass (J^-T n) unless ``keep_normals``."""
+    if chunk.records is not None and not tally.check:
+        done = d._deform_records(chunk.records, start=chunk.start, weights=weights, normals=not keep_normals)
+        if done is not None:
+            tally.count(len(chunk), *done)
+            writer.write(chunk, None)
+            return
+    new, normals = _deform_arrays(d, chunk.points, chunk.normals, weights, keep_normals)
+    tally.add(chunk.start, chunk.points, new, weights)
+    writer.write(chunk, new, normals)
+
+
+def _deform_arrays(
+    d: Deformer, points: np.ndarray, normals: np.ndarray | None, weights: np.ndarray | None, keep_normals: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The moved points and, unless kept, their normals carried in the same pass."""
+    if normals is None or keep_normals:
+        return d(points, weights=weights), normals
+    return d.deform_with_normals(points, normals, weights=weights)
 
 
 def deform_file(
@@ -164,14 +202,6 @@ def deform_file(
 
     mask = d.mask  # the spec's mask (metadeform.mask): masked-out points get weight 0, bit-identical
 
-    def deform_with_normals(
-        points: np.ndarray, normals: np.ndarray | None, w: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """The moved points and, unless kept, their normals carried in the same pass."""
-        if normals is None or keep_normals:
-            return d(points, weights=w), normals
-        return d.deform_with_normals(points, normals, weights=w)
-
     if fin.open is not None and (fout.name == fin.name or fin.name in fout.variants):
         with io.open(src, **options) as reader:
             if mask is not None:  # before the output exists
@@ -179,14 +209,12 @@ def deform_file(
             with reader.writer(dst) as writer:
                 for c in reader.chunks(chunk):
                     w = None if mask is None else mask.weights(c.attributes, src)
-                    new, normals = deform_with_normals(c.points, c.normals, w)
-                    tally.add(c.start, c.points, new, w)
-                    writer.write(c, new, normals)
+                    deform_chunk(d, c, writer, tally, w, keep_normals)
         report.streamed = not isinstance(reader, WholeFileReader)
     else:
         g = io.read(src, **options)
         w = None if mask is None else mask.weights(g.attributes, src)
-        new, normals = deform_with_normals(g.points, g.normals, w)
+        new, normals = _deform_arrays(d, g.points, g.normals, w, keep_normals)
         tally.add(0, g.points, new, w)
         loose = None
         if g.loose_normals is not None and not keep_normals:

@@ -238,3 +238,19 @@ def test_block_kernel_and_per_point_pass_agree_bitwise(rng, dtype, cs, order):
         ref += falloff(r, c.radius, pot, c.plateau)[:, None] * c.offset
     np.testing.assert_allclose(d(pts), ref, atol=1e-12 if dtype == np.float64 else 2e-7)
     assert np.array_equal(d(pts, weights=w), d.deform_with_normals(pts, nrm, weights=w)[0])
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_nonfinite_points_keep_their_normals(rng, dtype):
+    """A NaN or infinite point does not move, and its normal comes back bit-identical, in the block
+    kernel (few fast constraints) as in the per-point pass (many generic ones)."""
+    for d in (md.Deformer([md.Point(center=[0, 0, 0], radius=0.6, offset=[0.1, 0, 0.05])]), _mixed()):
+        pts = rng.uniform(-0.5, 0.5, (1000, 3)).astype(dtype)
+        pts[::7, 0] = np.nan
+        pts[3::7, 1] = np.inf
+        nrm = rng.normal(size=(1000, 3)).astype(dtype)
+        moved, carried = d.deform_with_normals(pts, nrm)
+        bad = ~np.isfinite(pts).all(axis=1)
+        assert carried[bad].tobytes() == nrm[bad].tobytes()
+        assert moved[bad].tobytes() == pts[bad].tobytes()
+        np.testing.assert_allclose(carried, d.transform_normals(pts, nrm), rtol=1e-5 if dtype == np.float32 else 1e-12)

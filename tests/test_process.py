@@ -203,3 +203,41 @@ def test_pymeshlab_range_scan_converts_to_pcd_keeping_its_properties(tmp_path, f
     assert main(["deform", str(spec), str(tmp_path / "face.pcd"), "-o", str(tmp_path / "again.ply"), "-q"]) == 0
     again = mio.read(tmp_path / "again.ply")
     assert {k: v.dtype for k, v in again.attributes.items()} == {k: v.dtype for k, v in g.attributes.items()}
+
+
+@pytest.mark.parametrize("ext", [".ply", ".las", ".laz", ".pcd"])
+@pytest.mark.parametrize("masked", [False, True])
+def test_records_deformed_in_place_equal_the_array_path(tmp_path, rng, monkeypatch, ext, masked):
+    """Streamed chunks with fixed-size records are deformed in place (io.Records); the file and
+    the counts are those of the array path, normals and a mask included."""
+    pytest.importorskip("laspy")
+    n = 6000
+    pts = rng.random((n, 3))
+    if ext not in (".las", ".laz"):  # LAS holds finite coordinates only
+        pts[:2] = np.nan
+    nrm = rng.normal(size=(n, 3)).astype(np.float32)
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    attrs = {"intensity": rng.integers(0, 60000, n).astype(np.uint16)}
+    src = tmp_path / f"in{ext}"
+    mio.write(mio.Geometry(pts if ext in (".las", ".laz") else pts.astype(np.float32), nrm, attributes=attrs), src)
+    spec = dict(SPEC)
+    if masked:
+        spec["mask"] = {"attribute": "intensity", "min": 20000}
+    d = md.Deformer.from_spec(spec)
+    calls = []
+    real = md.Deformer._deform_records
+
+    def spy(self, *args, **kw):
+        out = real(self, *args, **kw)
+        calls.append(out is not None)
+        return out
+
+    monkeypatch.setattr(md.Deformer, "_deform_records", spy)
+    fast = deform_file(d, src, tmp_path / f"fast{ext}", chunk=1000)
+    assert calls and all(calls)  # every chunk in place
+    monkeypatch.setattr(md.Deformer, "_deform_records", lambda self, *a, **k: None)
+    slow = deform_file(d, src, tmp_path / f"slow{ext}", chunk=1000)
+    assert (tmp_path / f"fast{ext}").read_bytes() == (tmp_path / f"slow{ext}").read_bytes()
+    assert (fast.points, fast.moved, fast.nonfinite) == (slow.points, slow.moved, slow.nonfinite)
+    assert fast.moved > 100 and fast.streamed
+    assert fast.nonfinite == (0 if ext in (".las", ".laz") else 2)

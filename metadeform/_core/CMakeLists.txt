@@ -16,7 +16,7 @@ list(APPEND CMAKE_MODULE_PATH /usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenV
      /usr/local/lib/cmake/OpenVDB)
 find_package(OpenVDB REQUIRED)
 
-set(CORE_SOURCES src/module.cpp src/bind_evaluator.cpp src/bind_vdb.cpp src/bind_baseline.cpp src/evaluate.cpp src/kinds/grid.cpp
+set(CORE_SOURCES src/module.cpp src/bind_evaluator.cpp src/bind_vdb.cpp src/bind_baseline.cpp src/bind_records.cpp src/evaluate.cpp src/records.cpp src/kinds/grid.cpp
                  src/vdb_init.cpp src/vdb_bake.cpp src/vdb_files.cpp src/vdb_volume.cpp)
 nanobind_add_module(_ext NB_STATIC ${CORE_SOURCES})
 target_include_directories(_ext PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
@@ -24,6 +24,8 @@ target_link_libraries(_ext PRIVATE TBB::tbb OpenVDB::openvdb)
 # Export only PyInit__ext: the module's weak copies of OpenVDB template symbols must not interpose
 # on libopenvdb's own (openvdb::initialize() segfaults otherwise).
 target_link_options(_ext PRIVATE "-Wl,--version-script=${CMAKE_CURRENT_SOURCE_DIR}/exports.map")
+# records.cpp scales LAS integer coordinates exactly as numpy does (a multiply, then an add).
+set_source_files_properties(src/records.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 target_compile_options(_ext PRIVATE -O3 -fno-math-errno -Wall -Wextra -Wno-unused-parameter)
 # The package is built from source on the machine that runs it (make, pip install .): use its
 # vector units. Turn off for portable binaries: pip install . -Ccmake.define.METADEFORM_NATIVE=OFF

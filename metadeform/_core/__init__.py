@@ -21,5 +21,7 @@ _ext._set_error_types(  # type: ignore[attr-defined]  # private: not in the gene
 Evaluator = _ext.Evaluator
 #: The OpenVDB tools (bake, sample, .vdb files, volume deformation).
 vdb = _ext.vdb
+#: The deformer on a file's point records in place (the streaming writers).
+records = _ext.records
 
-__all__ = ["Evaluator", "vdb"]
+__all__ = ["Evaluator", "records", "vdb"]

@@ -42,7 +42,7 @@ from ..io import _ply_stream, npy
 from ..io._atomic import sync
 from ..io._format import Chunk
 from ..io._records import copy_range
-from ..process import FileReport, Tally
+from ..process import FileReport, Tally, deform_chunk
 from . import storage
 from .tasks import Context, deformer, reason
 
@@ -248,12 +248,7 @@ def process_piece(ctx: Context, p: SplitPlan, k: int) -> dict[str, Any]:
             with _writer_at(reader, p.output, f, start) as w:
                 for c in _chunks(reader, start, stop, ctx.chunk):
                     wt = None if mask is None else mask.weights(c.attributes, p.source)
-                    new = d(c.points, weights=wt)
-                    tally.add(c.start, c.points, new, wt)
-                    normals = c.normals
-                    if normals is not None and not ctx.keep_normals:
-                        normals = d.transform_normals(c.points, normals, weights=wt)
-                    w.write(c, new, normals)
+                    deform_chunk(d, c, w, tally, wt, ctx.keep_normals)
             if f.tell() != p.start + stop * p.record:
                 raise InputError(
                     f"{p.path}: piece {k} wrote up to byte {f.tell()}, expected {p.start + stop * p.record}"

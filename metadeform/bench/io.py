@@ -11,7 +11,8 @@ Cases (N points each, sizes from ``--sizes``, default 2e6 and 2e7):
   text in blocks, parsed by numpy, and written back.
 
 Every run is a separate process, so its peak RSS (``VmHWM``; ``ru_maxrss`` is inherited from the
-parent on Linux) is its own; the deformation is 16
+parent on Linux) is its own, timed from after its imports, and starts with its output removed and
+the dirty pages of earlier runs written out (``os.sync``); the deformation is 16
 small point constraints (about 2 % of the points move). Timings are medians of ``repeat`` runs
 (each run after the files are in the page cache); RSS is the largest of the runs.
 """
@@ -38,9 +39,12 @@ _SPEC = {
     ]
 }
 
-# Child programs: each prints {"seconds": ..., "rss_mib": ...} of its own run.
+# Child programs: each prints {"seconds": ..., "rss_mib": ...} of its own run. The clock starts
+# after the imports (numpy, laspy, metadeform: interpreter start-up is not the work measured).
 _PRELUDE = """
 import json, resource, sys, time
+import numpy, laspy
+import metadeform.process
 t = time.perf_counter()
 """
 _EPILOGUE = """
@@ -87,6 +91,11 @@ with laspy.open(sys.argv[2]) as src, laspy.open(sys.argv[3], mode="w", header=sr
 
 
 def _child(body: str, spec: str, src: str, dst: str) -> dict:
+    # Each run starts on a quiet disk: the previous output removed and every dirty page written
+    # out, so that no run pays for another's writeback.
+    if os.path.exists(dst):
+        os.remove(dst)
+    os.sync()
     out = subprocess.run(
         [sys.executable, "-c", _PRELUDE + body + _EPILOGUE, spec, src, dst], capture_output=True, text=True, check=False
     )

@@ -26,7 +26,7 @@ from typing import Any
 from ..errors import FormatError, InputError, MetadeformWarning
 from . import npy, obj, ply, xyz
 from ._atomic import atomic_output, atomic_path
-from ._format import DEFAULT_CHUNK, Chunk, ChunkReader, ChunkWriter, Format
+from ._format import DEFAULT_CHUNK, Chunk, ChunkReader, ChunkWriter, Format, Records
 from ._geometry import Geometry
 from .shapes import load_mesh, load_points
 
@@ -34,6 +34,7 @@ __all__ = [
     "Geometry",
     "Format",
     "Chunk",
+    "Records",
     "ChunkReader",
     "ChunkWriter",
     "read",

@@ -21,7 +21,7 @@ Every format module defines one :class:`Format` (module attribute ``FORMAT``) an
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, Self
 
 import numpy as np
@@ -36,6 +36,7 @@ __all__ = [
     "ChunkWriter",
     "CommittingWriter",
     "DEFAULT_CHUNK",
+    "Records",
     "LazyAttributes",
     "bytes_format",
     "lost_except",
@@ -85,7 +86,44 @@ class LazyAttributes(Mapping[str, np.ndarray]):
         return len(self._get())
 
 
-@dataclass
+@dataclass(frozen=True)
+class Records:
+    """Where a chunk's positions (and normals) lie in its raw fixed-size records, so that the
+    deformer can change them in place (:meth:`metadeform.Deformer._deform_records`) and the writer
+    write the records as they are.
+
+    Attributes
+    ----------
+    array : (n,) structured ndarray
+        The chunk's own C-contiguous, writable copy of its records.
+    position : tuple of 3 str
+        The fields of x, y and z: native float32 or float64, or int32 with ``scale`` and ``offset``.
+    normals : tuple of 3 str or None
+        The fields of the normals (native float32 or float64), where the records have them.
+    scale, offset : (3,) tuple of float or None
+        int32 positions only: world = integer * scale + offset (world units), as LAS stores them.
+    """
+
+    array: np.ndarray
+    position: tuple[str, str, str]
+    normals: tuple[str, str, str] | None = None
+    scale: tuple[float, float, float] | None = None
+    offset: tuple[float, float, float] | None = None
+    #: What the int32 coordinates are called in an overflow message.
+    int_label: str = "the file's int32 coordinates"
+
+    def overflow(self, index: int, axis: int, normal: bool, value: float) -> str:
+        """The message for a new value that does not fit its field (``index`` in file numbering)."""
+        names = self.normals if normal and self.normals else self.position
+        t = np.dtype(self.array.dtype.fields[names[axis]][0]).newbyteorder("=")  # type: ignore[index]
+        if normal:
+            return f"normals[{index}]: {names[axis]} = {value!r} does not fit the file's {t.name}"
+        what = f"points[{index}]: {'xyz'[axis]} = {value!r} does not fit"
+        if t.kind == "i" and self.scale is not None and self.offset is not None:
+            return f"{what} {self.int_label} (scale {self.scale[axis]!r}, offset {self.offset[axis]!r})"
+        return f"{what} the file's {t.name}"
+
+
 class Chunk:
     """A run of consecutive points of a file, from a :class:`ChunkReader`.
 
@@ -94,24 +132,54 @@ class Chunk:
     start : int
         Index of the chunk's first point in the file.
     points : (n, 3) float32 or float64 ndarray
-        Positions, world units, in the file's precision.
+        Positions, world units, in the file's precision (decoded on first access where the reader
+        gives a function for them).
     normals : (n, 3) ndarray or None
-        Per-point normals, where the file has them.
+        Per-point normals, where the file has them (decoded on first access likewise).
     attributes : mapping of str to ndarray
         The chunk's slice of every other per-point attribute (a :class:`LazyAttributes` where
         decoding them costs time and a same-format copy does not need them).
     raw : Any
         What the format's writer needs to write this chunk back (records, text lines, ...).
+    records : Records or None
+        Where the positions lie in ``raw``'s fixed-size records, for a deformation in place.
     """
 
-    start: int
-    points: np.ndarray
-    normals: np.ndarray | None = None
-    attributes: Mapping[str, np.ndarray] = field(default_factory=dict)
-    raw: Any = None
+    def __init__(
+        self,
+        start: int,
+        points: np.ndarray | Callable[[], np.ndarray],
+        normals: np.ndarray | Callable[[], np.ndarray | None] | None = None,
+        attributes: Mapping[str, np.ndarray] | None = None,
+        raw: Any = None,
+        records: Records | None = None,
+    ):
+        self.start = start
+        self._points = points
+        self._normals = normals
+        self.attributes: Mapping[str, np.ndarray] = {} if attributes is None else attributes
+        self.raw = raw
+        self.records = records
+
+    @property
+    def points(self) -> np.ndarray:
+        if callable(self._points):
+            self._points = self._points()
+        return self._points
+
+    @property
+    def normals(self) -> np.ndarray | None:
+        if callable(self._normals):
+            self._normals = self._normals()
+        return self._normals
 
     def __len__(self) -> int:
+        if callable(self._points) and self.records is not None:
+            return int(self.records.array.shape[0])
         return int(self.points.shape[0])
+
+    def __repr__(self) -> str:
+        return f"Chunk(start={self.start}, points={len(self)})"
 
 
 class ChunkWriter(Protocol):
@@ -121,7 +189,10 @@ class ChunkWriter(Protocol):
     target, :meth:`abort` (or an exception in a ``with`` block) removes it.
     """
 
-    def write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None = None) -> None: ...
+    def write(self, chunk: Chunk, points: np.ndarray | None, normals: np.ndarray | None = None) -> None:
+        """Write the next chunk with new positions (and normals); ``points=None``: the chunk's
+        :attr:`~Chunk.records` were deformed in place, write them as they are."""
+        ...
 
     def commit(self) -> None: ...
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import FormatError
 from . import _text
-from ._format import DEFAULT_CHUNK, Chunk
+from ._format import DEFAULT_CHUNK, Chunk, Records
 from ._records import RecordFile, copy_range
 from ._staged import StagedWriter
 from ._store import store
@@ -51,6 +51,11 @@ class _Writer(StagedWriter):
         self._r = reader
         with builtins.open(reader.source, "rb") as src:
             copy_range(src, self.f, 0, reader._vstart)
+
+    def _write_records(self, chunk: Chunk) -> None:
+        if chunk.records is None or chunk.records.array is not chunk.raw:
+            super()._write_records(chunk)
+        self.f.write(chunk.raw.data)
 
     def _write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None) -> None:
         r = self._r
@@ -243,10 +248,19 @@ class PlyStreamReader:
                 _pick(names, [cols[k].dtype for k in names]), copy=False
             )
 
-        points = stack(("x", "y", "z"))
-        normals = stack(self._nrm_names) if self._nrm_names else None
+        nrm = self._nrm_names
         attrs = {k: cols[k] for k in self.attributes}
-        return Chunk(start, points, normals, attrs, raw)
+        records = None
+        if isinstance(raw, np.ndarray) and raw.dtype.isnative:  # binary, in this machine's byte order
+            records = Records(raw, ("x", "y", "z"), nrm)
+        return Chunk(
+            start,
+            lambda: stack(("x", "y", "z")),
+            (lambda: stack(nrm)) if nrm else None,
+            attrs,
+            raw,
+            records,
+        )
 
     def writer(self, path: str) -> _Writer:
         return _Writer(self, path)

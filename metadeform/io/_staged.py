@@ -20,7 +20,8 @@ __all__ = ["StagedWriter"]
 class StagedWriter(CommittingWriter):
     """Base of the streaming writers (a :class:`~metadeform.io.ChunkWriter`).
 
-    Subclasses implement :meth:`_write` (one chunk) and may extend :meth:`_finish` (what comes
+    Subclasses implement :meth:`_write` (one chunk), :meth:`_write_records` where their chunks
+    have :attr:`~metadeform.io.Chunk.records`, and may extend :meth:`_finish` (what comes
     after the last chunk); ``total`` is the number of points to write, or None where the reader
     does not know it beforehand (then ``done()`` must be true at commit).
     """
@@ -32,14 +33,21 @@ class StagedWriter(CommittingWriter):
         self.total = total
         self.next = 0
 
-    def write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None = None) -> None:
+    def write(self, chunk: Chunk, points: np.ndarray | None, normals: np.ndarray | None = None) -> None:
         if chunk.start != self.next:
             raise InputError(f"chunk: expected the chunk starting at point {self.next}, got {chunk.start}")
-        self._write(chunk, points, normals)
+        if points is None:
+            self._write_records(chunk)
+        else:
+            self._write(chunk, points, normals)
         self.next += len(chunk)
 
     def _write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None) -> None:
         raise NotImplementedError
+
+    def _write_records(self, chunk: Chunk) -> None:
+        """Write a chunk whose :attr:`~metadeform.io.Chunk.records` were deformed in place."""
+        raise InputError("points: None is only for a chunk whose records were deformed in place (Chunk.records)")
 
     def _finish(self) -> None:
         """Called by :meth:`commit` after the last chunk."""

@@ -20,7 +20,9 @@ class _WholeFileWriter(CommittingWriter):
         self._points: np.ndarray | None = None
         self._normals: np.ndarray | None = None
 
-    def write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None = None) -> None:
+    def write(self, chunk: Chunk, points: np.ndarray | None, normals: np.ndarray | None = None) -> None:
+        if points is None:
+            raise InputError("points: None is only for a chunk whose records were deformed in place (Chunk.records)")
         if chunk.start != 0 or len(chunk) != len(self._geometry):
             raise InputError("chunk: this writer takes the whole file as one chunk")
         self._points, self._normals = points, normals

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import FormatError, InputError, require
 from ._atomic import atomic_path, sync
-from ._format import DEFAULT_CHUNK, Chunk, CommittingWriter, Format, LazyAttributes
+from ._format import DEFAULT_CHUNK, Chunk, CommittingWriter, Format, LazyAttributes, Records
 from ._geometry import Geometry
 
 __all__ = ["read", "write", "lost", "open", "FORMAT"]
@@ -550,14 +550,18 @@ class _Output:
     def write(
         self,
         array: np.ndarray,
-        points: np.ndarray,
+        points: np.ndarray | None,
         normals: np.ndarray | None,
         old: np.ndarray | None = None,
         inplace: bool = False,
     ) -> None:
         h = self.src.header
-        out = _patch(
-            array, h.scales, h.offsets, points, normals, self.src.layout, self.written, self.src.path, old, inplace
+        out = (
+            array  # deformed in place already (Chunk.records)
+            if points is None
+            else _patch(
+                array, h.scales, h.offsets, points, normals, self.src.layout, self.written, self.src.path, old, inplace
+            )
         )
         record = self.laspy.PackedPointRecord(out, self.writer.header.point_format)
         if self.channel is not None and out.shape[0]:
@@ -760,7 +764,7 @@ class _LasChunkWriter(CommittingWriter):
             raise
         self._closed = False
 
-    def write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None = None) -> None:
+    def write(self, chunk: Chunk, points: np.ndarray | None, normals: np.ndarray | None = None) -> None:
         if self._closed:
             raise InputError(f"{self._target}: the writer is closed")
         raw = getattr(chunk.raw, "array", None)
@@ -771,9 +775,11 @@ class _LasChunkWriter(CommittingWriter):
                 f"chunk: expected the chunk starting at point {self._out.written}, got one "
                 f"starting at {chunk.start} (chunks are written in order)"
             )
+        if points is None and (chunk.records is None or chunk.records.array is not raw):
+            raise InputError("points: None is only for a chunk whose records were deformed in place")
         try:
             # the chunk's records are the reader's own copy: patched in place
-            self._out.write(raw, points, normals, old=chunk.points, inplace=True)
+            self._out.write(raw, points, normals, old=None if points is None else chunk.points, inplace=True)
         except BaseException:
             self.abort()
             raise
@@ -836,6 +842,8 @@ class _LasReader:
             except Exception as exc:
                 raise FormatError(f"{self.source}: corrupt LAS header: {_one_line(exc)}") from None
             start = 0
+            scale = (float(h.scales[0]), float(h.scales[1]), float(h.scales[2]))
+            offset = (float(h.offsets[0]), float(h.offsets[1]), float(h.offsets[2]))
             while start < self.n_points:
                 try:
                     record = next(it)
@@ -846,10 +854,23 @@ class _LasReader:
                     raise FormatError(
                         f"{self.source}: truncated or corrupt {what} after point {start}: {_one_line(exc)}"
                     ) from None
-                points = _scaled(record.array, h.scales, h.offsets)
-                normals = _normals(record, self._layout)
                 attrs = LazyAttributes(functools.partial(lambda r: _values(r, self._layout)[1], record))
-                yield Chunk(start, points, normals, attrs, raw=record)
+                arr = record.array
+                records = (
+                    Records(
+                        arr, ("X", "Y", "Z"), self._layout.normals, scale, offset, "the LAS file's int32 coordinates"
+                    )
+                    if isinstance(arr, np.ndarray) and arr.flags.writeable and arr.flags.c_contiguous
+                    else None
+                )
+                yield Chunk(
+                    start,
+                    functools.partial(_scaled, arr, h.scales, h.offsets),
+                    functools.partial(_normals, record, self._layout),
+                    attrs,
+                    raw=record,
+                    records=records,
+                )
                 start += len(record)
             if start != self.n_points:
                 raise FormatError(

@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import builtins
 import contextlib
+import functools
 import os
 import re
 import struct
@@ -72,7 +73,7 @@ import numpy as np
 from ..errors import FormatError, InputError, require
 from . import _text
 from ._atomic import atomic_path, sync
-from ._format import DEFAULT_CHUNK, Chunk, ChunkReader, CommittingWriter, Format, lost_except
+from ._format import DEFAULT_CHUNK, Chunk, ChunkReader, CommittingWriter, Format, LazyAttributes, Records, lost_except
 from ._geometry import Geometry
 from ._records import RecordFile
 from ._store import store
@@ -674,8 +675,9 @@ class _PcdWriter(CommittingWriter):
             self._stack.close()
             raise
 
-    def write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None = None) -> None:
-        """Write the records of ``chunk`` (from this writer's reader, in order) with new positions."""
+    def write(self, chunk: Chunk, points: np.ndarray | None, normals: np.ndarray | None = None) -> None:
+        """Write the records of ``chunk`` (from this writer's reader, in order) with new positions
+        (``points=None``: its records were deformed in place)."""
         if self._done:
             raise InputError(f"{self._path}: the writer is closed")
         rec = chunk.raw
@@ -685,6 +687,12 @@ class _PcdWriter(CommittingWriter):
             raise InputError(
                 f"chunk: starts at point {chunk.start}, expected {self._next} (chunks must be written in order)"
             )
+        if points is None:
+            if chunk.records is None or chunk.records.array is not rec:
+                raise InputError("points: None is only for a chunk whose records were deformed in place")
+            self._f.write(rec.data)
+            self._next += len(rec)
+            return
         pts = np.asarray(points)
         if pts.shape != (len(rec), 3):
             raise InputError(f"points: expected shape ({len(rec)}, 3) for the chunk, got {tuple(pts.shape)}")
@@ -765,11 +773,20 @@ class _PcdReader:
         def stack(keys: tuple, rec: np.ndarray) -> np.ndarray:
             return _stack({k: rec[k] for k in keys}, keys, self._header)
 
+        def attributes(rec: np.ndarray) -> dict[str, np.ndarray]:
+            return {f.name: np.ascontiguousarray(rec[f.key], dtype=f.dtype) for f in self._attrs}
+
         for start in range(0, self.n_points, int(size)):
             rec = rec_all[start : start + int(size)]
-            attrs = {f.name: np.ascontiguousarray(rec[f.key], dtype=f.dtype) for f in self._attrs}
-            normals = stack(self._nrm, rec) if self._nrm else None
-            yield Chunk(start, stack(self._pos, rec), normals, attrs, raw=rec)
+            writable = isinstance(rec, np.ndarray) and rec.flags.writeable and rec.flags.c_contiguous
+            yield Chunk(
+                start,
+                functools.partial(stack, self._pos, rec),
+                functools.partial(stack, self._nrm, rec) if self._nrm else None,
+                LazyAttributes(functools.partial(attributes, rec)),
+                raw=rec,
+                records=Records(rec, self._pos, self._nrm) if writable else None,
+            )
 
     def writer(self, path: str) -> _PcdWriter:
         """A writer of a binary PCD like this one, with new positions (see :class:`_PcdWriter`)."""

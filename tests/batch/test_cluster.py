@@ -135,19 +135,20 @@ def test_worker_killed_mid_batch(cluster, job, local_run, tmp_path):
     address, client = cluster
     client.wait_for_workers(2, timeout=60)
     pids = client.run(os.getpid)  # worker address -> pid of the worker process (under its nanny)
-    victim = sorted(pids)[0]
     out = tmp_path / "out"
     p = start_cli(*_args(job, out, address))
     assert p.stdout is not None
-    busy = None
+    busy, victim = {}, None
     for line in p.stdout:
         if re.match(r"\[\s*1/16\]", line):
             busy = client.processing()  # tasks held by each worker at the kill
-            os.kill(pids[victim], signal.SIGKILL)
+            victim = next((w for w in sorted(busy) if busy[w] and w in pids), None)
+            assert victim is not None, busy
+            os.kill(pids[victim], signal.SIGKILL)  # a worker that holds tasks
             break
     _, stderr = p.communicate(timeout=120)
     assert p.returncode == 0, stderr
-    assert busy and busy.get(victim), busy  # the killed worker had tasks, which ran again elsewhere
+    assert busy[victim], busy  # the killed worker had tasks, which ran again elsewhere
     rows = report_rows(out)
     assert len(rows) == 16 and {r["status"] for r in rows} == {"ok"}  # one line per file
     assert outputs(out) == outputs(local_run)

@@ -12,3 +12,6 @@ void bind_vdb(nanobind::module_& m);
 
 // The submodule _ext.baseline: the benchmark's plain C++ loops (bind_baseline.cpp).
 void bind_baseline(nanobind::module_& m);
+
+// The submodule _ext.records: the deformer on a file's point records in place (bind_records.cpp).
+void bind_records(nanobind::module_& m);

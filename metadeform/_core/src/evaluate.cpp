@@ -658,7 +658,8 @@ void Evaluator::run_blocks_normals(const Pass<T>& ps, int64_t b, int64_t e) cons
                     dz[j] += f * o[2];
                     mv[j] += std::fabs(f);
                     const A g[3] = {gs * vx, gs * vy, gs * vz};
-                    bt[j] += ho * std::fabs(gs) * r2;
+                    const A bend = ho * std::fabs(gs) * r2;
+                    bt[j] += in ? bend : A(0);  // a select: 0 * NaN is NaN for a non-finite point
                     for (int a = 0; a < 3; ++a)
                         for (int c = 0; c < 3; ++c) J[3 * a + c][j] += o[a] * g[c];
                 }

@@ -75,6 +75,8 @@ public:
     void prepare() const {
         if (!index_ready_) build_index();
     }
+    // Whether a pass buckets its points by grid leaf (grid constraints; after prepare()).
+    bool orders_points() const { return use_order_; }
 
 private:
     // The specialized form of a constraint: what a euclidean point needs in one cache line, what a

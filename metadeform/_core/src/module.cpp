@@ -49,4 +49,5 @@ NB_MODULE(_ext, m) {
     bind_evaluator(m);
     bind_vdb(m);
     bind_baseline(m);
+    bind_records(m);
 }
