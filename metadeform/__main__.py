@@ -1,3 +1,5 @@
+"""``python -m metadeform``: the command line (:func:`metadeform.cli.main`)."""
+
 import sys
 
 from .cli import main

@@ -18,8 +18,9 @@ The methods:
   already touched (no allocation).
 
 Further rows: the fixed cost of a call (1 and 1e3 points), the Bezier potential against Wyvill's, a
-Bezier curve constraint against a segment, and the normals carried in the same pass against the
-bare call.
+Bezier curve constraint against a segment, the normals carried in the same pass against the bare
+call, and float32 arithmetic (``precision="float32"``) against float64 arithmetic on float32
+points (that row's ratio is the speed-up).
 """
 
 from __future__ import annotations
@@ -150,8 +151,12 @@ def _extra_rows(n: int, pts: np.ndarray, repeat: int, Deformer, Point, Segment, 
             )
         ]
     )
+    p32, r32 = pts.astype(np.float32), np.empty(pts.shape, dtype=np.float32)
+    wyv32 = Deformer(wyv.constraints, precision="float32")
     t = interleaved(
         {
+            "float64 on float32": lambda: wyv(p32, out=r32),
+            "float32": lambda: wyv32(p32, out=r32),
             "wyvill": lambda: wyv(pts, out=res),
             "bezier potential": lambda: bez(pts, out=res),
             "segment": lambda: seg(pts, out=res),
@@ -168,6 +173,8 @@ def _extra_rows(n: int, pts: np.ndarray, repeat: int, Deformer, Point, Segment, 
              seconds=t["bezier curve"], ratio=t["bezier curve"] / t["segment"]),
         dict(section="normals", N=n, case="deform_with_normals vs bare call (K=8, R=0.25)",
              seconds=t["with normals"], ratio=t["with normals"] / t["bare call"]),
+        dict(section="float32", N=n, case="float64 arithmetic / precision=\"float32\" on float32 points (K=8, R=0.25)",
+             seconds=t["float32"], ratio=t["float64 on float32"] / t["float32"]),
     ]  # fmt: skip
 
 

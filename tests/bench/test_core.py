@@ -54,5 +54,5 @@ def test_bench_core_json(tmp_path):
     for x in kernel:
         assert {"metadeform", "plain C++", "floor", "numpy", "x plain", "x floor"} <= set(x)
         assert x["metadeform"] > 0 and x["x plain"] == x["metadeform"] / x["plain C++"]
-    assert {x["section"] for x in rows} == {"kernel", "potential", "curve", "normals", "fixed cost"}
+    assert {x["section"] for x in rows} == {"kernel", "potential", "curve", "normals", "float32", "fixed cost"}
     assert "| K=16 medium" in r.stdout and "plain C++" in r.stdout

@@ -52,14 +52,32 @@ template <class A>
 struct Bounds {
     A lo[3], hi[3];
     bool valid;
-    Bounds(const A* px, const A* py, const A* pz, int64_t n) : lo{px[0], py[0], pz[0]}, hi{px[0], py[0], pz[0]} {
-        for (int64_t j = 0; j < n; ++j) {
-            lo[0] = px[j] < lo[0] ? px[j] : lo[0];
-            hi[0] = px[j] > hi[0] ? px[j] : hi[0];
-            lo[1] = py[j] < lo[1] ? py[j] : lo[1];
-            hi[1] = py[j] > hi[1] ? py[j] : hi[1];
-            lo[2] = pz[j] < lo[2] ? pz[j] : lo[2];
-            hi[2] = pz[j] > hi[2] ? pz[j] : hi[2];
+    Bounds(const A* px, const A* py, const A* pz, int64_t n) {
+        // kLanes running minima and maxima per axis (independent lanes vectorize; one chain per
+        // axis would not), all starting from the first point, then folded
+        constexpr int64_t kLanes = 8;
+        const A* p[3] = {px, py, pz};
+        for (int a = 0; a < 3; ++a) {
+            alignas(64) A l[kLanes], h[kLanes];
+            for (int64_t q = 0; q < kLanes; ++q) l[q] = h[q] = p[a][0];
+            int64_t j = 0;
+            for (; j + kLanes <= n; j += kLanes)
+                for (int64_t q = 0; q < kLanes; ++q) {
+                    const A v = p[a][j + q];
+                    l[q] = v < l[q] ? v : l[q];
+                    h[q] = v > h[q] ? v : h[q];
+                }
+            for (int64_t q = 0; j + q < n; ++q) {
+                const A v = p[a][j + q];
+                l[q] = v < l[q] ? v : l[q];
+                h[q] = v > h[q] ? v : h[q];
+            }
+            lo[a] = l[0];
+            hi[a] = h[0];
+            for (int64_t q = 1; q < kLanes; ++q) {
+                lo[a] = l[q] < lo[a] ? l[q] : lo[a];
+                hi[a] = h[q] > hi[a] ? h[q] : hi[a];
+            }
         }
         valid = !std::isnan(double(lo[0] + lo[1] + lo[2] + hi[0] + hi[1] + hi[2]));
     }
@@ -129,6 +147,9 @@ void Evaluator::add_hot(const Constraint& c) {
         hp.pot = uint8_t(pot.type);
         for (size_t j = 0; j < pot.a.size() && pot.type == Potential::BEZIER; ++j) hp.a[j] = pot.a[j];
         for (size_t j = 0; j < pot.da.size() && pot.type == Potential::BEZIER; ++j) hp.da[j] = pot.da[j];
+        if (pot.type == Potential::BEZIER && hp.a[4] == 0 && hp.a[5] == 0 && hp.a[6] == 0 && hp.a[7] == 0 &&
+            hp.a[8] == 0)
+            hp.pot = kCubic;  // degree <= 3 (four control values): Horner's scheme from a[3]
     }
     hot_prof_.push_back(hp);
     all_items_.push_back(uint32_t(hot_.size()));
@@ -272,6 +293,13 @@ MD_INLINE A Evaluator::radial_as(const HotProfile& hp, A r, A* dfdr) {
     } else if constexpr (kPot == Potential::LINEAR) {
         f = A(1) - t;
         dt = A(-1);
+    } else if constexpr (kPot == kCubic) {  // the same bits as below: leading zeros are exact
+        f = A(hp.a[3]);
+        dt = A(hp.da[3]);
+        for (int k = 2; k >= 0; --k) {
+            f = f * t + A(hp.a[k]);
+            dt = dt * t + A(hp.da[k]);
+        }
     } else {  // Bezier, 9 coefficients (leading zeros are exact in Horner's scheme)
         f = A(hp.a[8]);
         dt = A(hp.da[8]);
@@ -292,6 +320,7 @@ MD_INLINE A Evaluator::radial(const HotProfile& hp, A r, A* dfdr) {
         case Potential::MURAKAMI: return radial_as<Potential::MURAKAMI>(hp, r, dfdr);
         case Potential::NISHIMURA: return radial_as<Potential::NISHIMURA>(hp, r, dfdr);
         case Potential::LINEAR: return radial_as<Potential::LINEAR>(hp, r, dfdr);
+        case kCubic: return radial_as<kCubic>(hp, r, dfdr);
         default: return radial_as<Potential::BEZIER>(hp, r, dfdr);
     }
 }
@@ -499,6 +528,16 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e) const {
                 pz[j] = A(src[j * s0 + 2 * s1]);
             }
         }
+        if (s + kBlock < e && s0 == 3 && s1 == 1) {
+            // the next block's points and output: in flight while this block computes
+            const char* nsrc = reinterpret_cast<const char*>(src + 3 * kBlock);
+            const char* nout = reinterpret_cast<const char*>(ps.out + 3 * (s + kBlock));
+            const int64_t bytes = 3 * std::min(kBlock, e - s - kBlock) * int64_t(sizeof(T));
+            for (int64_t o = 0; o < bytes; o += 64) {
+                __builtin_prefetch(nsrc + o, 0, 3);
+                __builtin_prefetch(nout + o, 1, 3);
+            }
+        }
         for (int64_t j = 0; j < n; ++j) dx[j] = dy[j] = dz[j] = mv[j] = 0;
         const Bounds bb(px, py, pz, n);
         for (size_t k = 0; k < hot_.size(); ++k) {
@@ -514,7 +553,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e) const {
             const HotProfile& hp = hot_prof_[k];
             // f >= 0 for the polynomials of t^2, any sign for a Bezier potential: mv (the sum of
             // |f|) is 0 exactly where no constraint reaches the point
-            auto poly = [&](auto distance2) {
+            auto poly = [&](auto distance2) MD_LAMBDA_INLINE {
                 for (int64_t j = 0; j < n; ++j) {
                     const A t2 = distance2(j) * iR2;
                     A f;
@@ -532,7 +571,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e) const {
                     mv[j] += f;
                 }
             };
-            auto general = [&](auto distance2, auto pot) {
+            auto general = [&](auto distance2, auto pot) MD_LAMBDA_INLINE {
                 constexpr int kPot = decltype(pot)::value;
                 for (int64_t j = 0; j < n; ++j) {
                     const A r2 = distance2(j);
@@ -545,7 +584,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e) const {
                     mv[j] += std::fabs(f);
                 }
             };
-            auto accumulate = [&](auto distance2) {
+            auto accumulate = [&](auto distance2) MD_LAMBDA_INLINE {
                 if (!(form & RADIAL)) return poly(distance2);
                 switch (hp.pot) {
                     case Potential::WYVILL: return general(distance2, std::integral_constant<int, Potential::WYVILL>{});
@@ -554,16 +593,17 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e) const {
                     case Potential::NISHIMURA:
                         return general(distance2, std::integral_constant<int, Potential::NISHIMURA>{});
                     case Potential::LINEAR: return general(distance2, std::integral_constant<int, Potential::LINEAR>{});
+                    case kCubic: return general(distance2, std::integral_constant<int, kCubic>{});
                     default: return general(distance2, std::integral_constant<int, Potential::BEZIER>{});
                 }
             };
             if (form & POINT) {
-                accumulate([&](int64_t j) {
+                accumulate([&](int64_t j) MD_LAMBDA_INLINE {
                     const A vx = px[j] - ax, vy = py[j] - ay, vz = pz[j] - az;
                     return vx * vx + vy * vy + vz * vz;
                 });
             } else {
-                accumulate([&](int64_t j) {
+                accumulate([&](int64_t j) MD_LAMBDA_INLINE {
                     const A wx = px[j] - ax, wy = py[j] - ay, wz = pz[j] - az;
                     A t = (wx * sx + wy * sy + wz * sz) * il2;
                     t = t < A(0) ? A(0) : (t > A(1) ? A(1) : t);
@@ -615,7 +655,7 @@ void Evaluator::run_blocks_normals(const Pass<T>& ps, int64_t b, int64_t e) cons
             const A sx = hot_seg_[k].d.x, sy = hot_seg_[k].d.y, sz = hot_seg_[k].d.z, il2 = hot_seg_[k].inv_len2;
             const bool has_o = o[0] != 0 || o[1] != 0 || o[2] != 0;
             const A ho = has_o ? A(1) : A(0);
-            auto run_as = [&](auto pot, auto point) {
+            auto run_as = [&](auto pot, auto point) MD_LAMBDA_INLINE {
                 constexpr int kPot = decltype(pot)::value;  // -1: the polynomial of t^2 without plateau
                 for (int64_t j = 0; j < n; ++j) {
                     A vx, vy, vz;
@@ -664,7 +704,7 @@ void Evaluator::run_blocks_normals(const Pass<T>& ps, int64_t b, int64_t e) cons
                         for (int c = 0; c < 3; ++c) J[3 * a + c][j] += o[a] * g[c];
                 }
             };
-            auto run = [&](auto pot) {
+            auto run = [&](auto pot) MD_LAMBDA_INLINE {
                 if (form & POINT) run_as(pot, std::true_type{});
                 else run_as(pot, std::false_type{});
             };
@@ -677,6 +717,7 @@ void Evaluator::run_blocks_normals(const Pass<T>& ps, int64_t b, int64_t e) cons
                 case Potential::MURAKAMI: run(std::integral_constant<int, Potential::MURAKAMI>{}); break;
                 case Potential::NISHIMURA: run(std::integral_constant<int, Potential::NISHIMURA>{}); break;
                 case Potential::LINEAR: run(std::integral_constant<int, Potential::LINEAR>{}); break;
+                case kCubic: run(std::integral_constant<int, kCubic>{}); break;
                 default: run(std::integral_constant<int, Potential::BEZIER>{});
             }
         }

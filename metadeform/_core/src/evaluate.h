@@ -96,9 +96,10 @@ private:
     // plateau (RADIAL): f(r) from R, R_U and the potential; a Bezier potential of degree <= 8 as a
     // power-basis polynomial padded to 9 coefficients (the same operations for every point, so that
     // the block kernel and the per-point loop give the same bits).
+    static constexpr uint8_t kCubic = 16;  // HotProfile::pot of a Bezier potential of degree <= 3
     struct HotProfile {
         double R = 1, RU = 0, iw = 1;
-        uint8_t pot = 0;  // Potential::Type
+        uint8_t pot = 0;  // Potential::Type, or kCubic
         double a[9] = {}, da[9] = {};
     };
     template <int kPot, class A>

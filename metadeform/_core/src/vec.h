@@ -8,9 +8,12 @@
 // per-point distance out of line, which costs more than the distance itself).
 #if defined(__GNUC__)
 #define MD_INLINE inline __attribute__((always_inline))
+// The same for a lambda (after its parameter list): the block kernels' loops vectorize only inlined.
+#define MD_LAMBDA_INLINE __attribute__((always_inline))
 #define MD_NOINLINE __attribute__((noinline))
 #else
 #define MD_INLINE inline
+#define MD_LAMBDA_INLINE
 #define MD_NOINLINE
 #endif
 
