@@ -257,8 +257,9 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
     -------
     list of dict
         One row per method and size: ``case``, ``N``, ``K``, ``seconds`` (median), ``x metadeform``
-        (seconds over the deformer's) and ``max_abs_diff`` (largest coordinate difference from the
-        deformer's result, world units).
+        and ``x metadeform float32`` (seconds over the deformer's, with float64 and with float32
+        arithmetic, Blender's own) and ``max_abs_diff`` (largest coordinate difference from the
+        deformer's float64-arithmetic result, world units).
 
     Raises
     ------
@@ -274,20 +275,23 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
         pts = rng.uniform(-1.0, 1.0, (int(n), 3)).astype(np.float32)
         centers, offsets, radii = octant_hooks(8, rng)
         d = Deformer.from_spec(smooth_falloff_spec(centers, offsets, radii))
+        d32 = Deformer(d.constraints, precision="float32")  # float32 arithmetic, as Blender's
         ref = d(pts)
-        buf = np.empty_like(pts)
+        buf, buf32 = np.empty_like(pts), np.empty_like(pts)
         with (
             BlenderScene(pts, centers, offsets, radii, "hook") as hook,
             BlenderScene(pts, centers, offsets, radii, "warp") as warp,
         ):
             names = {
                 "metadeform Deformer(points, out=)": lambda: d(pts, out=buf),
+                'metadeform, precision="float32"': lambda: d32(pts, out=buf32),
                 "Blender Hook modifiers (depsgraph update + read back)": hook.run,
                 "Blender Warp modifiers (depsgraph update + read back)": warp.run,
             }
             t = interleaved(names, repeat)
-            results = [buf, hook.positions(), warp.positions()]
+            results = [buf, buf32, hook.positions(), warp.positions()]
         own = t["metadeform Deformer(points, out=)"]
+        own32 = t['metadeform, precision="float32"']
         for (name, seconds), got in zip(t.items(), results):
             out.append(
                 {
@@ -296,6 +300,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
                     "K": len(radii),
                     "seconds": seconds,
                     "x metadeform": seconds / own,
+                    "x metadeform float32": seconds / own32,
                     "max_abs_diff": float(np.abs(got.astype(np.float64) - ref).max()),
                 }
             )

@@ -77,12 +77,13 @@ def test_rows_small():
     rows = blender.rows([20_000], 1)
     assert [r["case"].split()[:2] for r in rows] == [
         ["metadeform", "Deformer(points,"],
+        ["metadeform,", 'precision="float32"'],
         ["Blender", "Hook"],
         ["Blender", "Warp"],
     ]
     for r in rows:
         assert r["N"] == 20_000 and r["K"] == 8 and r["seconds"] > 0 and r["max_abs_diff"] <= 1e-6
-    assert rows[0]["x metadeform"] == 1.0
+    assert rows[0]["x metadeform"] == 1.0 and rows[1]["x metadeform float32"] == 1.0
 
 
 def test_a_failing_blender_is_reported_with_its_message():
