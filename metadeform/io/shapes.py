@@ -1,7 +1,9 @@
 """Reading the shapes of constraints: triangle meshes and point sets (for the mesh and points kinds).
 
-Meshes are read with Open3D (or pymeshlab for formats Open3D does not read); point sets from
-``.npy``, text columns, or anything Open3D reads as a point cloud. Coordinates are world units.
+Triangle meshes in PLY files are read by metadeform's own reader (the file's vertices and faces
+as they are, with no Open3D import, which costs half a second), other meshes with Open3D (or pymeshlab for formats Open3D does
+not read); point sets from ``.npy``, text columns, or anything Open3D reads as a point cloud.
+Coordinates are world units.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ __all__ = ["load_mesh", "load_points"]
 
 
 def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read a triangle mesh with Open3D (or pymeshlab for formats Open3D does not read).
+    """Read a triangle mesh: metadeform's own reader for a PLY file of triangles, else Open3D (or
+    pymeshlab for formats Open3D does not read).
 
     Parameters
     ----------
@@ -35,6 +38,15 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         raise FormatError(f"{p}: no such file")
     V: np.ndarray | None = None
     F: np.ndarray | None = None
+    from . import read
+
+    if os.path.splitext(p)[1].lower() == ".ply":
+        try:
+            g = read(p)
+        except (FormatError, InputError):
+            g = None  # left to Open3D and pymeshlab, which read more variants
+        if g is not None and g.faces is not None and len(g.faces):
+            return np.ascontiguousarray(g.points, dtype=np.float64), np.ascontiguousarray(g.faces, dtype=np.int64)
     try:
         o3d = require("open3d", "metadeform.io.load_mesh", "pip install open3d")
         m = o3d.io.read_triangle_mesh(p)
