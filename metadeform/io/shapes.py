@@ -1,9 +1,9 @@
 """Reading the shapes of constraints: triangle meshes and point sets (for the mesh and points kinds).
 
 Triangle meshes in PLY files are read by metadeform's own reader (the file's vertices and faces
-as they are, with no Open3D import, which costs half a second), other meshes with Open3D (or pymeshlab for formats Open3D does
-not read); point sets from ``.npy``, text columns, or anything Open3D reads as a point cloud.
-Coordinates are world units.
+as they are, with no Open3D import, which costs half a second), other meshes with Open3D (or
+pymeshlab for formats Open3D does not read); point sets from ``.npy``, text columns, or anything
+Open3D reads as a point cloud. Coordinates are world units.
 """
 
 from __future__ import annotations
