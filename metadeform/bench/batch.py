@@ -12,13 +12,13 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from ..errors import require
+from ._timing import interleaved
 
 __all__ = ["rows", "sphere_mesh", "write_scans"]
 
@@ -71,28 +71,8 @@ def write_scans(folder: str, files: int, n: int, seed: int = 0) -> list[str]:
     return paths
 
 
-def _median(
-    fn: Callable[[], Any],
-    repeat: int,
-    budget_s: float,
-    warm: bool = True,
-    setup: Callable[[], Any] | None = None,
-) -> tuple[float, int]:
-    """Median wall time of ``fn()`` over up to ``repeat`` runs (after a warm-up run), and the
-    number of runs; stops early past ``budget_s``. ``setup()`` runs before each run, untimed."""
-    if warm:
-        if setup is not None:
-            setup()
-        fn()
-    times: list[float] = []
-    t_all = time.perf_counter()
-    while len(times) < repeat and (not times or time.perf_counter() - t_all < budget_s):
-        if setup is not None:
-            setup()
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return float(np.median(times)), len(times)
+#: Seconds after which a group of methods starts no new round (every round runs in practice).
+_BUDGET = 900.0
 
 
 def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
@@ -107,12 +87,15 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
       ``extra bakes`` = (mesh - vdb) / bake (target: at most 1, the bake is never repeated per
       file; a loop of ``metadeform deform`` calls bakes once per file, 10 here).
 
+    The local pool's and Dask's runs are one round-robin group, the bake-once runs another
+    (:func:`metadeform.bench._timing.interleaved`: medians, each method warmed up once).
+
     Parameters
     ----------
     sizes : sequence of int, optional
         Points per file (default 1e6); one set of rows per size.
     repeat : int
-        Timed runs per case (median), each case stopping early past 60 s.
+        Timed rounds of each group (medians).
 
     Returns
     -------
@@ -125,7 +108,6 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
     from ..vdb import bake_mesh, write_grids
 
     out: list[dict] = []
-    budget = 60.0
     for n in tuple(int(s) for s in sizes) if sizes else (10**6,):
         root = tempfile.mkdtemp(prefix="metadeform-bench-batch-")
         try:
@@ -151,34 +133,53 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
                     raise RuntimeError(f"bench batch: {bad[0]['error']}")
 
             shared = os.path.join(root, "out")  # the grid is baked by the warm-up run, then reused
-            t1, k1 = _median(lambda: batch_run(spec_mesh, shared, jobs=1), repeat, budget)
-            t2, k2 = _median(lambda: batch_run(spec_mesh, shared, jobs=2), repeat, budget)
-            with (
-                LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster,
-                Client(cluster, set_as_default=False) as client,
-            ):
-                td, kd = _median(lambda: batch_run(spec_mesh, shared, scheduler=client), repeat, budget)
-            for case, t, k, extra in (
-                ("jobs=1", t1, k1, {"speedup": 1.0}),
-                ("jobs=2", t2, k2, {"speedup": t1 / t2, "target": ">= 1.7 x jobs=1"}),
-                ("dask, 2 workers", td, kd, {"speedup": t1 / td, "vs jobs=2": td / t2, "target": "<= 1.15 x jobs=2"}),
-            ):
-                out.append({"case": case, **base, "runs": k, "seconds": t, "Mpoints/s": total / t / 1e6, **extra})
-
             cold = os.path.join(root, "cold")
 
             def empty() -> None:  # an OUTDIR without a grid cache for each run, removed untimed
                 shutil.rmtree(cold, ignore_errors=True)
 
-            tm, km = _median(lambda: batch_run(spec_mesh, cold, jobs=2), repeat, budget, setup=empty)
-            tv, kv = _median(lambda: batch_run(spec_vdb, cold, jobs=2), repeat, budget, setup=empty)
-            tb, kb = _median(lambda: bake_mesh(V, F, radius=_RADIUS, cache=False), repeat, budget, warm=False)
-            out.append({"case": "bake once: mesh, empty cache", **base, "runs": km, "seconds": tm})
-            out.append({"case": "bake once: pre-baked vdb", **base, "runs": kv, "seconds": tv})
+            with (
+                LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster,
+                Client(cluster, set_as_default=False) as client,
+            ):
+                # every method of a group run round robin (medians), so that the machine's drift
+                # falls on all of them alike
+                t = interleaved(
+                    {
+                        "jobs=1": lambda: batch_run(spec_mesh, shared, jobs=1),
+                        "jobs=2": lambda: batch_run(spec_mesh, shared, jobs=2),
+                        "dask": lambda: batch_run(spec_mesh, shared, scheduler=client),
+                    },
+                    repeat,
+                    budget_s=_BUDGET,
+                )
+            t1, t2, td = t["jobs=1"], t["jobs=2"], t["dask"]
+            for case, tt, extra in (
+                ("jobs=1", t1, {"speedup": 1.0}),
+                ("jobs=2", t2, {"speedup": t1 / t2, "target": ">= 1.7 x jobs=1"}),
+                ("dask, 2 workers", td, {"speedup": t1 / td, "vs jobs=2": td / t2, "target": "<= 1.15 x jobs=2"}),
+            ):
+                out.append(
+                    {"case": case, **base, "runs": repeat, "seconds": tt, "Mpoints/s": total / tt / 1e6, **extra}
+                )
+
+            b = interleaved(
+                {
+                    "mesh": lambda: batch_run(spec_mesh, cold, jobs=2),
+                    "vdb": lambda: batch_run(spec_vdb, cold, jobs=2),
+                    "bake": lambda: bake_mesh(V, F, radius=_RADIUS, cache=False),
+                },
+                repeat,
+                budget_s=_BUDGET,
+                prepare={"mesh": empty, "vdb": empty},
+            )
+            tm, tv, tb = b["mesh"], b["vdb"], b["bake"]
+            out.append({"case": "bake once: mesh, empty cache", **base, "runs": repeat, "seconds": tm})
+            out.append({"case": "bake once: pre-baked vdb", **base, "runs": repeat, "seconds": tv})
             out.append(
                 {
                     "case": "bake once: one bake",
-                    "runs": kb,
+                    "runs": repeat,
                     "seconds": tb,
                     "extra bakes": (tm - tv) / tb,
                     "target": "<= 1 (a deform loop: 10)",
