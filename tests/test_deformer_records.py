@@ -3,6 +3,7 @@ the same bits as the array path, every other byte untouched, the counts, and the
 
 import numpy as np
 import pytest
+from io_files import VERTEX
 
 import metadeform as md
 from metadeform.errors import InputError
@@ -11,17 +12,7 @@ from metadeform.io import Records
 # Record layouts as files have them: PLY x y z + colours (15 bytes, unaligned floats), PLY with
 # normals and more, float64 positions, LAS-like int32 X Y Z with float32 normals in extra bytes.
 PLY_RGB = [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")]
-PLY_NORMALS = [
-    ("x", "<f4"),
-    ("y", "<f4"),
-    ("z", "<f4"),
-    ("nx", "<f4"),
-    ("ny", "<f4"),
-    ("nz", "<f4"),
-    ("red", "u1"),
-    ("quality", "<f8"),
-    ("label", "<i4"),
-]
+PLY_NORMALS = VERTEX  # x y z, nx ny nz, colours, a float64 quality and an int32 label (tests/io_files.py)
 PLY_DOUBLE = [("label", "<i2"), ("x", "<f8"), ("y", "<f8"), ("z", "<f8")]
 LAS_LIKE = [("X", "<i4"), ("Y", "<i4"), ("Z", "<i4"), ("intensity", "<u2"), ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")]
 
@@ -162,3 +153,26 @@ def test_other_layouts_are_left_to_the_array_path(dtype, position):
     ro = np.zeros(10, dtype=PLY_RGB)
     ro.flags.writeable = False
     assert _deformer()._deform_records(Records(ro, ("x", "y", "z"))) is None
+
+
+@pytest.mark.parametrize("fmt", ["ascii", "binary"])
+def test_a_writer_refuses_no_points_for_a_chunk_without_records(tmp_path, rng, fmt):
+    from metadeform import io
+
+    src = tmp_path / "in.ply"
+    io.write(io.Geometry(rng.random((50, 3)).astype(np.float32)), src)
+    if fmt == "ascii":
+        text = src.read_bytes().replace(b"binary_little_endian", b"ascii")
+        g = io.read(src)
+        src.write_bytes(text.split(b"end_header\n")[0] + b"end_header\n")
+        with open(src, "ab") as f:
+            f.write("".join(f"{a} {b} {c}\n" for a, b, c in g.points.tolist()).encode())
+    with io.open(src) as reader:
+        w = reader.writer(str(tmp_path / "out.ply"))
+        c = next(iter(reader.chunks()))
+        if fmt == "binary":
+            c.records = None  # as if the reader had none
+        with pytest.raises(InputError, match=r"^points: None is only for a chunk whose records were deformed"):
+            w.write(c, None)
+        w.abort()
+    assert not (tmp_path / "out.ply").exists()

@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING, Any, Protocol, Self
 
 import numpy as np
 
+from ..errors import InputError
+
 if TYPE_CHECKING:
     from ._geometry import Geometry
 
@@ -39,6 +41,7 @@ __all__ = [
     "Records",
     "LazyAttributes",
     "bytes_format",
+    "check_records",
     "lost_except",
 ]
 
@@ -180,6 +183,14 @@ class Chunk:
 
     def __repr__(self) -> str:
         return f"Chunk(start={self.start}, points={len(self)})"
+
+
+def check_records(chunk: Chunk, raw: Any = None) -> None:
+    """Refuse ``write(chunk, None)`` unless the chunk's records (``raw`` when given: the records the
+    writer writes) were the ones deformed in place: the one message of every chunk writer."""
+    records = chunk.records
+    if records is None or (raw is not None and records.array is not raw):
+        raise InputError("points: None is only for a chunk whose records were deformed in place (Chunk.records)")
 
 
 class ChunkWriter(Protocol):

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import FormatError
 from . import _text
-from ._format import DEFAULT_CHUNK, Chunk, Records
+from ._format import DEFAULT_CHUNK, Chunk, Records, check_records
 from ._records import RecordFile, copy_range
 from ._staged import StagedWriter
 from ._store import store
@@ -53,8 +53,7 @@ class _Writer(StagedWriter):
             copy_range(src, self.f, 0, reader._vstart)
 
     def _write_records(self, chunk: Chunk) -> None:
-        if chunk.records is None or chunk.records.array is not chunk.raw:
-            super()._write_records(chunk)
+        check_records(chunk, chunk.raw)
         self.f.write(chunk.raw.data)
 
     def _write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None) -> None:

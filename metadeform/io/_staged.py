@@ -12,7 +12,7 @@ import numpy as np
 
 from ..errors import InputError
 from ._atomic import atomic_path, sync
-from ._format import Chunk, CommittingWriter
+from ._format import Chunk, CommittingWriter, check_records
 
 __all__ = ["StagedWriter"]
 
@@ -47,7 +47,8 @@ class StagedWriter(CommittingWriter):
 
     def _write_records(self, chunk: Chunk) -> None:
         """Write a chunk whose :attr:`~metadeform.io.Chunk.records` were deformed in place."""
-        raise InputError("points: None is only for a chunk whose records were deformed in place (Chunk.records)")
+        check_records(chunk)
+        raise InputError(f"chunk: a {type(self).__name__} has no records to write as they are")
 
     def _finish(self) -> None:
         """Called by :meth:`commit` after the last chunk."""

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from ._format import DEFAULT_CHUNK, Chunk, CommittingWriter, Format
+from ._format import DEFAULT_CHUNK, Chunk, CommittingWriter, Format, check_records
 from ._geometry import Geometry
 
 __all__ = ["WholeFileReader"]
@@ -22,7 +22,8 @@ class _WholeFileWriter(CommittingWriter):
 
     def write(self, chunk: Chunk, points: np.ndarray | None, normals: np.ndarray | None = None) -> None:
         if points is None:
-            raise InputError("points: None is only for a chunk whose records were deformed in place (Chunk.records)")
+            check_records(chunk)  # a whole file's chunk has none
+            raise InputError("chunk: a whole-file writer has no records to write as they are")
         if chunk.start != 0 or len(chunk) != len(self._geometry):
             raise InputError("chunk: this writer takes the whole file as one chunk")
         self._points, self._normals = points, normals

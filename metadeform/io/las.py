@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import FormatError, InputError, require
 from ._atomic import atomic_path, sync
-from ._format import DEFAULT_CHUNK, Chunk, CommittingWriter, Format, LazyAttributes, Records
+from ._format import DEFAULT_CHUNK, Chunk, CommittingWriter, Format, LazyAttributes, Records, check_records
 from ._geometry import Geometry
 
 __all__ = ["read", "write", "lost", "open", "FORMAT"]
@@ -775,8 +775,8 @@ class _LasChunkWriter(CommittingWriter):
                 f"chunk: expected the chunk starting at point {self._out.written}, got one "
                 f"starting at {chunk.start} (chunks are written in order)"
             )
-        if points is None and (chunk.records is None or chunk.records.array is not raw):
-            raise InputError("points: None is only for a chunk whose records were deformed in place")
+        if points is None:
+            check_records(chunk, raw)
         try:
             # the chunk's records are the reader's own copy: patched in place
             self._out.write(raw, points, normals, old=None if points is None else chunk.points, inplace=True)

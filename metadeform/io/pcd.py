@@ -73,7 +73,17 @@ import numpy as np
 from ..errors import FormatError, InputError, require
 from . import _text
 from ._atomic import atomic_path, sync
-from ._format import DEFAULT_CHUNK, Chunk, ChunkReader, CommittingWriter, Format, LazyAttributes, Records, lost_except
+from ._format import (
+    DEFAULT_CHUNK,
+    Chunk,
+    ChunkReader,
+    CommittingWriter,
+    Format,
+    LazyAttributes,
+    Records,
+    check_records,
+    lost_except,
+)
 from ._geometry import Geometry
 from ._records import RecordFile
 from ._store import store
@@ -688,8 +698,7 @@ class _PcdWriter(CommittingWriter):
                 f"chunk: starts at point {chunk.start}, expected {self._next} (chunks must be written in order)"
             )
         if points is None:
-            if chunk.records is None or chunk.records.array is not rec:
-                raise InputError("points: None is only for a chunk whose records were deformed in place")
+            check_records(chunk, rec)
             self._f.write(rec.data)
             self._next += len(rec)
             return
