@@ -176,3 +176,19 @@ def test_a_writer_refuses_no_points_for_a_chunk_without_records(tmp_path, rng, f
             w.write(c, None)
         w.abort()
     assert not (tmp_path / "out.ply").exists()
+
+
+def test_an_unchanged_axis_keeps_its_integer(rng):
+    """A point moved along z only keeps its X and Y integers, even where X * scale + offset does not
+    give X back when re-quantized (an offset far larger than the scale's precision)."""
+    scale, offset = (0.001, 0.001, 0.001), (1e13, 0.0, 0.0)  # a double step near 1e13 is 0.002
+    rec = np.zeros(2000, dtype=LAS_LIKE)
+    rec["X"] = rng.integers(-1000, 1000, len(rec))
+    rec["Y"] = rng.integers(-1000, 1000, len(rec))
+    rec["Z"] = rng.integers(-1000, 1000, len(rec))
+    before = rec.copy()
+    d = md.Deformer([md.Point(center=[1e13, 0, 0], radius=5.0, offset=[0, 0, 0.01])])
+    moved, _ = d._deform_records(Records(rec, ("X", "Y", "Z"), None, scale, offset))
+    assert moved == len(rec)
+    assert np.array_equal(rec["X"], before["X"]) and np.array_equal(rec["Y"], before["Y"])
+    assert (rec["Z"] != before["Z"]).all()

@@ -128,8 +128,9 @@ RecordResult run(const Evaluator& ev, const RecordLayout& rl, const double* weig
                 } else {
                     ++res.moved;
                 }
-                for (int a = 0; a < 3; ++a)
-                    if (!write_field<T>(rec + rl.pos[a], rl.pos_type, rl.scale[a], rl.offset[a], o[a])) {
+                for (int a = 0; a < 3; ++a)  // an unchanged axis keeps its stored value (no re-quantization)
+                    if (std::memcmp(&p[a], &o[a], sizeof(T)) != 0 &&
+                        !write_field<T>(rec + rl.pos[a], rl.pos_type, rl.scale[a], rl.offset[a], o[a])) {
                         res.bad = b + i;
                         res.bad_axis = a;
                         res.bad_value = double(o[a]);
@@ -138,7 +139,8 @@ RecordResult run(const Evaluator& ev, const RecordLayout& rl, const double* weig
             }
             if (rl.has_normals && res.bad < 0 && !same_bits(&N[3 * i], &NO[3 * i]))
                 for (int a = 0; a < 3; ++a)
-                    if (!write_field<T>(rec + rl.nrm[a], rl.nrm_type, 1.0, 0.0, NO[3 * i + a],
+                    if (std::memcmp(&N[3 * i + a], &NO[3 * i + a], sizeof(T)) != 0 &&
+                        !write_field<T>(rec + rl.nrm[a], rl.nrm_type, 1.0, 0.0, NO[3 * i + a],
                                         std::isfinite(double(N[3 * i + a])))) {
                         res.bad = b + i;
                         res.bad_axis = a;
