@@ -126,7 +126,8 @@ class Deformer:
                 c._add_to(self._ev, f"constraints[{i}]")
         self._mask = parse_mask(mask)
         for i, c in enumerate(items):
-            slope = c.max_slope() * c._reach()
+            with np.errstate(over="ignore"):  # an offset near the float64 limit: the slope is inf
+                slope = c.max_slope() * c._reach()
             if slope >= 1.0:
                 warnings.warn(
                     f"constraints[{i}] ({c.kind}): {'|T(P) - P|' if c.transform is not None else '|offset|'} "

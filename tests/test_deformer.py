@@ -321,3 +321,14 @@ def test_gil_released_concurrent_calls(rng):
         outs = list(ex.map(lambda _: d(pts), range(4)))
     for o in outs:
         np.testing.assert_array_equal(o, ref)
+
+
+def test_a_huge_offset_warns_of_folds_only():
+    """An offset near the float64 limit gives the fold warning (slope inf), not a numpy overflow."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        md.Deformer([md.Point(center=[0, 0, 0], radius=0.3, offset=[0, 1e300, 0])])
+    assert [type(w.message).__name__ for w in caught] == ["FoldWarning"]
+    assert "slope of the potential = inf" in str(caught[0].message)
