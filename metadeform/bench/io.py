@@ -12,8 +12,9 @@ Cases (N points each, sizes from ``--sizes``, default 2e6 and 2e7):
 
 Every run is a separate process, so its peak RSS (``VmHWM``; ``ru_maxrss`` is inherited from the
 parent on Linux) is its own, timed from after its imports, and starts with its output removed and
-the dirty pages of earlier runs written out (``os.sync``); the deformation is 16
-small point constraints (about 2 % of the points move). Timings are medians of ``repeat`` runs
+the dirty pages of earlier runs written out (``os.sync``), after one untimed run of each method;
+the deformation is 16
+small point constraints (about 2 % of the points move). Timings are medians of ``repeat`` runs (at most 5)
 (each run after the files are in the page cache); RSS is the largest of the runs.
 """
 
@@ -161,7 +162,7 @@ def _make_las(path: str, n: int) -> None:
 def rows(sizes: Sequence[int] | None = None, repeat: int = 3) -> list[dict]:
     """One row per (case, N): metadeform's time and peak RSS, the floor's, and their ratios."""
     sizes = tuple(int(n) for n in sizes) if sizes else (2 * 10**6, 2 * 10**7)
-    repeat = max(1, min(int(repeat), 3))
+    repeat = max(1, min(int(repeat), 5))
     out: list[dict] = []
     with tempfile.TemporaryDirectory(prefix="metadeform-bench-io-") as tmp:
         spec = os.path.join(tmp, "spec.json")
@@ -182,6 +183,10 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 3) -> list[dict]:
             else:
                 _make_ply(src, n, ascii=name.startswith("ASCII"))
             ours, base = [], []
+            # one untimed run of each first: on this machine's thin-provisioned disk the first
+            # write of an output's blocks costs 3-5x the later ones, for either method
+            _child(floor, spec, src, os.path.join(tmp, f"floor{ext}"))
+            _child(_OURS, spec, src, os.path.join(tmp, f"out{ext}"))
             for _ in range(repeat):  # interleaved
                 base.append(_child(floor, spec, src, os.path.join(tmp, f"floor{ext}")))
                 ours.append(_child(_OURS, spec, src, os.path.join(tmp, f"out{ext}")))
