@@ -178,7 +178,14 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
-    run_bench(sizes=args.sizes, repeat=args.repeat, sections=args.only, out=sys.stdout, json_path=args.json)
+    run_bench(
+        sizes=args.sizes,
+        repeat=args.repeat,
+        sections=args.only,
+        out=sys.stdout,
+        json_path=args.json,
+        work_dir=args.work_dir,
+    )
     return 0
 
 
@@ -461,6 +468,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="SECTION",
         help="run only this section (core, vdb, meshlab, open3d, io, batch, solve, blender); repeatable",
+    )
+    p.add_argument(
+        "--work-dir",
+        metavar="DIR",
+        default=None,
+        help="where the io and batch sections write their files (default: /dev/shm when it has room, "
+        "else the temporary directory)",
     )
 
     p = _command(

@@ -14,7 +14,8 @@ One module per section, each with ``rows(sizes, repeat) -> list of dict``:
 ==========  ==================================================================================
 
 ``sizes`` (``--sizes``) and ``repeat`` (``--repeat``) reach every section; ``sizes=None`` lets each
-section use its own default point counts.
+section use its own default point counts. The sections that write files (``io``, ``batch``) also take
+``work_dir``, the directory they write in (:func:`metadeform.bench._scratch.resolve`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ __all__ = ["run_bench", "numpy_point_deform", "time_median", "SECTIONS"]
 
 #: Section names, in the order they run.
 SECTIONS = ("core", "vdb", "meshlab", "open3d", "io", "batch", "solve", "blender")
+#: The sections that write their files in ``work_dir``.
+_FILE_SECTIONS = ("io", "batch")
 
 
 def _print_rows(title: str, rows: list[dict], out: TextIO):
@@ -66,6 +69,7 @@ def run_bench(
     sections: Sequence[str] | None = None,
     out: TextIO = sys.stdout,
     json_path: str | os.PathLike | None = None,
+    work_dir: str | os.PathLike | None = None,
 ) -> dict:
     """Run the benchmark table and print it as Markdown.
 
@@ -82,6 +86,10 @@ def run_bench(
     json_path : path, optional
         Also write ``{"machine": ..., "sections": {name: rows}}`` there as JSON (atomically),
         rewritten after each section.
+    work_dir : path, optional
+        Where the ``io`` and ``batch`` sections write their files; None: ``/dev/shm`` when it has
+        room, else the temporary directory (see :mod:`metadeform.bench._scratch`). The directory
+        and its file system are printed in the table's first line.
 
     Returns
     -------
@@ -91,6 +99,7 @@ def run_bench(
     import platform
 
     from ..errors import InputError, MissingDependencyError
+    from . import _scratch
 
     want = list(sections or SECTIONS)
     unknown = [s for s in want if s not in SECTIONS]
@@ -102,6 +111,10 @@ def run_bench(
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, numpy {np.__version__}; "
         f"medians of up to {repeat} runs"
     )
+    files = None
+    if any(s in _FILE_SECTIONS for s in want):
+        files = _scratch.resolve(work_dir)
+        machine += f"; files in {_scratch.describe(files)}"
     out.write(f"metadeform bench: {machine}\n")
     result = {}
     for name in SECTIONS:
@@ -109,7 +122,8 @@ def run_bench(
             continue
         mod = importlib.import_module(f"{__name__}.{name}")
         try:
-            rows = mod.rows(sizes, int(repeat))
+            kw = {"work_dir": files} if name in _FILE_SECTIONS else {}
+            rows = mod.rows(sizes, int(repeat), **kw)
         except MissingDependencyError as exc:  # a section whose dependency is not installed here
             out.write(f"\n## {name}: skipped ({exc})\n")
             continue

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import require
+from . import _scratch
 from ._timing import interleaved
 
 __all__ = ["rows", "sphere_mesh", "write_scans"]
@@ -75,7 +76,7 @@ def write_scans(folder: str, files: int, n: int, seed: int = 0) -> list[str]:
 _BUDGET = 900.0
 
 
-def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
+def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | None = None) -> list[dict]:
     """Benchmarks of ``metadeform batch``, as rows for ``metadeform bench``.
 
     * ``jobs=1``, ``jobs=2``: the local pool; ``speedup`` is jobs=1's time over the row's (target:
@@ -96,6 +97,9 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
         Points per file (default 1e6); one set of rows per size.
     repeat : int
         Timed rounds of each group (medians).
+    work_dir : path, optional
+        Where the scans, outputs and cache are written (None: :func:`._scratch.resolve`'s default,
+        a RAM file system when it has room).
 
     Returns
     -------
@@ -109,7 +113,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
 
     out: list[dict] = []
     for n in tuple(int(s) for s in sizes) if sizes else (10**6,):
-        root = tempfile.mkdtemp(prefix="metadeform-bench-batch-")
+        root = tempfile.mkdtemp(prefix="metadeform-bench-batch-", dir=_scratch.resolve(work_dir))
         try:
             scans = os.path.join(root, "scans")
             write_scans(scans, _FILES, n)

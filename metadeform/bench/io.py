@@ -30,6 +30,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import require
+from . import _scratch
 
 __all__ = ["rows"]
 
@@ -159,12 +160,15 @@ def _make_las(path: str, n: int) -> None:
             w.write_points(pts)
 
 
-def rows(sizes: Sequence[int] | None = None, repeat: int = 3) -> list[dict]:
-    """One row per (case, N): metadeform's time and peak RSS, the floor's, and their ratios."""
+def rows(sizes: Sequence[int] | None = None, repeat: int = 3, work_dir: str | None = None) -> list[dict]:
+    """One row per (case, N): metadeform's time and peak RSS, the floor's, and their ratios.
+
+    ``work_dir``: the directory the files are written in (None: :func:`._scratch.resolve`'s
+    default, a RAM file system when it has room)."""
     sizes = tuple(int(n) for n in sizes) if sizes else (2 * 10**6, 2 * 10**7)
     repeat = max(1, min(int(repeat), 5))
     out: list[dict] = []
-    with tempfile.TemporaryDirectory(prefix="metadeform-bench-io-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="metadeform-bench-io-", dir=_scratch.resolve(work_dir)) as tmp:
         spec = os.path.join(tmp, "spec.json")
         with open(spec, "w") as f:
             json.dump(_SPEC, f)
