@@ -167,6 +167,10 @@ def run(
     client = own = None
     runner: Any = None
     try:
+        if scheduler is None:
+            from .local import warm_up
+
+            warm_up()  # the local pool's fork server comes up while the batch is prepared
         if scheduler is not None:
             from . import cluster
 

@@ -1,11 +1,17 @@
 """The local process pool: ``jobs`` worker processes on this machine.
 
-Workers are started with the ``spawn`` method (a fresh interpreter: no state inherited from the
-parent's threads) and get the batch's :class:`~metadeform.batch.tasks.Context` once, when they
-start. They ignore SIGINT (Ctrl-C reaches the whole process group; the parent decides) and stop
-their task on SIGTERM or SIGHUP (:func:`metadeform.batch.tasks.request_stop`), which the parent
-sends them when the batch is abandoned: the task's temporary output is removed as the exception
-goes through its writer.
+Workers are forked from a ``forkserver`` process (where the platform has one; ``spawn``
+elsewhere): a clean single-threaded process, started once per Python process (:func:`warm_up`,
+called when a batch starts, so that it comes up while the batch is being prepared), which has
+already imported metadeform, numpy and the core. A worker then starts in milliseconds instead of the
+0.3-0.5 s of a fresh interpreter, and inherits no state of the parent's threads (the parent may have
+baked with TBB threads). Like a spawned one, it runs in the parent's working directory with its
+``sys.path``, and it is given the parent's environment as it is when the pool starts (the fork
+server's own is the one of its start). Workers get the batch's
+:class:`~metadeform.batch.tasks.Context` once, when they start. They ignore SIGINT (Ctrl-C reaches
+the whole process group; the parent decides) and stop their task on SIGTERM or SIGHUP
+(:func:`metadeform.batch.tasks.request_stop`), which the parent sends them when the batch is
+abandoned: the task's temporary output is removed as the exception goes through its writer.
 
 A worker that dies (killed, out of memory) breaks the pool; the pool is started again and the
 tasks that were in it are submitted once more (:class:`Outcome` ``lost``).
@@ -26,14 +32,37 @@ from typing import Any
 from . import tasks
 from .tasks import Context
 
-__all__ = ["LocalRunner", "Outcome"]
+__all__ = ["LocalRunner", "Outcome", "warm_up"]
 
 _CTX: Context | None = None
+#: What the fork server imports once, before it forks any worker.
+_PRELOAD = ["metadeform.batch.local"]
 
 
-def _init(ctx: Context) -> None:
+def _mp_context() -> Any:
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(_PRELOAD)
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+def warm_up() -> None:
+    """Start the fork server now (if the platform has one and it is not running yet), so that its
+    imports overlap the batch's preparation. Returns at once."""
+    ctx = _mp_context()
+    if ctx.get_start_method() == "forkserver":
+        from multiprocessing import forkserver
+
+        forkserver.ensure_running()
+
+
+def _init(ctx: Context, environ: dict[str, str]) -> None:
     global _CTX
     _CTX = ctx
+    if os.environ != environ:  # the parent's environment now, not the fork server's at its start
+        os.environ.clear()
+        os.environ.update(environ)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for name in ("SIGTERM", "SIGHUP"):
         if hasattr(signal, name):
@@ -89,7 +118,7 @@ class LocalRunner:
 
     def _start(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(
-            self.jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_init, initargs=(self.ctx,)
+            self.jobs, mp_context=_mp_context(), initializer=_init, initargs=(self.ctx, dict(os.environ))
         )
 
     def submit(self, kind: str, *args: Any) -> Future:

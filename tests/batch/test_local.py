@@ -314,3 +314,29 @@ def test_fsspec_urls_in_and_out(scans, tmp_path):
         spec, ["file://" + str(scans)], "file://" + str(tmp_path / "url"), recursive=True, resume=True, progress=False
     )
     assert {r["status"] for r in again} == {"skipped"}
+
+
+def test_workers_get_the_environment_of_the_batch_not_of_the_fork_server(monkeypatch):
+    """The fork server keeps the environment of its start; each pool gives its workers the parent's
+    environment as it is when the pool starts (the S3 test relies on it for the endpoint)."""
+    from metadeform.batch import local
+
+    if "forkserver" in __import__("multiprocessing").get_all_start_methods():
+        local.warm_up()
+    monkeypatch.setenv("METADEFORM_TEST_MARK", "after the fork server started")
+    saved = dict(os.environ)
+    try:
+        local._init(None, {"ONLY": "this"})  # what a worker does first
+        assert dict(os.environ) == {"ONLY": "this"}
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+def test_local_pool_start_method():
+    import multiprocessing
+
+    from metadeform.batch import local
+
+    method = local._mp_context().get_start_method()
+    assert method == ("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")

@@ -24,7 +24,11 @@ _BUCKETS = itertools.count()
 @pytest.fixture
 def s3(monkeypatch):
     """An S3 endpoint with one empty bucket; s3fs (in this process and in the pool's workers,
-    through the environment) points at it."""
+    through the environment) points at it. The local pool's fork server is started first, so the
+    workers see the endpoint only if the pool hands them the environment of the batch."""
+    from metadeform.batch import local
+
+    local.warm_up()
     server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
     server.start()
     host, port = server.get_host_and_port()
