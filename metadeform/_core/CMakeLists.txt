@@ -16,7 +16,7 @@ list(APPEND CMAKE_MODULE_PATH /usr/lib/${CMAKE_LIBRARY_ARCHITECTURE}/cmake/OpenV
      /usr/local/lib/cmake/OpenVDB)
 find_package(OpenVDB REQUIRED)
 
-set(CORE_SOURCES src/module.cpp src/bind_evaluator.cpp src/bind_vdb.cpp src/bind_baseline.cpp src/bind_records.cpp src/evaluate.cpp src/records.cpp src/kinds/grid.cpp
+set(CORE_SOURCES src/module.cpp src/bind_evaluator.cpp src/bind_vdb.cpp src/bind_baseline.cpp src/bind_records.cpp src/bind_text.cpp src/evaluate.cpp src/records.cpp src/kinds/grid.cpp
                  src/vdb_init.cpp src/vdb_bake.cpp src/vdb_files.cpp src/vdb_volume.cpp)
 nanobind_add_module(_ext NB_STATIC ${CORE_SOURCES})
 target_include_directories(_ext PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)

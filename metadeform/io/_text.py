@@ -1,10 +1,11 @@
 """Vectorized helpers for whitespace-separated text formats (xyz, OBJ, ASCII PLY).
 
-A text file is handled as a ``uint8`` buffer. Tokens (runs of non-whitespace bytes) are located
-with numpy; numbers are parsed with one :func:`numpy.fromstring` call over a copy of the buffer in
-which every byte that is not part of a wanted token is blanked; values are written back by
-*splicing*: only the tokens whose value changed are replaced, every other byte of the file (other
-columns, separators, comments, line endings) is kept exactly. No Python loop runs over points.
+A text file is handled as a ``uint8`` buffer. Tokens (runs of non-whitespace bytes) are located by
+the core in one pass (``_ext.text.tokens``); numbers are parsed with one :func:`numpy.fromstring`
+call over a copy of the buffer in which every byte that is not part of a wanted token is blanked;
+values are written back by *splicing* (by the core, ``_ext.text.splice_into``): only the tokens
+whose value changed are replaced, every other byte of the file (other columns, separators, comments,
+line endings) is kept exactly. No Python loop runs over points.
 """
 
 from __future__ import annotations
@@ -57,15 +58,11 @@ class Tokens:
     """
 
     def __init__(self, buf: np.ndarray):
-        nonws = ~WHITESPACE[buf]
-        edges = np.diff(nonws.view(np.int8), prepend=np.int8(0), append=np.int8(0))
-        self.starts = np.flatnonzero(edges == 1)
-        self.ends = np.flatnonzero(edges == -1)
-        del edges, nonws
-        newlines = np.flatnonzero(buf == 10)
-        self.n_lines = len(newlines) + (1 if len(buf) and buf[-1] != 10 else 0)
-        self.line = np.searchsorted(newlines, self.starts)
-        self.per_line = np.bincount(self.line, minlength=self.n_lines)[: self.n_lines]
+        from .._core import _ext
+
+        self.starts, self.ends, self.line, self.per_line, self.n_lines = _ext.text.tokens(
+            np.ascontiguousarray(buf, dtype=np.uint8)
+        )
         self.first = np.cumsum(self.per_line) - self.per_line
 
     def text(self, buf: np.ndarray, index: int, limit: int = 40) -> str:
@@ -207,13 +204,14 @@ def splice(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, texts: np.ndar
     """
     if len(starts) == 0:
         return buf
+    from .._core import _ext
+
     data, lens = _s_bytes(texts)
-    delta = lens - (ends - starts)
-    out_starts = starts + (np.cumsum(delta) - delta)  # where each new text lands in the output
-    out = np.empty(len(buf) + int(delta.sum()), dtype=np.uint8)
-    new = _mask_spans(len(out), out_starts, out_starts + lens)
-    out[new] = data
-    out[~new] = buf[~_mask_spans(len(buf), starts, ends)]
+    starts = np.ascontiguousarray(starts, dtype=np.int64)
+    ends = np.ascontiguousarray(ends, dtype=np.int64)
+    lens = np.ascontiguousarray(lens, dtype=np.int64)
+    out = np.empty(len(buf) + int(lens.sum() - (ends - starts).sum()), dtype=np.uint8)
+    _ext.text.splice_into(out, np.ascontiguousarray(buf, dtype=np.uint8), starts, ends, data, lens)
     return out
 
 

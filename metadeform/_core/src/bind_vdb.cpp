@@ -14,6 +14,7 @@
 
 #include <openvdb/io/File.h>
 
+#include "bind_arrays.h"
 #include "bindings.h"
 #include "vdb_bake.h"
 #include "vdb_files.h"
@@ -26,13 +27,6 @@ namespace {
 
 using Pts = nb::ndarray<const double, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
 using Faces = nb::ndarray<const int64_t, nb::shape<-1, 3>, nb::c_contig, nb::device::cpu>;
-
-template <class T>
-nb::ndarray<nb::numpy, T> owned_array(std::vector<T>&& v, std::initializer_list<size_t> shape) {
-    auto* heap = new std::vector<T>(std::move(v));
-    nb::capsule owner(heap, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
-    return nb::ndarray<nb::numpy, T>(heap->data(), shape.size(), shape.begin(), owner);
-}
 
 nb::dict meta_to_dict(const openvdb::MetaMap& mm) {
     nb::dict d;

@@ -15,3 +15,6 @@ void bind_baseline(nanobind::module_& m);
 
 // The submodule _ext.records: the deformer on a file's point records in place (bind_records.cpp).
 void bind_records(nanobind::module_& m);
+
+// The submodule _ext.text: tokens of whitespace-separated text, and splicing (bind_text.cpp).
+void bind_text(nanobind::module_& m);

@@ -50,4 +50,5 @@ NB_MODULE(_ext, m) {
     bind_vdb(m);
     bind_baseline(m);
     bind_records(m);
+    bind_text(m);
 }

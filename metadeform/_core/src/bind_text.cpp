@@ -1,0 +1,55 @@
+// The submodule _ext.text: tokenizing whitespace-separated text and splicing texts into it
+// (text.h), for the text readers and writers of metadeform.io (metadeform/io/_text.py). Not part
+// of the API.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include "bind_arrays.h"
+#include "bindings.h"
+#include "errors.h"
+#include "text.h"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+
+namespace {
+
+using Bytes = nb::ndarray<const uint8_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using OutBytes = nb::ndarray<uint8_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using Offsets = nb::ndarray<const int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+nb::tuple tokens(Bytes buf) {
+    md::TextTokens t;
+    {
+        nb::gil_scoped_release release;
+        t = md::tokenize(buf.data(), int64_t(buf.shape(0)));
+    }
+    const size_t k = t.starts.size(), lines = t.per_line.size();
+    return nb::make_tuple(owned_array(std::move(t.starts), {k}), owned_array(std::move(t.ends), {k}),
+                          owned_array(std::move(t.line), {k}), owned_array(std::move(t.per_line), {lines}), t.n_lines);
+}
+
+void splice_into(OutBytes out, Bytes buf, Offsets starts, Offsets ends, Bytes data, Offsets lens) {
+    const int64_t k = int64_t(starts.shape(0));
+    if (int64_t(ends.shape(0)) != k || int64_t(lens.shape(0)) != k)
+        throw md::InputError("splice: starts, ends and lens must have the same length");
+    try {
+        nb::gil_scoped_release release;
+        md::splice_into(out.data(), int64_t(out.shape(0)), buf.data(), int64_t(buf.shape(0)), starts.data(),
+                        ends.data(), k, data.data(), int64_t(data.shape(0)), lens.data());
+    } catch (const std::invalid_argument& e) {
+        throw md::InputError(e.what());
+    }
+}
+
+}  // namespace
+
+void bind_text(nb::module_& m) {
+    nb::module_ t = m.def_submodule("text", "Tokens of whitespace-separated text, and splicing (private).");
+    t.def("tokens", &tokens, "buf"_a,
+          "(starts, ends, line, per_line, n_lines) of the tokens of a uint8 buffer: int64 arrays of byte offsets, "
+          "0-based line indices and token counts per line.");
+    t.def("splice_into", &splice_into, "out"_a, "buf"_a, "starts"_a, "ends"_a, "data"_a, "lens"_a,
+          "Fill out with buf, the sorted disjoint spans [starts, ends) replaced by consecutive pieces of data of "
+          "lengths lens.");
+}

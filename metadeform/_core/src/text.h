@@ -1,0 +1,77 @@
+// The two loops over every byte of a whitespace-separated text (xyz, OBJ, ASCII PLY and PCD, as
+// metadeform.io._text handles them): locating the tokens (runs of bytes that are not ASCII
+// whitespace) and their lines, and splicing replacement texts over some tokens. Offsets are byte
+// offsets into the buffer.
+#pragma once
+#include <cstdint>
+#include <cstring>
+#include <stdexcept>
+#include <vector>
+
+namespace md {
+
+// Token spans of a buffer: buf[starts[i], ends[i]) is token i, on line line[i] (0-based; a line
+// ends at a '\n', and a last line without one counts); per_line[l] tokens on line l.
+struct TextTokens {
+    std::vector<int64_t> starts, ends, line, per_line;
+    int64_t n_lines = 0;
+};
+
+inline bool is_space(uint8_t c) { return c == ' ' || (c >= 9 && c <= 13); }
+
+inline TextTokens tokenize(const uint8_t* buf, int64_t n) {
+    TextTokens t;
+    int64_t lines = 0;
+    for (int64_t i = 0; i < n; ++i) lines += buf[i] == '\n';
+    t.n_lines = lines + (n > 0 && buf[n - 1] != '\n' ? 1 : 0);
+    t.per_line.assign(size_t(t.n_lines), 0);
+    const size_t guess = size_t(n / 8 + 16);
+    t.starts.reserve(guess);
+    t.ends.reserve(guess);
+    t.line.reserve(guess);
+    int64_t l = 0, i = 0;
+    while (i < n) {
+        const uint8_t c = buf[i];
+        if (is_space(c)) {
+            l += c == '\n';
+            ++i;
+            continue;
+        }
+        const int64_t s = i;
+        while (i < n && !is_space(buf[i])) ++i;
+        t.starts.push_back(s);
+        t.ends.push_back(i);
+        t.line.push_back(l);
+        ++t.per_line[size_t(l)];
+    }
+    return t;
+}
+
+// out = buf with buf[starts[i], ends[i]) replaced by data[offs[i], offs[i] + lens[i]) (offs: the
+// running sum of lens); the spans sorted and disjoint. out must hold n - sum(ends - starts) +
+// sum(lens) bytes. Throws std::invalid_argument for spans out of order or out of range.
+inline void splice_into(uint8_t* out, int64_t n_out, const uint8_t* buf, int64_t n, const int64_t* starts,
+                        const int64_t* ends, int64_t k, const uint8_t* data, int64_t n_data, const int64_t* lens) {
+    int64_t need = n, used = 0, prev = 0;
+    for (int64_t i = 0; i < k; ++i) {
+        if (starts[i] < prev || ends[i] < starts[i] || ends[i] > n || lens[i] < 0)
+            throw std::invalid_argument("splice: spans must be sorted, disjoint and inside the buffer");
+        need += lens[i] - (ends[i] - starts[i]);
+        used += lens[i];
+        prev = ends[i];
+    }
+    if (need != n_out || used != n_data) throw std::invalid_argument("splice: output or text sizes do not add up");
+    int64_t src = 0, dst = 0, d = 0;
+    for (int64_t i = 0; i < k; ++i) {
+        const int64_t keep = starts[i] - src;
+        std::memcpy(out + dst, buf + src, size_t(keep));
+        dst += keep;
+        std::memcpy(out + dst, data + d, size_t(lens[i]));
+        dst += lens[i];
+        d += lens[i];
+        src = ends[i];
+    }
+    std::memcpy(out + dst, buf + src, size_t(n - src));
+}
+
+}  // namespace md
