@@ -9,6 +9,7 @@ Jacobian. Every timed batch is a whole ``run`` (worker start-up included) after 
 
 from __future__ import annotations
 
+import importlib
 import os
 import shutil
 import tempfile
@@ -81,8 +82,10 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
 
     * ``jobs=1``, ``jobs=2``: the local pool; ``speedup`` is jobs=1's time over the row's (target:
       jobs=2 at least 1.7 on 2 cores).
-    * ``dask``: a ``LocalCluster`` of 2 worker processes of 1 thread, started before the timing;
-      ``vs jobs=2`` is its time over jobs=2's (target: at most 1.15).
+    * ``dask``: a ``LocalCluster`` of 2 worker processes of 1 thread, started (its workers having
+      imported metadeform) before each of its runs and closed after, untimed, so that it does not
+      share the cores with the local pool's runs; ``vs jobs=2`` is its time over jobs=2's (target:
+      at most 1.15).
     * ``bake once``: the same batch (jobs=2) with the mesh constraint and an empty cache (so it
       bakes), with the grid baked beforehand (a ``vdb`` constraint), and one bake alone;
       ``extra bakes`` = (mesh - vdb) / bake (target: at most 1, the bake is never repeated per
@@ -142,21 +145,41 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
             def empty() -> None:  # an OUTDIR without a grid cache for each run, removed untimed
                 shutil.rmtree(cold, ignore_errors=True)
 
-            with (
-                LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster,
-                Client(cluster, set_as_default=False) as client,
-            ):
-                # every method of a group run round robin (medians), so that the machine's drift
-                # falls on all of them alike
+            # The Dask cluster runs only around its own runs: started (and its workers made to
+            # import metadeform, as a cluster that has been up a while has) before each of them,
+            # untimed, and closed before the local pool's, whose two workers would otherwise share
+            # the 2 cores with its idle scheduler and workers.
+            live: dict[str, Any] = {}
+
+            def open_cluster() -> None:
+                close_cluster()
+                live["cluster"] = LocalCluster(
+                    n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
+                )
+                live["client"] = Client(live["cluster"], set_as_default=False)
+                live["client"].run(importlib.import_module, "metadeform.batch.tasks")
+
+            def close_cluster() -> None:
+                for k in ("client", "cluster"):
+                    obj = live.pop(k, None)
+                    if obj is not None:
+                        obj.close()
+
+            # untimed: the local pool's fork server started, the shared cache baked
+            batch_run(spec_mesh, shared, jobs=2)
+            try:
                 t = interleaved(
                     {
                         "jobs=1": lambda: batch_run(spec_mesh, shared, jobs=1),
                         "jobs=2": lambda: batch_run(spec_mesh, shared, jobs=2),
-                        "dask": lambda: batch_run(spec_mesh, shared, scheduler=client),
+                        "dask": lambda: batch_run(spec_mesh, shared, scheduler=live["client"]),
                     },
                     repeat,
                     budget_s=_BUDGET,
+                    prepare={"jobs=1": close_cluster, "jobs=2": close_cluster, "dask": open_cluster},
                 )
+            finally:
+                close_cluster()
             t1, t2, td = t["jobs=1"], t["jobs=2"], t["dask"]
             for case, tt, extra in (
                 ("jobs=1", t1, {"speedup": 1.0}),

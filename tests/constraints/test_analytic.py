@@ -210,7 +210,7 @@ def test_api_errors_name_the_class():
         md.Point(radius=1, offset=[0, 0, 1])
 
 
-@pytest.mark.parametrize("degree", [1, 2, 3, 5, 8])
+@pytest.mark.parametrize("degree", [1, 2, 3, 4, 5, 8])
 def test_bezier_distance_against_dense_sampling(degree):
     rng = np.random.default_rng(degree)
     ctrl = rng.uniform(-1, 1, (degree + 1, 3))
@@ -225,3 +225,33 @@ def test_bezier_distance_against_dense_sampling(degree):
     dense = np.array([np.sqrt(((curve - p) ** 2).sum(axis=1).min()) for p in pts])
     assert np.all(r <= dense + 1e-9)  # never above the sampled distance
     assert np.abs(r - dense).max() < 1e-6  # and equal up to the sampling's resolution
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_bezier_nearest_piece_first_is_exact_near_a_looping_curve(seed):
+    """Points near a cubic that loops back on itself (pieces whose boxes overlap), with a radius
+    that leaves most pieces out of reach: the culled search equals dense sampling (degree 3: the
+    Newton refinement; degree 6: the Illinois one)."""
+    rng = np.random.default_rng(100 + seed)
+    from math import comb
+
+    for ctrl in (
+        np.array([[0, 0, 0], [1.2, 1.0, 0.1], [-0.2, 1.0, -0.1], [1, 0, 0]], float),
+        np.array(
+            [[0, 0, 0], [1.2, 1.0, 0.1], [-0.2, 1.0, -0.1], [1, 0, 0], [0.3, -0.5, 0.2], [0.8, 0.6, 0], [0, 1, 0]]
+        ),
+    ):
+        n = len(ctrl) - 1
+        R = 0.15
+        c = md.Bezier(control_points=ctrl, radius=R, offset=[1, 0, 0], potential="linear")
+        u = np.linspace(0, 1, 200001)[:, None]
+        curve = sum(comb(n, j) * u**j * (1 - u) ** (n - j) * ctrl[j] for j in range(n + 1))
+        pts = curve[rng.integers(0, len(curve), 200)] + rng.normal(scale=0.06, size=(200, 3))
+        with pytest.warns(md.FoldWarning):  # a distance probe, not a deformation
+            r = (1 - md.Deformer([c]).displacement(pts)[:, 0]) * R
+        dense = np.array([np.sqrt(((curve - p) ** 2).sum(axis=1).min()) for p in pts])
+        near = dense < R - 1e-6
+        assert near.sum() > 100
+        assert np.all(r[near] <= dense[near] + 1e-9)
+        assert np.abs(r[near] - dense[near]).max() < 1e-6
+        assert np.all(r[~near] >= R - 2e-6)

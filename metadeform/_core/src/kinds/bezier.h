@@ -2,15 +2,18 @@
 // is an end point or a root of h(u) = (P - B(u)) . B'(u), a polynomial of degree 2n - 1. h is built
 // in Bernstein form (its coefficients are affine in P, precomputed per curve) and its roots in
 // [0, 1] are isolated by recursive de Casteljau subdivision with Descartes' rule of signs for the
-// Bernstein basis (no sign change: no root; one: exactly one root, refined by the Illinois method
-// to machine precision). No fixed sampling. Params: n + 1 >= 2 control points (3 each).
+// Bernstein basis (no sign change: no root; one: exactly one root, refined to machine precision
+// by Newton's method in a bracket for curves of degree <= 4, by the Illinois method above). No
+// fixed sampling. Params: n + 1 >= 2 control points (3 each).
 //
 // Culling (exact): the curve is cut into kPieces sub-curves, each with the bounding box of its
 // control polygon (which contains it) and h's coefficients over its parameter interval. A point
-// looks only at the pieces whose box is nearer than both the radius (beyond it f = 0, so the
-// distance is reported as the radius) and the nearest piece end found so far.
+// looks only at the pieces whose box is nearer than the radius (beyond it f = 0, so the distance
+// is reported as the radius), nearest box first, and stops at the first box that is no nearer
+// than the nearest point found so far.
 #pragma once
 #include <array>
+#include <cmath>
 #include <vector>
 
 #include "../metrics.h"
@@ -33,6 +36,9 @@ struct BezierKind {
         std::vector<double> E;
     };
     std::vector<Piece> pieces;
+    // the pieces' boxes, structure of arrays (box_lo[a][s]): the distances to all of them in one
+    // vectorized loop
+    std::array<std::array<double, kPieces>, 3> box_lo{}, box_hi{};
     double cutoff = std::numeric_limits<double>::infinity();  // the constraint's radius (set by the evaluator)
 
     static double binom(int n, int k) {
@@ -72,6 +78,10 @@ struct BezierKind {
             for (auto& c : sub(k.b, pc.u0, pc.u1)) pc.box.expand(c);
             pc.D = sub(k.D, pc.u0, pc.u1);
             pc.E = sub(k.E, pc.u0, pc.u1);
+            for (int a = 0; a < 3; ++a) {
+                k.box_lo[a][s] = pc.box.lo[a];
+                k.box_hi[a][s] = pc.box.hi[a];
+            }
             k.pieces.push_back(std::move(pc));
         }
         return k;
@@ -132,6 +142,81 @@ struct BezierKind {
         return w[0];
     }
 
+    // The one root in (0, 1) of the Bernstein polynomial c of degree m, whose end coefficients
+    // differ in sign: the Illinois method on de Casteljau evaluations, to a bracket of a few ulp
+    // (1e-17 could never be reached near t = 1/2: the loop then ran its 100 iterations). Any degree.
+    static double illinois(const double* c, int m) {
+        double a = 0, b = 1, fa = c[0], fb = c[m];
+        int side = 0;
+        for (int it = 0; it < 100 && b - a > 4e-16; ++it) {
+            double s = (a * fb - b * fa) / (fb - fa);
+            if (!(s > a && s < b)) s = 0.5 * (a + b);
+            double fs = bern_eval(c, m, s);
+            if (fs == 0) return s;
+            if ((fs > 0) == (fb > 0)) {
+                b = s;
+                fb = fs;
+                if (side == -1) fa *= 0.5;
+                side = -1;
+            } else {
+                a = s;
+                fa = fs;
+                if (side == 1) fb *= 0.5;
+                side = 1;
+            }
+        }
+        return 0.5 * (a + b);
+    }
+
+    // The same root by Newton's method on the power form of c (Horner: value and derivative in
+    // O(m), against de Casteljau's O(m^2) value alone), kept inside the shrinking sign-change
+    // bracket (a step that leaves it bisects), to machine precision. For low degrees
+    // only (kNewtonMax), where the power form is well conditioned on [0, 1].
+    static constexpr int kNewtonMax = 7;  // h of a curve of degree <= 4
+    // to_power(m)[k][i]: the weight of c_i in the power coefficient a_k, C(m, k) (-1)^(k-i) C(k, i)
+    // (integers, exact in double), built once per degree
+    using PowerTable = std::array<std::array<double, kNewtonMax + 1>, kNewtonMax + 1>;
+    static const PowerTable& to_power(int m) {
+        static const std::array<PowerTable, kNewtonMax + 1> tables = [] {
+            std::array<PowerTable, kNewtonMax + 1> t{};
+            for (int mm = 0; mm <= kNewtonMax; ++mm)
+                for (int k = 0; k <= mm; ++k)
+                    for (int i = 0; i <= k; ++i) t[mm][k][i] = binom(mm, k) * ((k - i) & 1 ? -1.0 : 1.0) * binom(k, i);
+            return t;
+        }();
+        return tables[m];
+    }
+    static double newton(const double* c, int m) {
+        const PowerTable& w = to_power(m);
+        double a[kNewtonMax + 1];
+        for (int k = 0; k <= m; ++k) {
+            double sum = 0;
+            for (int i = 0; i <= k; ++i) sum += w[k][i] * c[i];
+            a[k] = sum;
+        }
+        double lo = 0, hi = 1;
+        const bool rising = c[m] > 0;     // the sign of c at 1; c[0] has the other
+        double s = c[0] / (c[0] - c[m]);  // the chord's root
+        for (int it = 0; it < 60; ++it) {
+            double f = a[m], df = 0;
+            for (int k = m - 1; k >= 0; --k) {
+                df = df * s + f;
+                f = f * s + a[k];
+            }
+            if (f == 0) return s;
+            if ((f > 0) == rising) hi = s;
+            else lo = s;
+            double next = s - f / df;
+            if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
+            const double step = std::fabs(next - s);
+            s = next;
+            // quadratic convergence: after a step of 1e-10 the next one would be below the
+            // rounding of s (a few 1e-17 times h''/h'), so s is already the root to a few ulp
+            if (step <= 1e-10 || hi - lo <= 4e-16) break;
+        }
+        return s;
+    }
+
     // Roots in [lo, hi] of the Bernstein polynomial c (degree m, over [lo, hi]).
     static void roots(const double* c, int m, double lo, double hi, int depth, double* out, int& nout) {
         // A root exactly at an end of the interval (e.g. at a subdivision point) has a zero end
@@ -150,32 +235,9 @@ struct BezierKind {
             return;
         }
         if (changes == 0) return;
-        if (changes == 1 && c[0] != 0 && c[m] != 0) {  // exactly one root in (lo, hi): Illinois
-            double a = 0, b = 1, fa = c[0], fb = c[m];
-            int side = 0;
-            // to a bracket of a few ulp (1e-17 could never be reached near t = 1/2: the loop then
-            // ran its 100 iterations)
-            for (int it = 0; it < 100 && b - a > 4e-16; ++it) {
-                double s = (a * fb - b * fa) / (fb - fa);
-                if (!(s > a && s < b)) s = 0.5 * (a + b);
-                double fs = bern_eval(c, m, s);
-                if (fs == 0) {
-                    a = b = s;
-                    break;
-                }
-                if ((fs > 0) == (fb > 0)) {
-                    b = s;
-                    fb = fs;
-                    if (side == -1) fa *= 0.5;
-                    side = -1;
-                } else {
-                    a = s;
-                    fa = fs;
-                    if (side == 1) fb *= 0.5;
-                    side = 1;
-                }
-            }
-            if (nout < 4 * kMaxDegree) out[nout++] = lo + 0.5 * (a + b) * (hi - lo);
+        if (changes == 1 && c[0] != 0 && c[m] != 0) {  // exactly one root in (lo, hi)
+            const double s = m <= kNewtonMax ? newton(c, m) : illinois(c, m);
+            if (nout < 4 * kMaxDegree) out[nout++] = lo + s * (hi - lo);
             return;
         }
         if (depth >= 60 || hi - lo < 1e-15) {
@@ -196,7 +258,6 @@ struct BezierKind {
 
     double distance(Vec3 p, const Metric&, Vec3* grad) const {
         const int m = int(D.size()) - 1;
-        double lb2[kPieces];
         double best = std::numeric_limits<double>::infinity();
         Vec3 best_v;
         auto consider = [&](Vec3 q) {
@@ -208,25 +269,42 @@ struct BezierKind {
             }
         };
         const double cut2 = cutoff * cutoff;
-        bool any = false;
+        // the squared distances to the pieces' boxes (lower bounds of the pieces' own)
+        double d2[kPieces];
+        for (int s = 0; s < kPieces; ++s) d2[s] = 0;
+        for (int a = 0; a < 3; ++a)
+            for (int s = 0; s < kPieces; ++s) {
+                const double lo = box_lo[a][s] - p[a], hi = p[a] - box_hi[a][s];
+                const double e = lo > 0 ? lo : (hi > 0 ? hi : 0.0);
+                d2[s] += e * e;
+            }
+        // the pieces within reach, nearest box first (insertion sort of at most kPieces)
+        int order[kPieces];
+        double lb2[kPieces];
+        int k = 0;
         for (int s = 0; s < kPieces; ++s) {
-            lb2[s] = box_dist2(pieces[s].box, p);
-            any = any || lb2[s] < cut2;
+            const double d = d2[s];
+            if (!(d < cut2)) continue;
+            int j = k++;
+            for (; j > 0 && lb2[j - 1] > d; --j) {
+                lb2[j] = lb2[j - 1];
+                order[j] = order[j - 1];
+            }
+            lb2[j] = d;
+            order[j] = s;
         }
-        if (!any) {  // beyond the radius everywhere: f = 0
+        if (k == 0) {  // beyond the radius everywhere: f = 0
             if (grad) *grad = Vec3{};
             return cutoff;
         }
-        for (int s = 0; s < kPieces; ++s)
-            if (lb2[s] < cut2) {
-                consider(pieces[s].p0);
-                consider(pieces[s].p1);
-            }
-        for (int s = 0; s < kPieces; ++s) {
-            const Piece& pc = pieces[s];
-            if (!(lb2[s] < cut2 && lb2[s] < best)) continue;
+        // a piece lies in its box: once a box is no nearer than the best point found (an end or a
+        // stationary point of a nearer piece), neither is its piece nor any later one
+        for (int q = 0; q < k && lb2[q] < best; ++q) {
+            const Piece& pc = pieces[order[q]];
+            consider(pc.p0);
+            consider(pc.p1);
             double c[2 * kMaxDegree];
-            for (int k = 0; k <= m; ++k) c[k] = dot(p, pc.D[k]) - pc.E[k];
+            for (int i = 0; i <= m; ++i) c[i] = dot(p, pc.D[i]) - pc.E[i];
             double cand[4 * kMaxDegree + 2];
             int nc = 0;
             roots(c, m, pc.u0, pc.u1, 0, cand, nc);
