@@ -164,8 +164,40 @@ def _local_spec(spec: dict) -> dict:
     return dict(spec, constraints=entries)
 
 
+_malloc_tuned = False
+#: glibc's mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+
+
+def tune_malloc() -> bool:
+    """Undo, in this process, what ``MALLOC_TRIM_THRESHOLD_`` in the environment does to streaming.
+
+    Dask's nanny starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536``. Setting that variable
+    turns off glibc's adaptive mmap threshold, so every array of a chunk (tens of MB) becomes a
+    fresh ``mmap``: its pages are faulted in and zeroed again for every chunk, which made each file
+    25 % slower on a Dask worker than in the local pool. With the variable set, this sets the
+    threshold to where glibc's adaptive rule takes it (32 MiB, its maximum) and the trim threshold
+    to twice that, so freed chunk arrays are reused, and at most 64 MiB of free memory stays with
+    the process. Called once per process, by the first task; does nothing without the variable or
+    off glibc. Returns whether it changed anything.
+    """
+    global _malloc_tuned
+    if _malloc_tuned or "MALLOC_TRIM_THRESHOLD_" not in os.environ:
+        return False
+    _malloc_tuned = True
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        ok = libc.mallopt(_M_MMAP_THRESHOLD, 32 << 20) == 1
+        return bool(libc.mallopt(_M_TRIM_THRESHOLD, 64 << 20) == 1 and ok)
+    except (OSError, AttributeError):  # not glibc
+        return False
+
+
 def deformer(ctx: Context) -> _Checked:
     """The deformer of ``ctx``'s spec, built once per worker process."""
+    tune_malloc()
     key = (ctx.spec_sha256, ctx.threads)
     d = _deformers.get(key)
     if d is None:

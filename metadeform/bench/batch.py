@@ -9,7 +9,6 @@ Jacobian. Every timed batch is a whole ``run`` (worker start-up included) after 
 
 from __future__ import annotations
 
-import importlib
 import os
 import shutil
 import tempfile
@@ -82,9 +81,9 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
 
     * ``jobs=1``, ``jobs=2``: the local pool; ``speedup`` is jobs=1's time over the row's (target:
       jobs=2 at least 1.7 on 2 cores).
-    * ``dask``: a ``LocalCluster`` of 2 worker processes of 1 thread, started (its workers having
-      imported metadeform) before each of its runs and closed after, untimed, so that it does not
-      share the cores with the local pool's runs; ``vs jobs=2`` is its time over jobs=2's (target:
+    * ``dask``: a ``LocalCluster`` of 2 worker processes of 1 thread, started and warmed by a batch
+      of one file before each of its runs and closed after, untimed, so that it does not share
+      the cores with the local pool's runs; ``vs jobs=2`` is its time over jobs=2's (target:
       at most 1.15).
     * ``bake once``: the same batch (jobs=2) with the mesh constraint and an empty cache (so it
       bakes), with the grid baked beforehand (a ``vdb`` constraint), and one bake alone;
@@ -139,16 +138,18 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
                 if bad:
                     raise RuntimeError(f"bench batch: {bad[0]['error']}")
 
+            first = os.path.join(scans, sorted(os.listdir(scans))[0])
             shared = os.path.join(root, "out")  # the grid is baked by the warm-up run, then reused
             cold = os.path.join(root, "cold")
 
             def empty() -> None:  # an OUTDIR without a grid cache for each run, removed untimed
                 shutil.rmtree(cold, ignore_errors=True)
 
-            # The Dask cluster runs only around its own runs: started (and its workers made to
-            # import metadeform, as a cluster that has been up a while has) before each of them,
-            # untimed, and closed before the local pool's, whose two workers would otherwise share
-            # the 2 cores with its idle scheduler and workers.
+            # The Dask cluster runs only around its own runs: started and warmed (one untimed batch
+            # of one file with the same spec: its workers have imported metadeform and hold the
+            # deformer, as those of a cluster that has been up a while do) before each of them,
+            # and closed before the local pool's, whose two workers would otherwise share the 2
+            # cores with its idle scheduler and workers.
             live: dict[str, Any] = {}
 
             def open_cluster() -> None:
@@ -157,7 +158,8 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
                     n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
                 )
                 live["client"] = Client(live["cluster"], set_as_default=False)
-                live["client"].run(importlib.import_module, "metadeform.batch.tasks")
+                # warm, as a cluster that has run this spec before: one file, same OUTDIR
+                batch.run(spec_mesh, [first], shared, scheduler=live["client"], progress=False)
 
             def close_cluster() -> None:
                 for k in ("client", "cluster"):
