@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -162,10 +163,13 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
                 batch.run(spec_mesh, [first], shared, scheduler=live["client"], progress=False)
 
             def close_cluster() -> None:
+                if not live:
+                    return
                 for k in ("client", "cluster"):
                     obj = live.pop(k, None)
                     if obj is not None:
                         obj.close()
+                time.sleep(1.0)  # the workers' processes gone and the machine quiet again
 
             # untimed: the local pool's fork server started, the shared cache baked
             batch_run(spec_mesh, shared, jobs=2)
