@@ -1,11 +1,11 @@
 """The local process pool: ``jobs`` worker processes on this machine.
 
-Workers are forked from a ``forkserver`` process (where the platform has one; ``spawn``
-elsewhere): a clean single-threaded process, started once per Python process (:func:`warm_up`,
-called when a batch starts, so that it comes up while the batch is being prepared), which has
-already imported metadeform, numpy and the core. A worker then starts in milliseconds instead of the
-0.3-0.5 s of a fresh interpreter, and inherits no state of the parent's threads (the parent may have
-baked with TBB threads). Like a spawned one, it runs in the parent's working directory with its
+Workers are forked from a ``forkserver`` process (where the platform has one; ``spawn`` elsewhere):
+a process that does no work of its own, started once per Python process (:func:`warm_up`, called
+when a batch starts, so that it comes up while the batch is being prepared), which has already
+imported metadeform, numpy and the core. A worker then starts in milliseconds instead of the 0.3-0.5
+s of a fresh interpreter, and inherits nothing of the parent's threads (the parent may have baked
+with TBB threads). Like a spawned one, it runs in the parent's working directory with its
 ``sys.path``, and it is given the parent's environment as it is when the pool starts (the fork
 server's own is the one of its start). Workers get the batch's
 :class:`~metadeform.batch.tasks.Context` once, when they start. They ignore SIGINT (Ctrl-C reaches

@@ -82,8 +82,8 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
 
     * ``jobs=1``, ``jobs=2``: the local pool; ``speedup`` is jobs=1's time over the row's (target:
       jobs=2 at least 1.7 on 2 cores).
-    * ``dask``: a ``LocalCluster`` of 2 worker processes of 1 thread, started and warmed by a batch
-      of one file before each of its runs and closed after, untimed, so that it does not share
+    * ``dask``: a ``LocalCluster`` of 2 worker processes of 1 thread, started and warmed by the same
+      batch before each of its runs and closed after, untimed, so that it does not share
       the cores with the local pool's runs; ``vs jobs=2`` is its time over jobs=2's (target:
       at most 1.15).
     * ``bake once``: the same batch (jobs=2) with the mesh constraint and an empty cache (so it
@@ -139,16 +139,15 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
                 if bad:
                     raise RuntimeError(f"bench batch: {bad[0]['error']}")
 
-            first = os.path.join(scans, sorted(os.listdir(scans))[0])
             shared = os.path.join(root, "out")  # the grid is baked by the warm-up run, then reused
             cold = os.path.join(root, "cold")
 
             def empty() -> None:  # an OUTDIR without a grid cache for each run, removed untimed
                 shutil.rmtree(cold, ignore_errors=True)
 
-            # The Dask cluster runs only around its own runs: started and warmed (one untimed batch
-            # of one file with the same spec: its workers have imported metadeform and hold the
-            # deformer, as those of a cluster that has been up a while do) before each of them,
+            # The Dask cluster runs only around its own runs: started and warmed (the same batch once,
+            # untimed: its workers have imported metadeform and hold the deformer, as those of a
+            # cluster that has been up a while do) before each of them,
             # and closed before the local pool's, whose two workers would otherwise share the 2
             # cores with its idle scheduler and workers.
             live: dict[str, Any] = {}
@@ -159,8 +158,9 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
                     n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
                 )
                 live["client"] = Client(live["cluster"], set_as_default=False)
-                # warm, as a cluster that has run this spec before: one file, same OUTDIR
-                batch.run(spec_mesh, [first], shared, scheduler=live["client"], progress=False)
+                # warm, as a cluster that has run this batch before, then quiet
+                batch.run(spec_mesh, [scans], shared, scheduler=live["client"], progress=False)
+                time.sleep(0.5)
 
             def close_cluster() -> None:
                 if not live:

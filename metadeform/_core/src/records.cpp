@@ -4,6 +4,7 @@
 #include "records.h"
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -76,27 +77,63 @@ bool same_bits(const T* a, const T* b) {
     return std::memcmp(a, b, 3 * sizeof(T)) == 0;
 }
 
+// The positions of records [b, b + n) into P (3 n values), the field type fixed at compile time
+// (the gather is the one loop over every record; a switch per value kept it from vectorizing).
+template <class T, char kType>
+void gather_positions(const RecordLayout& rl, int64_t b, int64_t n, T* P) {
+    const int64_t is = rl.itemsize;
+    const uint8_t* base = rl.data + b * is;
+    for (int a = 0; a < 3; ++a) {
+        const uint8_t* f = base + rl.pos[a];
+        const double sc = rl.scale[a], of = rl.offset[a];
+        for (int64_t i = 0; i < n; ++i) P[3 * i + a] = read_field<T>(f + i * is, kType, sc, of);
+    }
+}
+
+template <class T>
+void gather_positions(const RecordLayout& rl, int64_t b, int64_t n, T* P) {
+    switch (rl.pos_type) {
+        case 'f': return gather_positions<T, 'f'>(rl, b, n, P);
+        case 'i': return gather_positions<T, 'i'>(rl, b, n, P);
+        default: return gather_positions<T, 'd'>(rl, b, n, P);
+    }
+}
+
+// A task's arrays, kept by its thread from block to block (grown, never zeroed).
+template <class T>
+struct Scratch {
+    std::vector<T> P, O, N, NO;
+    void fit(int64_t n, bool normals) {
+        const size_t m = size_t(3 * n);
+        if (P.size() < m) {
+            P.resize(m);
+            O.resize(m);
+        }
+        if (normals && N.size() < m) {
+            N.resize(m);
+            NO.resize(m);
+        }
+    }
+};
+
 template <class T>
 RecordResult run(const Evaluator& ev, const RecordLayout& rl, const double* weights, int threads, bool f32) {
     RecordResult total;
     std::mutex mu;
+    tbb::enumerable_thread_specific<Scratch<T>> scratch;
     auto body = [&](const tbb::blocked_range<int64_t>& r) {
         const int64_t b = r.begin(), n = r.end() - r.begin();
-        std::vector<T> P(size_t(3 * n)), O(size_t(3 * n)), N, NO;
+        Scratch<T>& sc = scratch.local();
+        sc.fit(n, rl.has_normals);
+        std::vector<T>&P = sc.P, &O = sc.O, &N = sc.N, &NO = sc.NO;
         const int64_t is = rl.itemsize;
-        for (int64_t i = 0; i < n; ++i) {
-            const uint8_t* rec = rl.data + (b + i) * is;
-            for (int a = 0; a < 3; ++a)
-                P[3 * i + a] = read_field<T>(rec + rl.pos[a], rl.pos_type, rl.scale[a], rl.offset[a]);
-        }
+        gather_positions<T>(rl, b, n, P.data());
         Pass<T> pass{PointsView<T>{P.data(), n, 3, 1}};
         pass.out = O.data();
         pass.weights = weights ? weights + b : nullptr;
         pass.f32 = f32;
         PointsView<T> nv{nullptr, n, 3, 1};
         if (rl.has_normals) {
-            N.resize(size_t(3 * n));
-            NO.resize(size_t(3 * n));
             for (int64_t i = 0; i < n; ++i) {
                 const uint8_t* rec = rl.data + (b + i) * is;
                 for (int a = 0; a < 3; ++a) N[3 * i + a] = read_field<T>(rec + rl.nrm[a], rl.nrm_type, 1.0, 0.0);
