@@ -145,11 +145,11 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
             def empty() -> None:  # an OUTDIR without a grid cache for each run, removed untimed
                 shutil.rmtree(cold, ignore_errors=True)
 
-            # The Dask cluster runs only around its own runs: started and warmed (the same batch once,
-            # untimed: its workers have imported metadeform and hold the deformer, as those of a
-            # cluster that has been up a while do) before each of them,
-            # and closed before the local pool's, whose two workers would otherwise share the 2
-            # cores with its idle scheduler and workers.
+            # The Dask cluster runs only around its own runs: started and warmed before each of them
+            # (the same batch once, untimed: its workers have imported metadeform and hold the
+            # deformer, as those of a cluster that has been up a while do), and closed before the
+            # local pool's, whose two workers would otherwise share the 2 cores with its idle
+            # scheduler and workers.
             live: dict[str, Any] = {}
 
             def open_cluster() -> None:

@@ -30,8 +30,7 @@ struct BezierKind {
     static constexpr int kPieces = 8;
     struct Piece {
         double u0, u1;
-        Vec3 p0, p1;  // B(u0), B(u1)
-        AABB box;
+        Vec3 p0, p1;          // B(u0), B(u1)
         std::vector<Vec3> D;  // h's Bernstein coefficients over [u0, u1], affine in P as above
         std::vector<double> E;
     };
@@ -75,13 +74,14 @@ struct BezierKind {
             pc.u1 = double(s + 1) / kPieces;
             pc.p0 = k.point_at(pc.u0);
             pc.p1 = k.point_at(pc.u1);
-            for (auto& c : sub(k.b, pc.u0, pc.u1)) pc.box.expand(c);
+            AABB box;  // of the piece's control polygon, which contains the piece
+            for (auto& c : sub(k.b, pc.u0, pc.u1)) box.expand(c);
+            for (int a = 0; a < 3; ++a) {
+                k.box_lo[a][s] = box.lo[a];
+                k.box_hi[a][s] = box.hi[a];
+            }
             pc.D = sub(k.D, pc.u0, pc.u1);
             pc.E = sub(k.E, pc.u0, pc.u1);
-            for (int a = 0; a < 3; ++a) {
-                k.box_lo[a][s] = pc.box.lo[a];
-                k.box_hi[a][s] = pc.box.hi[a];
-            }
             k.pieces.push_back(std::move(pc));
         }
         return k;
@@ -108,15 +108,6 @@ struct BezierKind {
             for (size_t i = 0; i + 1 < n - k; ++i) w[i] = (1 - t) * w[i] + t * w[i + 1];
         }
         return left;
-    }
-
-    static double box_dist2(const AABB& b, Vec3 p) {
-        double s = 0;
-        for (int k = 0; k < 3; ++k) {
-            double e = p[k] < b.lo[k] ? b.lo[k] - p[k] : (p[k] > b.hi[k] ? p[k] - b.hi[k] : 0.0);
-            s += e * e;
-        }
-        return s;
     }
 
     AABB influence_bounds(double R) const {  // the control polygon's hull contains the curve
