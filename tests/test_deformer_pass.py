@@ -254,3 +254,34 @@ def test_nonfinite_points_keep_their_normals(rng, dtype):
         assert carried[bad].tobytes() == nrm[bad].tobytes()
         assert moved[bad].tobytes() == pts[bad].tobytes()
         np.testing.assert_allclose(carried, d.transform_normals(pts, nrm), rtol=1e-5 if dtype == np.float32 else 1e-12)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_large_outputs_written_whole_lines_agree_bitwise(rng, dtype):
+    """Outputs of 8 MiB and more are written in whole cache lines (non-temporal stores after a
+    short first block that reaches the first line boundary): at every alignment of out, with
+    weights, as displacements, and with blocks culled (scan order), the same bits as the per-point
+    loop."""
+    n = (9 << 20) // (3 * np.dtype(dtype).itemsize) + 5  # over the threshold, not a multiple of a block
+    pts = rng.random((n, 3)).astype(dtype)
+    pts = np.ascontiguousarray(pts[np.lexsort((pts[:, 0], np.floor(pts[:, 1] * 50)))])
+    pts[7] = np.nan
+    w = rng.random(n)
+    prec = "float32" if dtype == np.float32 else "float64"
+    d = md.Deformer(_POLYNOMIAL, precision=prec)
+
+    def chunked(f, **kw):  # calls on outputs far under the threshold
+        return np.concatenate([f(pts[i : i + 50_000], **{k: v[i : i + 50_000] for k, v in kw.items()})
+                               for i in range(0, n, 50_000)])  # fmt: skip
+
+    want, want_w, want_d = chunked(d), chunked(d, weights=w), chunked(d.displacement)
+    if dtype == np.float64:  # and the per-point loop (float64 arithmetic only)
+        far = md.Deformer([*_POLYNOMIAL, md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")])
+        assert np.array_equal(far(pts), want, equal_nan=True)
+    buf = np.empty(3 * n + 16, dtype=dtype)
+    for shift in range(0, 16, 3):  # element offsets: every alignment to a 64-byte line
+        out = buf[shift : shift + 3 * n].reshape(n, 3)
+        assert np.array_equal(d(pts, out=out), want, equal_nan=True)
+        assert np.array_equal(d(pts, weights=w, out=out), want_w, equal_nan=True)
+        assert np.array_equal(d.displacement(pts, out=out), want_d)
+    assert (want[1:] != pts[1:]).any(axis=1).mean() > 0.3 and np.isnan(want[7]).all()

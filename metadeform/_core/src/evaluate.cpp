@@ -5,6 +5,7 @@
 // moved points (or displacements), the Jacobians and the normals carried by J^-T (paper eq. 3; the
 // Jacobian as in docs/paper.md).
 #include "evaluate.h"
+#include "simd.h"
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -12,6 +13,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <type_traits>
 
 namespace md {
@@ -19,11 +21,12 @@ namespace md {
 namespace {
 constexpr size_t kLinearScanMax = 2;       // up to this many constraints: no index
 constexpr size_t kBlockMax = 8;            // up to this many fast-form constraints: the block kernel
-constexpr int64_t kBlock = 256;            // points of one block (structure of arrays)
+constexpr int64_t kBlock = 256;            // points of one block (its constraints culled together)
 constexpr int64_t kOrderChunk = 1 << 17;   // points bucketed together when grids are sampled
 constexpr int64_t kMaxCells = 1 << 21;     // grid size cap
 constexpr int64_t kGlobalCells = 1 << 12;  // a constraint covering more cells goes to the global list
 constexpr int64_t kGrain = 4096;           // points per parallel task
+constexpr int64_t kStreamBytes = 8 << 20;  // outputs from this size on: non-temporal stores
 // Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
 // serially for small n or threads == 1.
 template <class Fn>
@@ -45,72 +48,6 @@ void parallel_ranges(int64_t n, int64_t grain, int threads, Fn&& fn) {
     }
 }
 
-// The bounds of a block of points (NaN never wins a comparison; a block whose bounds hold a NaN
-// culls nothing): the block kernels skip the constraints whose influence box misses them (scans
-// come in scan order, so blocks are small in space).
-template <class A>
-struct Bounds {
-    A lo[3], hi[3];
-    bool valid;
-    Bounds(const A* px, const A* py, const A* pz, int64_t n) {
-        // kLanes running minima and maxima per axis (independent lanes vectorize; one chain per
-        // axis would not), all starting from the first point, then folded
-        constexpr int64_t kLanes = 8;
-        const A* p[3] = {px, py, pz};
-        for (int a = 0; a < 3; ++a) {
-            alignas(64) A l[kLanes], h[kLanes];
-            for (int64_t q = 0; q < kLanes; ++q) l[q] = h[q] = p[a][0];
-            int64_t j = 0;
-            for (; j + kLanes <= n; j += kLanes)
-                for (int64_t q = 0; q < kLanes; ++q) {
-                    const A v = p[a][j + q];
-                    l[q] = v < l[q] ? v : l[q];
-                    h[q] = v > h[q] ? v : h[q];
-                }
-            for (int64_t q = 0; j + q < n; ++q) {
-                const A v = p[a][j + q];
-                l[q] = v < l[q] ? v : l[q];
-                h[q] = v > h[q] ? v : h[q];
-            }
-            lo[a] = l[0];
-            hi[a] = h[0];
-            for (int64_t q = 1; q < kLanes; ++q) {
-                lo[a] = l[q] < lo[a] ? l[q] : lo[a];
-                hi[a] = h[q] > hi[a] ? h[q] : hi[a];
-            }
-        }
-        valid = !std::isnan(double(lo[0] + lo[1] + lo[2] + hi[0] + hi[1] + hi[2]));
-    }
-    bool misses(const AABB& b) const {
-        return valid && (double(hi[0]) < b.lo.x || double(lo[0]) > b.hi.x || double(hi[1]) < b.lo.y ||
-                         double(lo[1]) > b.hi.y || double(hi[2]) < b.lo.z || double(lo[2]) > b.hi.z);
-    }
-};
-// Interleaved store of a block's structure of arrays.
-template <class T, class A>
-MD_INLINE void store_xyz(T* o, const A* x, const A* y, const A* z, int64_t n) {
-    for (int64_t j = 0; j < n; ++j) {
-        o[3 * j] = T(x[j]);
-        o[3 * j + 1] = T(y[j]);
-        o[3 * j + 2] = T(z[j]);
-    }
-}
-
-// A block's output: P + d (deformed) or d, where mv (the sum of the |f|) says whether any
-// constraint reached the point. Unmoved points come out bit-identical (-0.0 stays -0.0; T -> A -> T
-// is exact) and with a zero displacement (+0 where w = 0 made w d a -0); selects, not branches, so
-// that the loops vectorize. d is overwritten.
-template <class T, class A>
-MD_INLINE void store_block(T* o, const A* px, const A* py, const A* pz, A* dx, A* dy, A* dz, const A* mv, int64_t n,
-                           bool deformed) {
-    for (int64_t j = 0; j < n; ++j) {
-        const bool m = mv[j] != 0;
-        dx[j] = m ? (deformed ? px[j] + dx[j] : dx[j]) : (deformed ? px[j] : A(0));
-        dy[j] = m ? (deformed ? py[j] + dy[j] : dy[j]) : (deformed ? py[j] : A(0));
-        dz[j] = m ? (deformed ? pz[j] + dz[j] : dz[j]) : (deformed ? pz[j] : A(0));
-    }
-    store_xyz(o, dx, dy, dz, n);
-}
 }  // namespace
 
 void Evaluator::add_hot(const Constraint& c) {
@@ -274,43 +211,43 @@ MD_INLINE void Evaluator::candidates(Vec3 p, Span& s1, Span& s2) const {
 
 template <int kPot, class A>
 MD_INLINE A Evaluator::radial_as(const HotProfile& hp, A r, A* dfdr) {
-    A t = (r - A(hp.RU)) * A(hp.iw);
-    t = t < A(0) ? A(0) : t;
+    A t = (r - simd::lit<A>(hp.RU)) * simd::lit<A>(hp.iw);
+    t = t < simd::lit<A>(0) ? simd::lit<A>(0) : t;
     A f, dt;
     if constexpr (kPot == Potential::WYVILL) {  // (1 - s)^2 (1 - 4 s / 9), s = t^2
-        const A s = t * t, u = A(1) - s;
-        f = u * u * (A(1) - A(4.0 / 9) * s);
-        dt = A(2) * t * u * (A(-22.0 / 9) + A(12.0 / 9) * s);
+        const A s = t * t, u = simd::lit<A>(1) - s;
+        f = u * u * (simd::lit<A>(1) - simd::lit<A>(4.0 / 9) * s);
+        dt = simd::lit<A>(2) * t * u * (simd::lit<A>(-22.0 / 9) + simd::lit<A>(12.0 / 9) * s);
     } else if constexpr (kPot == Potential::MURAKAMI) {
-        const A u = A(1) - t * t;
+        const A u = simd::lit<A>(1) - t * t;
         f = u * u;
-        dt = A(-4) * t * u;
+        dt = simd::lit<A>(-4) * t * u;
     } else if constexpr (kPot == Potential::NISHIMURA) {
-        const bool lo = t <= A(1.0 / 3);
-        const A u = A(1) - t;
-        f = lo ? A(1) - A(3) * t * t : A(1.5) * u * u;
-        dt = lo ? A(-6) * t : A(-3) * u;
+        const auto lo = t <= simd::lit<A>(1.0 / 3);
+        const A u = simd::lit<A>(1) - t;
+        f = lo ? simd::lit<A>(1) - simd::lit<A>(3) * t * t : simd::lit<A>(1.5) * u * u;
+        dt = lo ? simd::lit<A>(-6) * t : simd::lit<A>(-3) * u;
     } else if constexpr (kPot == Potential::LINEAR) {
-        f = A(1) - t;
-        dt = A(-1);
+        f = simd::lit<A>(1) - t;
+        dt = simd::lit<A>(-1);
     } else if constexpr (kPot == kCubic) {  // the same bits as below: leading zeros are exact
-        f = A(hp.a[3]);
-        dt = A(hp.da[3]);
+        f = simd::lit<A>(hp.a[3]);
+        dt = simd::lit<A>(hp.da[3]);
         for (int k = 2; k >= 0; --k) {
-            f = f * t + A(hp.a[k]);
-            dt = dt * t + A(hp.da[k]);
+            f = f * t + simd::lit<A>(hp.a[k]);
+            dt = dt * t + simd::lit<A>(hp.da[k]);
         }
     } else {  // Bezier, 9 coefficients (leading zeros are exact in Horner's scheme)
-        f = A(hp.a[8]);
-        dt = A(hp.da[8]);
+        f = simd::lit<A>(hp.a[8]);
+        dt = simd::lit<A>(hp.da[8]);
         for (int k = 7; k >= 0; --k) {
-            f = f * t + A(hp.a[k]);
-            dt = dt * t + A(hp.da[k]);
+            f = f * t + simd::lit<A>(hp.a[k]);
+            dt = dt * t + simd::lit<A>(hp.da[k]);
         }
     }
-    const bool in = r < A(hp.R), plateau = r <= A(hp.RU);
-    if (dfdr) *dfdr = in && !plateau ? dt * A(hp.iw) : A(0);
-    return in ? (plateau ? A(1) : f) : A(0);
+    const auto in = r < simd::lit<A>(hp.R); const auto plateau = r <= simd::lit<A>(hp.RU);
+    if (dfdr) *dfdr = in && !plateau ? dt * simd::lit<A>(hp.iw) : simd::lit<A>(0);
+    return in ? (plateau ? simd::lit<A>(1) : f) : simd::lit<A>(0);
 }
 
 template <class A>
@@ -503,268 +440,249 @@ void Evaluator::run_range(const Pass<T>& ps, int64_t b, int64_t e, const Ordered
     }
 }
 
-// The block kernel: a few euclidean point or segment constraints with a polynomial potential,
-// every constraint against every point of a block of consecutive points, in loops without
-// branches that the compiler vectorizes (the displacement pass only). The arithmetic is of type A:
-// double, or float for float32 points with precision="float32" (twice the lanes).
-template <class T, class A>
-void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e) const {
-    alignas(64) A px[kBlock], py[kBlock], pz[kBlock], dx[kBlock], dy[kBlock], dz[kBlock], mv[kBlock];
-    const PointsView<T>& pts = ps.pts;
-    const int64_t s0 = pts.s0, s1 = pts.s1;
-    for (int64_t s = b; s < e; s += kBlock) {
-        const int64_t n = std::min(kBlock, e - s);
-        const T* src = pts.data + s * s0;
-        if (s0 == 3 && s1 == 1) {  // C-contiguous: no runtime stride
-            for (int64_t j = 0; j < n; ++j) {
-                px[j] = A(src[3 * j]);
-                py[j] = A(src[3 * j + 1]);
-                pz[j] = A(src[3 * j + 2]);
-            }
-        } else {
-            for (int64_t j = 0; j < n; ++j) {
-                px[j] = A(src[j * s0]);
-                py[j] = A(src[j * s0 + s1]);
-                pz[j] = A(src[j * s0 + 2 * s1]);
-            }
-        }
-        if (s + kBlock < e && s0 == 3 && s1 == 1) {
-            // the next block's points and output: in flight while this block computes
-            const char* nsrc = reinterpret_cast<const char*>(src + 3 * kBlock);
-            const char* nout = reinterpret_cast<const char*>(ps.out + 3 * (s + kBlock));
-            const int64_t bytes = 3 * std::min(kBlock, e - s - kBlock) * int64_t(sizeof(T));
-            for (int64_t o = 0; o < bytes; o += 64) {
-                __builtin_prefetch(nsrc + o, 0, 3);
-                __builtin_prefetch(nout + o, 1, 3);
-            }
-        }
-        for (int64_t j = 0; j < n; ++j) dx[j] = dy[j] = dz[j] = mv[j] = 0;
-        const Bounds bb(px, py, pz, n);
-        for (size_t k = 0; k < hot_.size(); ++k) {
-            if (bb.misses(cs_[k].box)) continue;
-            const uint8_t form = form_[k];
-            const bool wyvill = form & POLY_WYVILL;
-            const A ax = A(hot_[k].a.x), ay = A(hot_[k].a.y), az = A(hot_[k].a.z), iR2 = A(hot_[k].inv_R2);
-            const A ox = A(hot_[k].offset.x), oy = A(hot_[k].offset.y), oz = A(hot_[k].offset.z);
-            const A sx = A(hot_seg_[k].d.x), sy = A(hot_seg_[k].d.y), sz = A(hot_seg_[k].d.z);
-            const A il2 = A(hot_seg_[k].inv_len2);
-            // f >= 0 on [0, 1) for both polynomials, 0 beyond: mv (the sum of the f) is 0 exactly
-            // where no constraint reaches the point
-            const HotProfile& hp = hot_prof_[k];
-            // f >= 0 for the polynomials of t^2, any sign for a Bezier potential: mv (the sum of
-            // |f|) is 0 exactly where no constraint reaches the point
-            auto poly = [&](auto distance2) MD_LAMBDA_INLINE {
-                for (int64_t j = 0; j < n; ++j) {
-                    const A t2 = distance2(j) * iR2;
-                    A f;
-                    if (wyvill) {
-                        const A u = A(1) - t2;  // Wyvill's (1 - s)^2 (1 - 4 s / 9), s = t^2: no cancellation near s = 1
-                        f = u * u * (A(1) - A(4.0 / 9) * t2);
-                    } else {
-                        const A u = A(1) - t2;
-                        f = u * u;
-                    }
-                    f = t2 < A(1) ? f : A(0);
-                    dx[j] += f * ox;
-                    dy[j] += f * oy;
-                    dz[j] += f * oz;
-                    mv[j] += f;
-                }
-            };
-            auto general = [&](auto distance2, auto pot) MD_LAMBDA_INLINE {
-                constexpr int kPot = decltype(pot)::value;
-                for (int64_t j = 0; j < n; ++j) {
-                    const A r2 = distance2(j);
-                    const A t2 = r2 * iR2;
-                    A f = radial_as<kPot, A>(hp, std::sqrt(r2), nullptr);
-                    f = t2 < A(1) ? f : A(0);
-                    dx[j] += f * ox;
-                    dy[j] += f * oy;
-                    dz[j] += f * oz;
-                    mv[j] += std::fabs(f);
-                }
-            };
-            auto accumulate = [&](auto distance2) MD_LAMBDA_INLINE {
-                if (!(form & RADIAL)) return poly(distance2);
-                switch (hp.pot) {
-                    case Potential::WYVILL: return general(distance2, std::integral_constant<int, Potential::WYVILL>{});
-                    case Potential::MURAKAMI:
-                        return general(distance2, std::integral_constant<int, Potential::MURAKAMI>{});
-                    case Potential::NISHIMURA:
-                        return general(distance2, std::integral_constant<int, Potential::NISHIMURA>{});
-                    case Potential::LINEAR: return general(distance2, std::integral_constant<int, Potential::LINEAR>{});
-                    case kCubic: return general(distance2, std::integral_constant<int, kCubic>{});
-                    default: return general(distance2, std::integral_constant<int, Potential::BEZIER>{});
-                }
-            };
-            if (form & POINT) {
-                accumulate([&](int64_t j) MD_LAMBDA_INLINE {
-                    const A vx = px[j] - ax, vy = py[j] - ay, vz = pz[j] - az;
-                    return vx * vx + vy * vy + vz * vz;
-                });
-            } else {
-                accumulate([&](int64_t j) MD_LAMBDA_INLINE {
-                    const A wx = px[j] - ax, wy = py[j] - ay, wz = pz[j] - az;
-                    A t = (wx * sx + wy * sy + wz * sz) * il2;
-                    t = t < A(0) ? A(0) : (t > A(1) ? A(1) : t);
-                    const A vx = wx - t * sx, vy = wy - t * sy, vz = wz - t * sz;
-                    return vx * vx + vy * vy + vz * vz;
-                });
-            }
-        }
-        if (ps.weights)
-            for (int64_t j = 0; j < n; ++j) {
-                const A w = A(ps.weights[s + j]);
-                dx[j] *= w;
-                dy[j] *= w;
-                dz[j] *= w;
-                mv[j] *= w;
-            }
-        store_block(ps.out + 3 * s, px, py, pz, dx, dy, dz, mv, n, ps.deformed);
+// The block kernel: a few euclidean point or segment constraints (kBlockMax at most) with a
+// polynomial potential or a radial profile, every constraint whose box meets a block of kBlock
+// consecutive points applied to every point of the block; one vector of points (simd.h) goes from
+// its load to its store in registers. The arithmetic is of type A: double, or float for float32
+// points with precision="float32" (twice the lanes; not with normals). Points, normals and outputs
+// of another type or layout go through a copy of the block in A. With kNormals
+// (Deformer.deform_with_normals), J - I is accumulated per point beside the displacement (the
+// positions are the same bits) and the normals come out as J^-T n. With `stream` (large outputs
+// of type A), the positions are written in whole cache lines by non-temporal stores (neither read
+// first nor kept in the caches), each block's lines aligned by a short first block.
+template <class T, class A, bool kNormals>
+void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream) const {
+    using V = simd::Vec<A>;
+    constexpr int64_t N = simd::kLanes<A>;
+    struct Coeffs {
+        V ax, ay, az, iR2, o[3], sx, sy, sz, il2, ho;
+        const HotProfile* hp;
+        uint8_t form;
+    };
+    const size_t K = hot_.size();
+    Coeffs cf[kBlockMax];
+    for (size_t k = 0; k < K; ++k) {
+        const Hot& h = hot_[k];
+        const HotSegment& g = hot_seg_[k];
+        const bool has_o = h.offset.x != 0 || h.offset.y != 0 || h.offset.z != 0;
+        cf[k] = {simd::splat(A(h.a.x)),
+                 simd::splat(A(h.a.y)),
+                 simd::splat(A(h.a.z)),
+                 simd::splat(A(h.inv_R2)),
+                 {simd::splat(A(h.offset.x)), simd::splat(A(h.offset.y)), simd::splat(A(h.offset.z))},
+                 simd::splat(A(g.d.x)),
+                 simd::splat(A(g.d.y)),
+                 simd::splat(A(g.d.z)),
+                 simd::splat(A(g.inv_len2)),
+                 simd::splat(A(has_o ? 1 : 0)),
+                 &hot_prof_[k],
+                 form_[k]};
     }
-}
-
-// The block kernel with normals (Deformer.deform_with_normals): the same constraints as
-// run_blocks, the positions computed as there (the same bits), and J - I accumulated per point in
-// structure of arrays for n' = J^-T n (float64 arithmetic).
-template <class T>
-void Evaluator::run_blocks_normals(const Pass<T>& ps, int64_t b, int64_t e) const {
-    using A = double;
-    alignas(64) A px[kBlock], py[kBlock], pz[kBlock], dx[kBlock], dy[kBlock], dz[kBlock], mv[kBlock], bt[kBlock];
-    alignas(64) A J[9][kBlock];
-    const PointsView<T>& pts = ps.pts;
-    const PointsView<T>& nv = *ps.normals;
-    for (int64_t s = b; s < e; s += kBlock) {
-        const int64_t n = std::min(kBlock, e - s);
-        for (int64_t j = 0; j < n; ++j) {
-            const T* src = pts.data + (s + j) * pts.s0;
-            px[j] = A(src[0]);
-            py[j] = A(src[pts.s1]);
-            pz[j] = A(src[2 * pts.s1]);
-            dx[j] = dy[j] = dz[j] = mv[j] = bt[j] = 0;
-        }
-        for (auto& row : J)
-            for (int64_t j = 0; j < n; ++j) row[j] = 0;
-        const Bounds bb(px, py, pz, n);
-        for (size_t k = 0; k < hot_.size(); ++k) {
-            if (bb.misses(cs_[k].box)) continue;
-            const uint8_t form = form_[k];
-            const HotProfile& hp = hot_prof_[k];
-            const A ax = hot_[k].a.x, ay = hot_[k].a.y, az = hot_[k].a.z, iR2 = hot_[k].inv_R2;
-            const A o[3] = {hot_[k].offset.x, hot_[k].offset.y, hot_[k].offset.z};
-            const A sx = hot_seg_[k].d.x, sy = hot_seg_[k].d.y, sz = hot_seg_[k].d.z, il2 = hot_seg_[k].inv_len2;
-            const bool has_o = o[0] != 0 || o[1] != 0 || o[2] != 0;
-            const A ho = has_o ? A(1) : A(0);
-            auto run_as = [&](auto pot, auto point) MD_LAMBDA_INLINE {
-                constexpr int kPot = decltype(pot)::value;  // -1: the polynomial of t^2 without plateau
-                for (int64_t j = 0; j < n; ++j) {
-                    A vx, vy, vz;
-                    if constexpr (decltype(point)::value) {
-                        vx = px[j] - ax;
-                        vy = py[j] - ay;
-                        vz = pz[j] - az;
-                    } else {
-                        const A wx = px[j] - ax, wy = py[j] - ay, wz = pz[j] - az;
-                        A t = (wx * sx + wy * sy + wz * sz) * il2;
-                        t = t < A(0) ? A(0) : (t > A(1) ? A(1) : t);
-                        vx = wx - t * sx;
-                        vy = wy - t * sy;
-                        vz = wz - t * sz;
-                    }
-                    const A r2 = vx * vx + vy * vy + vz * vz;
-                    const A t2 = r2 * iR2;
-                    const bool in = t2 < A(1);
-                    A f, gs;
-                    if constexpr (kPot < 0) {
-                        const A u = A(1) - t2;
-                        A dft2;
-                        if (form & POLY_WYVILL) {
-                            f = u * u * (A(1) - A(4.0 / 9) * t2);
-                            dft2 = u * (A(-22.0 / 9) + A(12.0 / 9) * t2);
-                        } else {
-                            f = u * u;
-                            dft2 = A(-2) * u;
-                        }
-                        gs = in ? A(2) * dft2 * iR2 : A(0);
-                    } else {
-                        const A r = std::sqrt(r2);
-                        A dfdr;
-                        f = radial_as<kPot, A>(hp, r, &dfdr);
-                        gs = in && r > A(0) ? dfdr / r : A(0);
-                    }
-                    f = in ? f : A(0);
-                    dx[j] += f * o[0];
-                    dy[j] += f * o[1];
-                    dz[j] += f * o[2];
-                    mv[j] += std::fabs(f);
-                    const A g[3] = {gs * vx, gs * vy, gs * vz};
-                    const A bend = ho * std::fabs(gs) * r2;
-                    bt[j] += in ? bend : A(0);  // a select: 0 * NaN is NaN for a non-finite point
-                    for (int a = 0; a < 3; ++a)
-                        for (int c = 0; c < 3; ++c) J[3 * a + c][j] += o[a] * g[c];
+    const V zero{}, one = simd::splat(A(1)), c49 = simd::splat(A(4.0 / 9));
+    const bool deformed = ps.deformed;
+    // kLanes points at `in` (their weights at w, or none; their normals at nin) through the
+    // constraints act[0 .. na) into o (and the normals into no), interleaved
+    auto kernel = [&](const A* in, const double* w, const uint32_t* act, int na, V(&o)[3], const A* nin,
+                      V(&no)[3]) MD_LAMBDA_INLINE {
+        V x, y, z;
+        simd::load_xyz<A>(in, x, y, z);
+        V dx = zero, dy = zero, dz = zero, mv = zero;
+        V J[9], bt = zero;  // J - I, and whether it is not 0 (kNormals)
+        if constexpr (kNormals)
+            for (V& v : J) v = zero;
+        for (int q = 0; q < na; ++q) {
+            const Coeffs& c = cf[act[q]];
+            V vx, vy, vz;
+            if (c.form & POINT) {
+                vx = x - c.ax;
+                vy = y - c.ay;
+                vz = z - c.az;
+            } else {
+                const V wx = x - c.ax, wy = y - c.ay, wz = z - c.az;
+                V t = (wx * c.sx + wy * c.sy + wz * c.sz) * c.il2;
+                t = t < zero ? zero : (t > one ? one : t);
+                vx = wx - t * c.sx;
+                vy = wy - t * c.sy;
+                vz = wz - t * c.sz;
+            }
+            const V d2 = vx * vx + vy * vy + vz * vz;
+            const V t2 = d2 * c.iR2;
+            const auto in = t2 < one;
+            V f, gs;  // gs: df/dr / r, the gradient's scale
+            if (!(c.form & RADIAL)) {  // f >= 0 on [0, 1), 0 beyond
+                const V u = one - t2;  // Wyvill's (1 - s)^2 (1 - 4 s / 9), s = t^2: no cancellation near s = 1
+                const bool wyvill = c.form & POLY_WYVILL;
+                f = wyvill ? u * u * (one - c49 * t2) : u * u;
+                if constexpr (kNormals) {
+                    const V dft2 = wyvill ? u * (simd::splat(A(-22.0 / 9)) + simd::splat(A(12.0 / 9)) * t2)
+                                          : simd::splat(A(-2)) * u;
+                    gs = in ? simd::splat(A(2)) * dft2 * c.iR2 : zero;
                 }
-            };
-            auto run = [&](auto pot) MD_LAMBDA_INLINE {
-                if (form & POINT) run_as(pot, std::true_type{});
-                else run_as(pot, std::false_type{});
-            };
-            if (!(form & RADIAL)) {
-                run(std::integral_constant<int, -1>{});
-                continue;
+            } else {  // any sign for a Bezier potential
+                const V r = simd::sqrt<A>(d2);
+                V dfdr;
+                V* dp = kNormals ? &dfdr : nullptr;
+                switch (c.hp->pot) {
+                    case Potential::WYVILL: f = radial_as<Potential::WYVILL, V>(*c.hp, r, dp); break;
+                    case Potential::MURAKAMI: f = radial_as<Potential::MURAKAMI, V>(*c.hp, r, dp); break;
+                    case Potential::NISHIMURA: f = radial_as<Potential::NISHIMURA, V>(*c.hp, r, dp); break;
+                    case Potential::LINEAR: f = radial_as<Potential::LINEAR, V>(*c.hp, r, dp); break;
+                    case kCubic: f = radial_as<kCubic, V>(*c.hp, r, dp); break;
+                    default: f = radial_as<Potential::BEZIER, V>(*c.hp, r, dp);
+                }
+                if constexpr (kNormals) gs = in && r > zero ? dfdr / r : zero;
             }
-            switch (hp.pot) {
-                case Potential::WYVILL: run(std::integral_constant<int, Potential::WYVILL>{}); break;
-                case Potential::MURAKAMI: run(std::integral_constant<int, Potential::MURAKAMI>{}); break;
-                case Potential::NISHIMURA: run(std::integral_constant<int, Potential::NISHIMURA>{}); break;
-                case Potential::LINEAR: run(std::integral_constant<int, Potential::LINEAR>{}); break;
-                case kCubic: run(std::integral_constant<int, kCubic>{}); break;
-                default: run(std::integral_constant<int, Potential::BEZIER>{});
+            f = in ? f : zero;
+            dx += f * c.o[0];
+            dy += f * c.o[1];
+            dz += f * c.o[2];
+            mv += f < zero ? -f : f;  // 0 exactly where no constraint reaches the point
+            if constexpr (kNormals) {
+                const V g[3] = {gs * vx, gs * vy, gs * vz};
+                const V bend = c.ho * (gs < zero ? -gs : gs) * d2;
+                bt += in ? bend : zero;  // a select: 0 * NaN is NaN for a non-finite point
+                for (int a = 0; a < 3; ++a)
+                    for (int k = 0; k < 3; ++k) J[3 * a + k] += c.o[a] * g[k];
             }
         }
-        if (ps.weights)
-            for (int64_t j = 0; j < n; ++j) {
-                const A w = ps.weights[s + j];
-                dx[j] *= w;
-                dy[j] *= w;
-                dz[j] *= w;
-                mv[j] *= w;
-                bt[j] *= w;
-                for (auto& row : J) row[j] *= w;
+        if (w) {
+            const V wv = simd::load_from_double<A>(w);
+            dx *= wv;
+            dy *= wv;
+            dz *= wv;
+            mv *= wv;
+            if constexpr (kNormals) {
+                bt *= wv;
+                for (V& v : J) v *= wv;
             }
-        store_block(ps.out + 3 * s, px, py, pz, dx, dy, dz, mv, n, true);
-        // The normals, in the arrays of the points (done with): n' = cof(J) n / det J up to a
-        // positive scale (as in run_range), every point, then a select where J = I.
-        for (int64_t j = 0; j < n; ++j) {
-            const T* ns = nv.data + (s + j) * nv.s0;
-            px[j] = A(ns[0]);
-            py[j] = A(ns[nv.s1]);
-            pz[j] = A(ns[2 * nv.s1]);
         }
-        for (int64_t j = 0; j < n; ++j) {
-            const A cax = 1 + J[0][j], cay = J[3][j], caz = J[6][j];
-            const A cbx = J[1][j], cby = 1 + J[4][j], cbz = J[7][j];
-            const A ccx = J[2][j], ccy = J[5][j], ccz = J[8][j] + 1;
-            const A bcx = cby * ccz - cbz * ccy, bcy = cbz * ccx - cbx * ccz, bcz = cbx * ccy - cby * ccx;
-            const A cax_ = ccy * caz - ccz * cay, cay_ = ccz * cax - ccx * caz, caz_ = ccx * cay - ccy * cax;
-            const A abx = cay * cbz - caz * cby, aby = caz * cbx - cax * cbz, abz = cax * cby - cay * cbx;
-            A tx = px[j] * bcx + py[j] * cax_ + pz[j] * abx;
-            A ty = px[j] * bcy + py[j] * cay_ + pz[j] * aby;
-            A tz = px[j] * bcz + py[j] * caz_ + pz[j] * abz;
-            const A det = cax * bcx + cay * bcy + caz * bcz;
-            const A sgn = det > 0 ? A(1) : (det < 0 ? A(-1) : A(0));
+        // unmoved points come out bit-identical (-0.0 stays -0.0) and with a zero displacement
+        // (+0 where w = 0 made w d a -0)
+        const auto m = mv != zero;
+        if (deformed) {
+            x = m ? x + dx : x;
+            y = m ? y + dy : y;
+            z = m ? z + dz : z;
+        } else {
+            x = m ? dx : zero;
+            y = m ? dy : zero;
+            z = m ? dz : zero;
+        }
+        simd::interleave_xyz<A>(x, y, z, o);
+        if constexpr (kNormals) {
+            // n' = cof(J) n / det J up to a positive scale (as in run_range), the length of n kept;
+            // where J = I, n bit-identical
+            V nx, ny, nz;
+            simd::load_xyz<A>(nin, nx, ny, nz);
+            const V cax = one + J[0], cay = J[3], caz = J[6];
+            const V cbx = J[1], cby = one + J[4], cbz = J[7];
+            const V ccx = J[2], ccy = J[5], ccz = J[8] + one;
+            const V bcx = cby * ccz - cbz * ccy, bcy = cbz * ccx - cbx * ccz, bcz = cbx * ccy - cby * ccx;
+            const V cax_ = ccy * caz - ccz * cay, cay_ = ccz * cax - ccx * caz, caz_ = ccx * cay - ccy * cax;
+            const V abx = cay * cbz - caz * cby, aby = caz * cbx - cax * cbz, abz = cax * cby - cay * cbx;
+            V tx = nx * bcx + ny * cax_ + nz * abx;
+            V ty = nx * bcy + ny * cay_ + nz * aby;
+            V tz = nx * bcz + ny * caz_ + nz * abz;
+            const V det = cax * bcx + cay * bcy + caz * bcz;
+            const V sgn = det > zero ? one : (det < zero ? -one : zero);
             tx *= sgn;
             ty *= sgn;
             tz *= sgn;
-            const A tl = std::sqrt(tx * tx + ty * ty + tz * tz);
-            const A nl = std::sqrt(px[j] * px[j] + py[j] * py[j] + pz[j] * pz[j]);
-            const A scale = tl > 0 ? nl / (tl > 0 ? tl : A(1)) : A(0);
-            const bool bent = bt[j] != 0;  // else J = I: the normal bit-identical
-            dx[j] = bent ? tx * scale : px[j];
-            dy[j] = bent ? ty * scale : py[j];
-            dz[j] = bent ? tz * scale : pz[j];
+            const V tl = simd::sqrt<A>(tx * tx + ty * ty + tz * tz);
+            const V nl = simd::sqrt<A>(nx * nx + ny * ny + nz * nz);
+            const V scale = tl > zero ? nl / (tl > zero ? tl : one) : zero;
+            const auto bent = bt != zero;
+            simd::interleave_xyz<A>(bent ? tx * scale : nx, bent ? ty * scale : ny, bent ? tz * scale : nz, no);
         }
-        store_xyz(ps.normals_out + 3 * s, dx, dy, dz, n);
+    };
+    const PointsView<T>& pts = ps.pts;
+    constexpr bool same = std::is_same_v<T, A>;
+    const bool direct = same && pts.s0 == 3 && pts.s1 == 1;  // the points themselves, no copy
+    const PointsView<T>* nv = ps.normals;
+    const bool ndirect = kNormals && same && nv->s0 == 3 && nv->s1 == 1;
+    stream = stream && same;
+    alignas(64) A stage_in[3 * kBlock], stage_out[same ? 1 : 3 * kBlock];
+    alignas(64) A nstage_in[kNormals ? 3 * kBlock : 1], nstage_out[kNormals && !same ? 3 * kBlock : 1];
+    auto gather = [](const PointsView<T>& v, int64_t s, int64_t n, A* to) {
+        for (int64_t j = 0; j < n; ++j)
+            for (int a = 0; a < 3; ++a) to[3 * j + a] = A(v.data[(s + j) * v.s0 + a * v.s1]);
+    };
+    auto block = [&](int64_t s, int64_t n, bool nt) {
+        const A* P = stage_in;
+        const A* NP = nstage_in;
+        A* O = stage_out;
+        A* NO = nstage_out;
+        if constexpr (same) {
+            if (direct) P = pts.data + 3 * s;
+            if (ndirect) NP = nv->data + 3 * s;
+            O = ps.out + 3 * s;
+            if constexpr (kNormals) NO = ps.normals_out + 3 * s;
+        }
+        if (!direct) gather(pts, s, n, stage_in);
+        if (kNormals && !ndirect) gather(*nv, s, n, nstage_in);
+        A lo[3], hi[3];
+        simd::bounds_xyz(P, n, lo, hi);
+        // NaN never wins a comparison: bounds holding a NaN cull nothing
+        const bool valid = !std::isnan(double(lo[0] + lo[1] + lo[2] + hi[0] + hi[1] + hi[2]));
+        uint32_t act[kBlockMax];
+        int na = 0;
+        for (size_t k = 0; k < K; ++k) {
+            const AABB& box = cs_[k].box;
+            const bool misses = valid && (double(hi[0]) < box.lo.x || double(lo[0]) > box.hi.x ||
+                                          double(hi[1]) < box.lo.y || double(lo[1]) > box.hi.y ||
+                                          double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
+            if (!misses) act[na++] = uint32_t(k);
+        }
+        // every point comes out as it went in (and its normal)
+        const bool copy = na == 0 && deformed && !ps.weights;
+        V o[3], no[3];
+        int64_t j = 0;
+        for (; j + N <= n; j += N) {
+            const A* in = P + 3 * j;
+            if (copy) {
+                for (int v = 0; v < 3; ++v) o[v] = simd::load(in + v * N);
+                if constexpr (kNormals)
+                    for (int v = 0; v < 3; ++v) no[v] = simd::load(NP + 3 * j + v * N);
+            } else {
+                kernel(in, ps.weights ? ps.weights + s + j : nullptr, act, na, o, NP + 3 * j, no);
+            }
+            for (int v = 0; v < 3; ++v) {
+                if (nt) simd::stream(O + 3 * j + v * N, o[v]);
+                else simd::store(O + 3 * j + v * N, o[v]);
+                if constexpr (kNormals) simd::store(NO + 3 * j + v * N, no[v]);
+            }
+        }
+        if (j < n) {  // the last points of a range: through a padded copy
+            alignas(64) A in[3 * N] = {}, ob[3 * N], nin[3 * N] = {}, nob[3 * N];
+            double w[N] = {};
+            const size_t bytes = size_t(3 * (n - j)) * sizeof(A);
+            std::memcpy(in, P + 3 * j, bytes);
+            if constexpr (kNormals) std::memcpy(nin, NP + 3 * j, bytes);
+            if (ps.weights) std::memcpy(w, ps.weights + s + j, size_t(n - j) * sizeof(double));
+            kernel(in, ps.weights ? w : nullptr, act, na, o, nin, no);
+            for (int v = 0; v < 3; ++v) {
+                simd::store(ob + v * N, o[v]);
+                if constexpr (kNormals) simd::store(nob + v * N, no[v]);
+            }
+            std::memcpy(O + 3 * j, ob, bytes);
+            if constexpr (kNormals) std::memcpy(NO + 3 * j, nob, bytes);
+        }
+        if constexpr (!same) {
+            for (int64_t i = 0; i < 3 * n; ++i) ps.out[3 * s + i] = T(stage_out[i]);
+            if constexpr (kNormals)
+                for (int64_t i = 0; i < 3 * n; ++i) ps.normals_out[3 * s + i] = T(nstage_out[i]);
+        }
+    };
+    // the first block ends where the output's cache lines start (points of whole lines after it)
+    int64_t head = 0;
+    if (stream) {
+        const uintptr_t a = reinterpret_cast<uintptr_t>(ps.out + 3 * b);
+        while (head < N && (a + uintptr_t(3 * head) * sizeof(A)) % 64 != 0) ++head;
+        if (head == N) stream = false, head = 0;  // not aligned to its own type
     }
+    if (head > 0) block(b, std::min(head, e - b), false);
+    for (int64_t s = b + head; s < e; s += kBlock) block(s, std::min(kBlock, e - s), stream);
+    if (stream) simd::stream_fence();
 }
 
 template <class T>
@@ -795,10 +713,11 @@ void Evaluator::run(const Pass<T>& pass, int threads) const {
         });
         return;
     }
+    const bool stream = pass.pts.n * 3 * int64_t(sizeof(T)) >= kStreamBytes;
     parallel_ranges(pass.pts.n, kGrain, threads, [&](int64_t b, int64_t e) {
-        if (block_normals) run_blocks_normals<T>(pass, b, e);
-        else if (blocks && std::is_same_v<T, float> && pass.f32) run_blocks<T, float>(pass, b, e);
-        else if (blocks) run_blocks<T, double>(pass, b, e);
+        if (block_normals) run_blocks<T, double, true>(pass, b, e, stream);
+        else if (blocks && std::is_same_v<T, float> && pass.f32) run_blocks<T, float, false>(pass, b, e, stream);
+        else if (blocks) run_blocks<T, double, false>(pass, b, e, stream);
         else if (grad) run_range<T, true>(pass, b, e, nullptr);
         else run_range<T, false>(pass, b, e, nullptr);
     });

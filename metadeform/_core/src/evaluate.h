@@ -119,10 +119,9 @@ private:
     int64_t cell_of(Vec3 p) const;  // grid cell of p; the cell count when outside (or NaN)
     template <class T, bool kGrad>
     void run_range(const Pass<T>& pass, int64_t b, int64_t e, const Ordered<T>* order) const;  // or b .. e
-    template <class T, class A>
-    void run_blocks(const Pass<T>& pass, int64_t b, int64_t e) const;
-    template <class T>
-    void run_blocks_normals(const Pass<T>& pass, int64_t b, int64_t e) const;
+    template <class T, class A, bool kNormals>
+    void run_blocks(const Pass<T>& pass, int64_t b, int64_t e, bool stream) const;
+
     void build_index() const;
 
     std::vector<Constraint> cs_;
