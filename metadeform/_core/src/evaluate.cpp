@@ -20,7 +20,7 @@ namespace md {
 
 namespace {
 constexpr size_t kLinearScanMax = 2;       // up to this many constraints: no index
-constexpr size_t kBlockMax = 8;            // up to this many fast-form constraints: the block kernel
+constexpr size_t kBlockMax = 16;           // up to this many fast-form constraints: the block kernel
 constexpr int64_t kBlock = 256;            // points of one block (its constraints culled together)
 constexpr int64_t kOrderChunk = 1 << 17;   // points bucketed together when grids are sampled
 constexpr int64_t kMaxCells = 1 << 21;     // grid size cap
