@@ -109,18 +109,18 @@ def _to_tensor(o3d, arr: np.ndarray, device: Any) -> Any:
 
 
 def _deform_tensor(o3d, g: Any, deformer, in_place: bool) -> Any:
-    out = g if in_place else g.clone()  # clone: every attribute, same device
     is_mesh = isinstance(g, o3d.t.geometry.TriangleMesh)
     attrs = g.vertex if is_mesh else g.point
-    out_attrs = out.vertex if is_mesh else out.point
     if "positions" not in attrs:
         raise InputError(f"geometry: this {type(g).__name__} has no positions")
     pos_t = attrs["positions"]
     device = pos_t.device
+    # Every new value is computed from g's own arrays (views, never written) before the copy: the
+    # copy runs on Open3D's threads, which keep spinning for a while after it on the cores the
+    # pass needs.
     pts = _to_numpy(pos_t)
     if pts.dtype not in (np.float32, np.float64):
         raise InputError(f"geometry: positions must be Float32 or Float64, got {pos_t.dtype}")
-    pts = np.array(pts, copy=True)  # the undeformed positions (g may be out; from_numpy shares memory)
     if "normals" in attrs and not isinstance(g, o3d.t.geometry.LineSet):
         moved, n = deformer.deform_with_normals(pts, _to_numpy(attrs["normals"]))
         new = {"positions": moved, "normals": n}
@@ -134,6 +134,8 @@ def _deform_tensor(o3d, g: Any, deformer, in_place: bool) -> Any:
     if is_mesh and "normals" in g.triangle and "indices" in g.triangle:
         c = _centroids(pts, _to_numpy(g.triangle["indices"]))
         tri_normals = _transport_normals(deformer, c, _to_numpy(g.triangle["normals"]))
+    out = g if in_place else g.clone()  # clone: every attribute, same device
+    out_attrs = out.vertex if is_mesh else out.point
     for name, value in new.items():
         out_attrs[name] = _to_tensor(o3d, value, device)
     if tri_normals is not None:
