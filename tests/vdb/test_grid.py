@@ -30,3 +30,25 @@ def test_sorted_sampling_same_result(rng):
     g = vdb.bake_mesh(V, F, radius=0.2, voxel_size=0.03)
     P = rng.uniform(-1.5, 1.5, (50_000, 3))
     assert np.array_equal(g.sample(P), g.sample(P, sorted=True))
+
+
+@pytest.mark.seed(5)
+def test_sampling_equals_openvdbs_box_sampler(rng):
+    """Every stencil case (inside one leaf; across two, four or eight leaves; over the band's edge,
+    tiles and the background) against OpenVDB's own BoxSampler on the same grid."""
+    from metadeform._core import _ext
+
+    v = 0.02
+    V, F = icosphere(3)
+    g = vdb.bake_mesh(V, F, radius=0.3, voxel_size=v)
+    P = rng.uniform(-1.6, 1.6, (100_000, 3))
+    # index coordinates just below a multiple of 8 on every axis: the 2x2x2 stencil spans 8 leaves
+    corners = (np.round(P / (8 * v)) * 8 - 0.5 + rng.uniform(-0.45, 0.45, P.shape)) * v
+    edges = corners.copy()
+    edges[::2, 0] = P[::2, 0]  # and on two axes only (four leaves), or one (two leaves)
+    edges[::3, 1] = P[::3, 1]
+    for Q in (P, corners, edges):
+        raw = np.empty(len(Q))
+        _ext.baseline.vdb_sample(g.handle, Q, raw)
+        np.testing.assert_allclose(g.sample(Q), np.abs(raw), rtol=0, atol=1e-6)
+        assert (np.abs(raw) < 0.3).mean() > 0.05  # points in the band, not only the background

@@ -75,15 +75,17 @@ public:
         return bounds_.grown({R, R, R});
     }
 
+    // p in index space (voxel units).
+    openvdb::Vec3d index_of(const Vec3& p) const {
+        if (uniform_)
+            return openvdb::Vec3d((p.x - origin_.x) * inv_voxel_, (p.y - origin_.y) * inv_voxel_,
+                                  (p.z - origin_.z) * inv_voxel_);
+        return grid_->transform().worldToIndex(openvdb::Vec3d(p.x, p.y, p.z));
+    }
+
     // Raw interpolated grid value v (world units) and, if g, dv/dp in world space.
     double sample_value(Accessor& acc, const Vec3& p, Vec3* g) const {
-        openvdb::Vec3d ip;
-        if (uniform_) {
-            ip = openvdb::Vec3d((p.x - origin_.x) * inv_voxel_, (p.y - origin_.y) * inv_voxel_,
-                                (p.z - origin_.z) * inv_voxel_);
-        } else {
-            ip = grid_->transform().worldToIndex(openvdb::Vec3d(p.x, p.y, p.z));
-        }
+        const openvdb::Vec3d ip = index_of(p);
         const double fx = std::floor(ip[0]), fy = std::floor(ip[1]), fz = std::floor(ip[2]);
         // Far outside the int32 index range: background.
         if (!(std::fabs(fx) < 2.0e9 && std::fabs(fy) < 2.0e9 && std::fabs(fz) < 2.0e9)) {
@@ -114,7 +116,21 @@ public:
                 return acc.getValue(ijk);
             }
         } else {
-            openvdb::tools::BoxSampler::getValues(d, acc, ijk);
+            // The stencil crosses into the next leaf along some axes: the 2, 4 or 8 leaves it
+            // touches looked up once each, the values read from their buffers (a tile or the
+            // background where there is no leaf).
+            const bool cx = (ijk[0] & kMask) == kMask, cy = (ijk[1] & kMask) == kMask, cz = (ijk[2] & kMask) == kMask;
+            const LeafT* leaves[2][2][2] = {};
+            for (int i = 0; i <= int(cx); ++i)
+                for (int j = 0; j <= int(cy); ++j)
+                    for (int k = 0; k <= int(cz); ++k) leaves[i][j][k] = acc.probeConstLeaf(ijk.offsetBy(i, j, k));
+            for (int i = 0; i < 2; ++i)
+                for (int j = 0; j < 2; ++j)
+                    for (int k = 0; k < 2; ++k) {
+                        const openvdb::Coord c = ijk.offsetBy(i, j, k);
+                        const LeafT* leaf = leaves[cx ? i : 0][cy ? j : 0][cz ? k : 0];
+                        d[i][j][k] = leaf ? leaf->buffer().data()[LeafT::coordToOffset(c)] : acc.getValue(c);
+                    }
         }
         const double u = ip[0] - fx, v = ip[1] - fy, w = ip[2] - fz;
         // d[i][j][k] at (x+i, y+j, z+k)
