@@ -276,7 +276,8 @@ def test_large_outputs_written_whole_lines_agree_bitwise(rng, dtype):
 
     want, want_w, want_d = chunked(d), chunked(d, weights=w), chunked(d.displacement)
     if dtype == np.float64:  # and the per-point loop (float64 arithmetic only)
-        far = md.Deformer([*_POLYNOMIAL, md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")])
+        generic = md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")
+        far = md.Deformer([*_POLYNOMIAL, generic])
         assert np.array_equal(far(pts), want, equal_nan=True)
     buf = np.empty(3 * n + 16, dtype=dtype)
     for shift in range(0, 16, 3):  # element offsets: every alignment to a 64-byte line

@@ -245,7 +245,8 @@ MD_INLINE A Evaluator::radial_as(const HotProfile& hp, A r, A* dfdr) {
             dt = dt * t + simd::lit<A>(hp.da[k]);
         }
     }
-    const auto in = r < simd::lit<A>(hp.R); const auto plateau = r <= simd::lit<A>(hp.RU);
+    const auto in = r < simd::lit<A>(hp.R);
+    const auto plateau = r <= simd::lit<A>(hp.RU);
     if (dfdr) *dfdr = in && !plateau ? dt * simd::lit<A>(hp.iw) : simd::lit<A>(0);
     return in ? (plateau ? simd::lit<A>(1) : f) : simd::lit<A>(0);
 }
@@ -508,7 +509,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             const V d2 = vx * vx + vy * vy + vz * vz;
             const V t2 = d2 * c.iR2;
             const auto in = t2 < one;
-            V f, gs;  // gs: df/dr / r, the gradient's scale
+            V f, gs;                   // gs: df/dr / r, the gradient's scale
             if (!(c.form & RADIAL)) {  // f >= 0 on [0, 1), 0 beyond
                 const V u = one - t2;  // Wyvill's (1 - s)^2 (1 - 4 s / 9), s = t^2: no cancellation near s = 1
                 const bool wyvill = c.form & POLY_WYVILL;
@@ -628,9 +629,9 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         int na = 0;
         for (size_t k = 0; k < K; ++k) {
             const AABB& box = cs_[k].box;
-            const bool misses = valid && (double(hi[0]) < box.lo.x || double(lo[0]) > box.hi.x ||
-                                          double(hi[1]) < box.lo.y || double(lo[1]) > box.hi.y ||
-                                          double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
+            const bool misses =
+                valid && (double(hi[0]) < box.lo.x || double(lo[0]) > box.hi.x || double(hi[1]) < box.lo.y ||
+                          double(lo[1]) > box.hi.y || double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
             if (!misses) act[na++] = uint32_t(k);
         }
         // every point comes out as it went in (and its normal)

@@ -9,7 +9,6 @@
 #define MD_SIMD_X86 1
 #endif
 
-#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -168,18 +167,6 @@ inline void stream_fence() {
 #if defined(MD_SIMD_X86)
     _mm_sfence();
 #endif
-}
-
-// Copies `bytes` bytes to dst: the whole cache lines of dst by non-temporal stores, plain copies
-// for the partial lines at both ends.
-inline void stream_copy(void* dst, const void* src, int64_t bytes) {
-    char* d = static_cast<char*>(dst);
-    const char* s = static_cast<const char*>(src);
-    const int64_t head = std::min<int64_t>(bytes, (64 - int64_t(reinterpret_cast<uintptr_t>(d) & 63)) & 63);
-    std::memcpy(d, s, size_t(head));
-    int64_t o = head;
-    for (; o + 64 <= bytes; o += 64) stream(reinterpret_cast<double*>(d + o), load(reinterpret_cast<const double*>(s + o)));
-    std::memcpy(d + o, s + o, size_t(bytes - o));
 }
 
 // The bounds of n interleaved points (lo[3], hi[3]); NaN never wins a comparison, every lane
