@@ -27,6 +27,8 @@ target_link_options(_ext PRIVATE "-Wl,--version-script=${CMAKE_CURRENT_SOURCE_DI
 # records.cpp scales LAS integer coordinates exactly as numpy does (a multiply, then an add).
 set_source_files_properties(src/records.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 target_compile_options(_ext PRIVATE -O3 -fno-math-errno -Wall -Wextra -Wno-unused-parameter)
+# simd.h passes 64-byte vectors between inline functions: no ABI is involved where AVX-512 is off.
+target_compile_options(_ext PRIVATE $<$<CXX_COMPILER_ID:GNU>:-Wno-psabi>)
 # The package is built from source on the machine that runs it (make, pip install .): use its
 # vector units. Turn off for portable binaries: pip install . -Ccmake.define.METADEFORM_NATIVE=OFF
 option(METADEFORM_NATIVE "Optimize for the building machine's CPU (-march=native)" ON)
