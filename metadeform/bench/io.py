@@ -4,7 +4,8 @@ peak memory and time against a plain read and write of the same file.
 Cases (N points each, sizes from ``--sizes``, default 2e6 and 2e7):
 
 * binary PLY (float32 x y z, uchar red green blue): metadeform against a plain numpy memmap copy of
-  the vertex records;
+  the vertex records; the same with float32 normals (nx ny nz, carried by J^-T in the same pass),
+  also against the file without normals (``x without normals``);
 * LAS 1.4 point format 7 and the same as LAZ (``laspy[lazrs]``): metadeform against laspy's chunked
   read and write;
 * ASCII PLY at the largest size divided by 2 (default 1e7): metadeform against a plain read of the
@@ -66,7 +67,9 @@ with open(sys.argv[2], "rb") as src:
     head = src.read(1 << 16)
 start = head.index(b"end_header\\n") + len(b"end_header\\n")
 n = int(head.split(b"element vertex ")[1].split()[0])
-rec = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+types = {b"float": "<f4", b"uchar": "u1"}
+rec = np.dtype([(w[2].decode(), types[w[1]]) for w in (l.split() for l in head[:start].splitlines())
+                if w[:1] == [b"property"]])
 m = np.memmap(sys.argv[2], dtype=rec, mode="r", offset=start, shape=(n,))
 with open(sys.argv[3], "wb") as dst:
     dst.write(head[:start])
@@ -106,24 +109,31 @@ def _child(body: str, spec: str, src: str, dst: str) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def _make_ply(path: str, n: int, ascii: bool) -> None:
+def _make_ply(path: str, n: int, ascii: bool, normals: bool = False) -> None:
     from ..io import Geometry, write
 
     rng = np.random.default_rng(1)
     chunk = 1 << 21
     if not ascii:
+        extra = ["nx", "ny", "nz"] if normals else []
         header = (
             f"ply\nformat binary_little_endian 1.0\nelement vertex {n}\nproperty float x\nproperty float y\n"
-            "property float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
+            "property float z\n"
+            + "".join(f"property float {k}\n" for k in extra)
+            + "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n"
         )
-        rec = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"), ("green", "u1"), ("blue", "u1")])
+        rec = np.dtype([(k, "<f4") for k in ["x", "y", "z", *extra]] + [("red", "u1"), ("green", "u1"), ("blue", "u1")])
         with open(path, "wb") as f:
             f.write(header.encode())
             for s in range(0, n, chunk):
                 m = min(chunk, n - s)
                 r = np.empty(m, dtype=rec)
-                for k in "xyz":
+                for k in "xyz":  # the same positions with and without normals
                     r[k] = rng.random(m, dtype=np.float32)
+                if normals:
+                    nrm = np.random.default_rng(s).normal(size=(m, 3)).astype(np.float32)
+                    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+                    r["nx"], r["ny"], r["nz"] = nrm.T
                 for k in ("red", "green", "blue"):
                     r[k] = rng.integers(0, 256, m)
                 f.write(r.tobytes())
@@ -176,6 +186,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 3, work_dir: str | No
         for n in sizes:
             cases += [
                 ("binary PLY", n, ".ply", _PLY_FLOOR),
+                ("binary PLY + normals", n, ".ply", _PLY_FLOOR),
                 ("LAS 1.4 pf 7", n, ".las", _LAS_FLOOR),
                 ("LAZ 1.4 pf 7", n, ".laz", _LAS_FLOOR),
             ]
@@ -185,7 +196,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 3, work_dir: str | No
             if name.startswith("LA"):
                 _make_las(src, n)
             else:
-                _make_ply(src, n, ascii=name.startswith("ASCII"))
+                _make_ply(src, n, ascii=name.startswith("ASCII"), normals=name.endswith("normals"))
             ours, base = [], []
             # one untimed run of each first: on this machine's thin-provisioned disk the first
             # write of an output's blocks costs 3-5x the later ones, for either method
@@ -210,6 +221,11 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 3, work_dir: str | No
                 }
             )
             os.remove(src)
+    # normals carried in the pass: the same positions without them
+    plain = {r["N"]: r["metadeform_s"] for r in out if r["case"] == "binary PLY"}
+    for r in out:
+        if r["case"] == "binary PLY + normals" and r["N"] in plain:
+            r["x without normals"] = round(r["metadeform_s"] / plain[r["N"]], 2)
     # RSS growth with N: the same case at the largest size against the smallest
     by = {(r["case"], r["N"]): r["metadeform_rss_mib"] for r in out}
     lo, hi = min(sizes), max(sizes)
