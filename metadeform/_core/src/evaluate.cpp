@@ -459,6 +459,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         V ax, ay, az, iR2, o[3], sx, sy, sz, il2, ho;
         const HotProfile* hp;
         uint8_t form;
+        bool row[3];  // offset component a is not 0: row a of J - I gets o_a grad f
     };
     const size_t K = hot_.size();
     Coeffs cf[kBlockMax];
@@ -477,7 +478,8 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                  simd::splat(A(g.inv_len2)),
                  simd::splat(A(has_o ? 1 : 0)),
                  &hot_prof_[k],
-                 form_[k]};
+                 form_[k],
+                 {h.offset.x != 0, h.offset.y != 0, h.offset.z != 0}};
     }
     const V zero{}, one = simd::splat(A(1)), c49 = simd::splat(A(4.0 / 9));
     const bool deformed = ps.deformed;
@@ -541,9 +543,10 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             if constexpr (kNormals) {
                 const V g[3] = {gs * vx, gs * vy, gs * vz};
                 const V bend = c.ho * (gs < zero ? -gs : gs) * d2;
-                bt += in ? bend : zero;  // a select: 0 * NaN is NaN for a non-finite point
-                for (int a = 0; a < 3; ++a)
-                    for (int k = 0; k < 3; ++k) J[3 * a + k] += c.o[a] * g[k];
+                bt += in ? bend : zero;      // a select: 0 * NaN is NaN for a non-finite point
+                for (int a = 0; a < 3; ++a)  // a row of zeros adds +-0: no bit changes (J is never -0)
+                    if (c.row[a])
+                        for (int k = 0; k < 3; ++k) J[3 * a + k] += c.o[a] * g[k];
             }
         }
         if (w) {

@@ -25,6 +25,10 @@ _POS = ("md_px", "md_py", "md_pz")
 _FIX_CHUNK = 48
 _MAX_FIX = 4096
 
+#: Rows per block of the adapter's own passes over the arrays (unit normals, morphing replays):
+#: 32768 rows of 3 doubles, whose temporaries stay in the cache.
+_BLOCK = 1 << 15
+
 
 def _pymeshlab():
     return require("pymeshlab", "metadeform_meshlab", "pip install pymeshlab")
@@ -66,28 +70,47 @@ def _add_cloud(ms: Any, points: np.ndarray, normals: np.ndarray | None = None) -
     """Add a helper point cloud (vertices ``points``, vertex normals ``normals``) to the MeshSet;
     return its id."""
     pymeshlab = _pymeshlab()
-    extra = {} if normals is None else {"v_normals_matrix": np.ascontiguousarray(normals, dtype=np.float64)}
-    cloud = pymeshlab.Mesh(np.ascontiguousarray(points, dtype=np.float64), **extra)
-    ms.add_mesh(cloud, "md_carrier", set_as_current=True)
+    # pybind11 converts to Eigen's layout itself: a contiguous copy first would only copy twice
+    extra = {} if normals is None else {"v_normals_matrix": np.asarray(normals, dtype=np.float64)}
+    ms.add_mesh(pymeshlab.Mesh(np.asarray(points, dtype=np.float64), **extra), "md_carrier", set_as_current=True)
     return int(ms.current_mesh_id())
 
 
-def _morphs_needed(current: np.ndarray, new: np.ndarray, most: int = 3) -> int:
+def _morph_once(current: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """What one *Vertex Linear Morphing* pass at 100 % towards ``new`` computes from ``current``:
+    ``p + (q - p) * 1`` per coordinate in double precision (``* 1`` and the order of the sum change
+    no bit, so neither is replayed)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        step = np.subtract(new, current)
+        step += current
+    return step
+
+
+def _lands(current: np.ndarray, new: np.ndarray, bits: bool = True) -> bool:
+    """Whether one *Vertex Linear Morphing* pass takes ``current`` onto ``new``: bit for bit
+    (:func:`_same`), or with ``bits=False`` in value (:func:`_equal`). Replayed a block of rows at
+    a time: the temporaries stay in the cache, and the first block that misses ends it."""
+    same = _same if bits else _equal
+    for lo in range(0, len(new), _BLOCK):
+        q = new[lo : lo + _BLOCK]
+        if not same(_morph_once(current[lo : lo + _BLOCK], q), q):
+            return False
+    return True
+
+
+def _morphs_needed(current: np.ndarray, new: np.ndarray) -> int:
     """How many *Vertex Linear Morphing* passes towards ``new`` bring ``current`` onto it exactly.
 
-    The filter computes ``p + (q - p) * 1`` per coordinate in double precision; this replays that
-    arithmetic. One pass gives ``q`` wherever the difference and the sum round back to it (most
-    moves); where not (a coordinate moving towards 0, or across it) the result lies within a
-    rounding of ``q`` and a second pass lands on it. 0 if ``most`` passes do not suffice (say,
-    infinite coordinates: inf + (inf - inf) is NaN).
+    This replays the filter's arithmetic (:func:`_morph_once`). One pass gives ``q`` wherever the
+    difference and the sum round back to it (most moves); where not (a coordinate moving towards
+    0, or across it) the result lies within a rounding of ``q``, so the second difference is exact
+    and the second pass lands on it. 0 if that fails too (non-finite values: inf + (inf - inf) is
+    NaN, which no further pass leaves), so no third pass is worth replaying. Exactly in value: no
+    pass yields -0.0 (x + y is -0.0 only if both are), so the sign of a zero is not asked for.
     """
-    p = current
-    with np.errstate(invalid="ignore", over="ignore"):
-        for k in range(1, most + 1):
-            p = p + (new - p) * 1.0
-            if _same(p, new):
-                return k
-    return 0
+    if _lands(current, new, bits=False):
+        return 1
+    return 2 if _lands(_morph_once(current, new), new, bits=False) else 0
 
 
 def _place(ms: Any, mesh_id: int, current: np.ndarray, new: np.ndarray, helper: int) -> None:
@@ -97,10 +120,13 @@ def _place(ms: Any, mesh_id: int, current: np.ndarray, new: np.ndarray, helper: 
     *Vertex Linear Morphing* (``compute_coord_linear_morphing`` at 100 %) as often as
     :func:`_morphs_needed` says; in the case it has no answer for, first towards an all-zero cloud
     (``p + (0 - p) = 0`` exactly) and then towards ``helper`` (``0 + q = q``). The filter
-    recomputes the face and vertex normals and the bounding box and keeps everything else.
+    recomputes the face and vertex normals and the bounding box and keeps everything else. The
+    morphing cannot write -0.0, so where ``new`` holds one (a vertex that stays at -0.0, say), the
+    positions are then copied over by *Vertex Attribute Transfer*.
     """
     ms.set_current_mesh(mesh_id)
-    passes = _morphs_needed(current, new)
+    exact = _lands(current, new)
+    passes = 1 if exact else _morphs_needed(current, new)
     if passes == 0:
         zeros = _add_cloud(ms, np.zeros_like(new))
         ms.set_current_mesh(mesh_id)
@@ -111,6 +137,9 @@ def _place(ms: Any, mesh_id: int, current: np.ndarray, new: np.ndarray, helper: 
         passes = 1
     for _ in range(passes):
         ms.compute_coord_linear_morphing(targetmesh=helper, percentmorph=100.0)
+    if not exact and np.signbit(new[new == 0]).any():
+        _transfer(ms, helper, mesh_id, positions=True, normals=False)
+        ms.mesh(mesh_id).update_bounding_box()  # the transfer recomputes the face normals, not the box
 
 
 def _place_with_normals(ms: Any, mesh_id: int, current: np.ndarray, new: np.ndarray, nrm: np.ndarray, helper: int):
@@ -121,53 +150,95 @@ def _place_with_normals(ms: Any, mesh_id: int, current: np.ndarray, new: np.ndar
 
     One *Vertex Linear Morphing* pass brings every vertex onto its new position or within a
     rounding of it; *Vertex Attribute Transfer* from the helper cloud (a cloud: from its closest
-    vertex, which is at the vertex's own new position) then copies the normals and, if
-    the pass was not exact, the positions. What the transfer may have mixed up (vertices within a
-    rounding of one another) is checked: a second pass (exact from there, see
-    :func:`_morphs_needed`) and a transfer of the normals alone put them right.
+    vertex, which is at the vertex's own new position) then copies the normals and, if the pass
+    was not exact bit for bit (:func:`_lands`: a rounding, or a -0.0 that the morphing writes as
+    0.0), the positions. What the transfer may have mixed up (vertices within a rounding of one
+    another) is checked: :func:`_place` and a transfer of the normals alone put them right.
     """
     ms.set_current_mesh(mesh_id)
     ms.compute_coord_linear_morphing(targetmesh=helper, percentmorph=100.0)
-    with np.errstate(invalid="ignore", over="ignore"):
-        replay = new - current  # what the pass computed: p + (q - p) * 1
-        replay += current
-    exact = _same(replay, new)
-    transfer = _transfer(ms, helper, mesh_id)
-    ms.transfer_attributes_per_vertex(geomtransfer=not exact, **transfer)
-    m = ms.current_mesh()
+    exact = _lands(current, new)
+    _transfer(ms, helper, mesh_id, positions=not exact)
+    m = ms.mesh(mesh_id)
     if not exact:  # the transfer recomputes the face normals, not the bounding box
         m.update_bounding_box()
     if not exact and not _same(m.vertex_matrix(), new):
         _place(ms, mesh_id, m.vertex_matrix(), new, helper)
-        ms.transfer_attributes_per_vertex(geomtransfer=False, **transfer)
-        m = ms.current_mesh()
+        _transfer(ms, helper, mesh_id)
+        m = ms.mesh(mesh_id)
     return _differing(m.vertex_normal_matrix(), nrm)
 
 
-def _same(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether two arrays are equal bit for bit, NaN matching NaN (the NaN-aware comparison, which
-    is many times slower, only when the plain one fails)."""
+def _unit(n: np.ndarray) -> None:
+    """Scale the rows of ``n`` to unit length in place, a block of rows at a time; zero (or
+    underflowing) and NaN rows are left as they are (the masked division, a good deal slower, only
+    in a block with such a row)."""
+    for lo in range(0, len(n), _BLOCK):
+        block = n[lo : lo + _BLOCK]
+        length = np.sqrt(np.einsum("ij,ij->i", block, block))[:, None]
+        positive = length > 0
+        if positive.all():
+            np.divide(block, length, out=block)
+        else:
+            np.divide(block, length, out=block, where=positive)
+
+
+def _equal(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two arrays are equal in value, NaN matching NaN and 0.0 matching -0.0 (the
+    NaN-aware comparison, which is many times slower, only when the plain one fails)."""
     return bool(np.array_equal(a, b)) or bool(np.array_equal(a, b, equal_nan=True))
 
 
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two float arrays are equal bit for bit, any NaN matching any NaN; unlike ``==``,
+    0.0 and -0.0 differ (MeshLab's morphing turns -0.0 into 0.0). Compared as integers first,
+    elementwise (:func:`_mismatch`) only when that fails."""
+    if a.shape != b.shape:
+        return False
+    bits = np.dtype(f"u{a.itemsize}")
+    if a.dtype == b.dtype and np.array_equal(a.view(bits), b.view(bits)):
+        return True
+    return not _mismatch(a, b).any()
+
+
+def _mismatch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Where ``a`` and ``b`` differ in value or in the sign of a zero, NaN matching NaN."""
+    with np.errstate(invalid="ignore"):
+        differ = (a != b) | (np.signbit(a) != np.signbit(b))
+    differ &= ~(np.isnan(a) & np.isnan(b))
+    return differ
+
+
 def _differing(got: np.ndarray, want: np.ndarray) -> np.ndarray:
-    """The rows of ``got`` that are not ``want`` bit for bit (NaN matching NaN), as a mask."""
+    """The rows of ``got`` that are not ``want`` bit for bit (:func:`_same`), as a mask."""
     if _same(got, want):
         return np.zeros(len(want), dtype=bool)
-    return ((got != want) & ~(np.isnan(got) & np.isnan(want))).any(axis=1)
+    return _mismatch(got, want).any(axis=1)
 
 
-def _transfer(ms: Any, helper: int, mesh_id: int) -> dict:
-    """The arguments of *Vertex Attribute Transfer* from the helper cloud ``helper`` to ``mesh_id``
-    (normals only, unless more is asked for)."""
+def _transfer(ms: Any, helper: int, mesh_id: int, positions: bool = False, normals: bool = True) -> None:
+    """*Vertex Attribute Transfer* of the normals and/or the positions from the helper cloud
+    ``helper`` to mesh ``mesh_id`` (each vertex takes them from the helper vertex closest to it);
+    ``mesh_id`` is the current mesh afterwards.
+
+    The filter names both meshes, so it runs with the helper as the current mesh: after every
+    filter pymeshlab counts the current mesh's selected vertices and faces, and the helper has no
+    faces to count (the mesh's own counts stay right: the transfer selects nothing).
+    """
     pymeshlab = _pymeshlab()
-    return dict(
-        sourcemesh=helper,
-        targetmesh=mesh_id,
-        normaltransfer=True,
-        colortransfer=False,
-        upperbound=pymeshlab.PureValue(_search_radius(ms.mesh(mesh_id))),
-    )
+    radius = pymeshlab.PureValue(_search_radius(ms.mesh(mesh_id)))
+    ms.set_current_mesh(helper)
+    try:
+        ms.transfer_attributes_per_vertex(
+            sourcemesh=helper,
+            targetmesh=mesh_id,
+            geomtransfer=positions,
+            normaltransfer=normals,
+            colortransfer=False,
+            upperbound=radius,
+        )
+    finally:
+        ms.set_current_mesh(mesh_id)
 
 
 def _place_cloud(ms: Any, mesh_id: int, current: np.ndarray, new: np.ndarray) -> None:
@@ -182,8 +253,7 @@ def _place_cloud(ms: Any, mesh_id: int, current: np.ndarray, new: np.ndarray) ->
     """
     helper = _add_cloud(ms, current, new)
     try:
-        ms.set_current_mesh(mesh_id)
-        ms.transfer_attributes_per_vertex(**_transfer(ms, helper, mesh_id))
+        _transfer(ms, helper, mesh_id)
         for axis, name in zip("xyz", _POS):
             ms.compute_new_custom_scalar_attribute_per_vertex(name=name, expr=f"n{axis}")
         ms.compute_coord_by_function(x=_POS[0], y=_POS[1], z=_POS[2], onselected=False)
@@ -197,10 +267,15 @@ def _place_cloud(ms: Any, mesh_id: int, current: np.ndarray, new: np.ndarray) ->
 
 
 def _search_radius(mesh: Any) -> float:
-    """How far *Vertex Attribute Transfer* looks for a helper vertex (world units): a thousandth of
-    the mesh's bounding-box diagonal (every vertex has one at distance 0, or within a rounding)."""
-    diagonal = float(mesh.bounding_box().diagonal())
-    return diagonal * 1e-3 if 0.0 < diagonal < np.inf else 1.0
+    """How far *Vertex Attribute Transfer* looks for a helper vertex (world units): a billionth of
+    the bounding box's extent (diagonal plus largest coordinate). Every vertex has one at distance
+    0 or within a rounding of its coordinates (some 1e-16 of them), and the narrower the search, the
+    fewer neighbours each lookup weighs (at 1e-3 of the diagonal the transfer of 1M vertices took
+    some 10 % longer). MeshLab reads the radius as a float32, hence the upper limit."""
+    box = mesh.bounding_box()
+    extent = float(box.diagonal()) + float(np.abs(np.concatenate([box.min(), box.max()])).max())
+    radius = extent * 1e-9
+    return radius if 0.0 < radius < 1e30 else 1.0
 
 
 def _set_by_index(ms: Any, mesh_id: int, values: np.ndarray, wrong: np.ndarray, what: str) -> bool:
@@ -277,8 +352,7 @@ def _set_normals(ms: Any, mesh_id: int, positions: np.ndarray, nrm: Any) -> None
     *Vertex Attribute Transfer* from a helper cloud, then :func:`_fix_normals`."""
     helper = _add_cloud(ms, positions, nrm)
     try:
-        ms.set_current_mesh(mesh_id)
-        ms.transfer_attributes_per_vertex(**_transfer(ms, helper, mesh_id))
+        _transfer(ms, helper, mesh_id)
     finally:
         ms.set_current_mesh(helper)
         ms.delete_current_mesh()
@@ -363,18 +437,17 @@ def deform_meshset(
         return m
     if not m.is_compact():
         m.compact()
-    points = np.ascontiguousarray(m.vertex_matrix(), dtype=np.float64)
+    # row-major like the core's output, for the replays of the morphing (the core reads any order)
+    points = np.ascontiguousarray(m.vertex_matrix())
     cloud = m.face_number() == 0
-    kept = np.ascontiguousarray(m.vertex_normal_matrix(), dtype=np.float64) if cloud else None
+    old = m.vertex_normal_matrix() if normals or cloud else None
+    kept = old if cloud else None  # a cloud's normals, if not carried (``old`` changes only if they are)
     mask = selected_vertices(m) if selected_only else None
     moving = points if mask is None else points[mask]
     nrm = None
     if normals:
-        old = np.ascontiguousarray(m.vertex_normal_matrix(), dtype=np.float64)
         moved, carried = d.deform_with_normals(moving, old if mask is None else old[mask])
-        # MeshLab's vertex normals are area-weighted sums; the adapter hands back unit normals
-        length = np.sqrt(np.einsum("ij,ij->i", carried, carried))[:, None]
-        np.divide(carried, length, out=carried, where=length > 0)
+        _unit(carried)  # MeshLab's vertex normals are area-weighted sums; the adapter hands back unit normals
         if mask is None:
             nrm = carried
         else:  # the other vertices keep their normals

@@ -169,7 +169,28 @@ def test_fast_route_sets_positions_and_normals_exactly(monkeypatch, lift):
 
     monkeypatch.setattr(adapter, "_fix_normals", refuse)
     monkeypatch.setattr(adapter, "_place", refuse)
+    calls, added = [], []
+    apply_filter, add_mesh = pymeshlab.MeshSet.apply_filter, pymeshlab.MeshSet.add_mesh
+
+    def record(self, name, **kwargs):
+        calls.append((name, self.current_mesh_id()))
+        return apply_filter(self, name, **kwargs)
+
+    def count(self, mesh, *args, **kwargs):
+        added.append(mesh.vertex_number())
+        return add_mesh(self, mesh, *args, **kwargs)
+
+    monkeypatch.setattr(pymeshlab.MeshSet, "apply_filter", record)
+    monkeypatch.setattr(pymeshlab.MeshSet, "add_mesh", count)
     deform_meshset(ms, d)
+    # one helper cloud, three filters; the transfer runs with the helper current (its selection,
+    # not the mesh's two million faces', is counted afterwards)
+    assert added == [len(before_v)]
+    assert calls == [
+        ("compute_coord_linear_morphing", 0),
+        ("transfer_attributes_per_vertex", 1),
+        ("delete_current_mesh", 1),
+    ]
     m = ms.current_mesh()
     np.testing.assert_array_equal(m.vertex_matrix(), expected)
     assert np.abs(m.vertex_normal_matrix() - _carried(d, before_v, before_n)).max() < 1e-9
@@ -235,6 +256,84 @@ def test_morphing_lands_on_the_target_in_at_most_two_passes(p, q):
         r = r + (q - r) * 1.0  # Vertex Linear Morphing at 100 %
     np.testing.assert_array_equal(r, q)
     assert (k == 1) == np.array_equal(p + (q - p), q)
+
+
+def test_replays_run_block_by_block(monkeypatch):
+    """The replay of the morphing and the unit normals go a block of rows at a time: a block that
+    misses (here the last, short one) decides, and the result is that of the whole array."""
+    monkeypatch.setattr(adapter, "_BLOCK", 7)
+    rng = np.random.default_rng(11)
+    p = rng.normal(size=(40, 3))
+    q = p + 2.0 ** -rng.integers(1, 8, size=(40, 3))  # within a factor 2 of p or far: one pass each
+    q = np.where(adapter._morph_once(p, q) == q, q, p)  # keep only coordinates one pass lands on
+    assert adapter._lands(p, q) and adapter._morphs_needed(p, q) == 1
+    q[38, 1] = -p[38, 1] * 0.3  # across 0: the first pass rounds
+    assert not adapter._lands(p, q) and adapter._morphs_needed(p, q) == 2
+
+    n = rng.normal(size=(40, 3)) * 10.0 ** rng.integers(-3, 4, size=(40, 1))
+    n[3], n[20], n[33] = 0.0, [1e-170, 0.0, 0.0], np.nan  # kept: zero, underflowing, NaN
+    ref = n.copy()
+    length = np.sqrt(np.einsum("ij,ij->i", ref, ref))[:, None]
+    np.divide(ref, length, out=ref, where=length > 0)  # the whole array at once, masked
+    got = n.copy()
+    adapter._unit(got)
+    np.testing.assert_array_equal(got.view(np.int64), ref.view(np.int64))
+    np.testing.assert_array_equal(got[[3, 20]], n[[3, 20]])
+
+
+def test_comparisons_tell_signed_zeros_apart():
+    a = np.array([[0.0, 1.0, np.nan]])
+    b = np.array([[-0.0, 1.0, -np.nan]])
+    assert adapter._equal(a, b) and not adapter._same(a, b)
+    assert adapter._same(a, np.array([[0.0, 1.0, -np.nan]]))  # any NaN matches any NaN
+    np.testing.assert_array_equal(adapter._differing(np.vstack([a, a]), np.vstack([a, b])), [False, True])
+    assert adapter._morphs_needed(np.array([1.0, -2.0]), np.array([-0.0, 0.0])) == 1  # in value
+
+
+@pytest.mark.parametrize("faces", [True, False])
+@pytest.mark.parametrize("normals", [True, False])
+@pytest.mark.parametrize("selected_only", [False, True])
+def test_signed_zeros_are_kept_bit_for_bit(faces, normals, selected_only):
+    """-0.0 coordinates where the deformer leaves them (MeshLab's morphing would write 0.0): the
+    positions, and the normals written, are the deformer's bit for bit."""
+    V = np.array([[-0.0, 5.0, 5.0], [1.0, 5.0, -0.0], [0.0, 6.0, 5.0], [0.2, 0.1, 0.0], [0.3, 0.0, 0.1]])
+    F = np.array([[0, 1, 2], [1, 3, 2], [3, 4, 2]], dtype=np.int32)
+    N = np.array([[0.0, -0.0, 1.0]] * 5)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(V, F) if faces else pymeshlab.Mesh(V, v_normals_matrix=N))
+    if selected_only:
+        ms.compute_selection_by_condition_per_vertex(condselect="vi != 1")
+    m = ms.current_mesh()
+    v, n, chosen = m.vertex_matrix().copy(), m.vertex_normal_matrix().copy(), m.vertex_selection_array().copy()
+    chosen = chosen if selected_only else np.ones(len(v), bool)
+    spec = {"constraints": [{"kind": "point", "center": [0.2, 0.1, 0.0], "radius": 0.5, "offset": [0.1, 0.0, 0.0]}]}
+    d = md.Deformer.from_spec(spec)
+    expected, carried = v.copy(), n.copy()
+    if normals:  # the others keep their normals
+        expected[chosen], unit = d.deform_with_normals(v[chosen], n[chosen])
+        adapter._unit(unit)
+        carried[chosen] = unit
+    else:
+        expected[chosen] = d(v[chosen])
+    assert np.signbit(expected[expected == 0]).sum() == 2 and np.abs(expected - v).max() > 0.05
+    m = deform_meshset(ms, d, normals=normals, selected_only=selected_only)
+    np.testing.assert_array_equal(m.vertex_matrix().view(np.int64), expected.view(np.int64))
+    if normals:
+        np.testing.assert_array_equal(m.vertex_normal_matrix().view(np.int64), carried.view(np.int64))
+    np.testing.assert_array_equal(m.vertex_selection_array(), chosen if selected_only else False)
+    np.testing.assert_array_equal(m.bounding_box().min(), expected.min(axis=0))
+    assert ms.mesh_number() == 1
+
+
+def test_search_radius_is_narrow_and_has_a_fallback():
+    ms = _grid_set(side=10, lift=1000.0)
+    box = ms.current_mesh().bounding_box()
+    radius = adapter._search_radius(ms.current_mesh())
+    # far above a rounding of the coordinates (about 1000), far below the spacing of the vertices
+    assert 1e6 * np.spacing(1000.0) < radius < 1e-3 * float(box.diagonal()) / 10
+    cloud = pymeshlab.Mesh(np.zeros((3, 3)))  # a box of one point: no extent
+    cloud.update_bounding_box()
+    assert adapter._search_radius(cloud) == 1.0
 
 
 def test_morphing_of_infinite_coordinates_has_no_answer():
