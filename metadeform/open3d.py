@@ -103,6 +103,28 @@ def _to_numpy(t: Any) -> np.ndarray:
     return (t.cpu() if t.device.get_type().name != "CPU" else t).numpy()
 
 
+def _clone_without(o3d, g: Any, drop: set[str]) -> Any:
+    """A deep copy of the tensor geometry ``g`` (its attribute maps and its material) without the
+    per-point attributes named in ``drop``, which the caller sets next: copying them would cost a
+    pass over memory and, in fresh pages, a page fault per 4 KiB (2-5x the copy itself here). The
+    positions, the map's primary key, are kept as an empty view until they are set."""
+    is_mesh = isinstance(g, o3d.t.geometry.TriangleMesh)
+    shallow = type(g)(g.device)
+    points, points_out = (g.vertex, shallow.vertex) if is_mesh else (g.point, shallow.point)
+    for name in points:
+        if name not in drop:
+            points_out[name] = points[name]  # shared; copied by the clone below
+    points_out["positions"] = points["positions"][:0]
+    for m in ("triangle",) if is_mesh else ("line",) if isinstance(g, o3d.t.geometry.LineSet) else ():
+        src, dst = getattr(g, m), getattr(shallow, m)
+        for name in src:
+            dst[name] = src[name]
+    out = shallow.clone()
+    if g.has_valid_material():  # which Open3D's clone() drops
+        out.material = g.material
+    return out
+
+
 def _to_tensor(o3d, arr: np.ndarray, device: Any) -> Any:
     t = o3d.core.Tensor.from_numpy(np.ascontiguousarray(arr))
     return t if device.get_type().name == "CPU" else t.to(device)
@@ -115,9 +137,8 @@ def _deform_tensor(o3d, g: Any, deformer, in_place: bool) -> Any:
         raise InputError(f"geometry: this {type(g).__name__} has no positions")
     pos_t = attrs["positions"]
     device = pos_t.device
-    # Every new value is computed from g's own arrays (views, never written) before the copy: the
-    # copy runs on Open3D's threads, which keep spinning for a while after it on the cores the
-    # pass needs.
+    # Every new value is computed from g's own arrays (views, never written) before the copy of
+    # what is kept.
     pts = _to_numpy(pos_t)
     if pts.dtype not in (np.float32, np.float64):
         raise InputError(f"geometry: positions must be Float32 or Float64, got {pos_t.dtype}")
@@ -134,7 +155,7 @@ def _deform_tensor(o3d, g: Any, deformer, in_place: bool) -> Any:
     if is_mesh and "normals" in g.triangle and "indices" in g.triangle:
         c = _centroids(pts, _to_numpy(g.triangle["indices"]))
         tri_normals = _transport_normals(deformer, c, _to_numpy(g.triangle["normals"]))
-    out = g if in_place else g.clone()  # clone: every attribute, same device
+    out = g if in_place else _clone_without(o3d, g, set(new))  # every other attribute, same device
     out_attrs = out.vertex if is_mesh else out.point
     for name, value in new.items():
         out_attrs[name] = _to_tensor(o3d, value, device)

@@ -128,6 +128,7 @@ def test_tensor_pointcloud_dtype_attributes_in_place(dtype, rng):
     for key in ("colors", "intensity", "label"):
         np.testing.assert_array_equal(out.point[key].numpy(), pcd.point[key].numpy())
         assert out.point[key].dtype == pcd.point[key].dtype
+        assert not np.shares_memory(out.point[key].numpy(), pcd.point[key].numpy())  # a copy
     same = deform(pcd, d, in_place=True)
     assert same is pcd
     np.testing.assert_array_equal(pcd.point.positions.numpy(), d(pts))
@@ -146,9 +147,15 @@ def test_tensor_mesh_keeps_attributes(dtype, rng):
     mesh.vertex["weight"] = o3d.core.Tensor.from_numpy(rng.uniform(0, 1, (nv, 1)).astype(dtype))
     mesh.triangle["normals"] = o3d.core.Tensor.from_numpy(np.asarray(legacy.triangle_normals).astype(dtype))
     mesh.triangle["tag"] = o3d.core.Tensor.from_numpy(rng.integers(0, 5, (nt, 1)).astype(np.int64))
+    mesh.material.set_default_properties()
+    mesh.material.material_name = "defaultLit"
+    mesh.material.scalar_properties["roughness"] = 0.25
     pts = mesh.vertex.positions.numpy().copy()
     d = _deformer()
     out = deform(mesh, d)
+    assert out.material.material_name == "defaultLit" and out.material.scalar_properties["roughness"] == 0.25
+    for a, b in ((out.vertex["weight"], mesh.vertex["weight"]), (out.triangle.indices, mesh.triangle.indices)):
+        assert not np.shares_memory(a.numpy(), b.numpy())  # a copy
     assert out.vertex.positions.numpy().dtype == dtype
     assert out.vertex.normals.numpy().dtype == dtype
     assert out.triangle["normals"].numpy().dtype == dtype
@@ -157,6 +164,19 @@ def test_tensor_mesh_keeps_attributes(dtype, rng):
     np.testing.assert_array_equal(out.vertex["weight"].numpy(), mesh.vertex["weight"].numpy())
     np.testing.assert_array_equal(out.triangle["tag"].numpy(), mesh.triangle["tag"].numpy())
     np.testing.assert_array_equal(mesh.vertex.positions.numpy(), pts)
+
+
+@pytest.mark.seed(8)
+def test_tensor_lineset_keeps_its_lines(rng):
+    pts = rng.uniform(-1, 1, (20, 3)).astype(np.float32)
+    ls = o3d.t.geometry.LineSet(o3d.core.Tensor(pts), o3d.core.Tensor(np.array([[i, i + 1] for i in range(19)])))
+    ls.line.colors = o3d.core.Tensor(rng.uniform(0, 1, (19, 3)).astype(np.float32))
+    d = _deformer()
+    out = deform(ls, d)
+    np.testing.assert_array_equal(out.point.positions.numpy(), d(pts))
+    np.testing.assert_array_equal(out.line.indices.numpy(), ls.line.indices.numpy())
+    np.testing.assert_array_equal(out.line.colors.numpy(), ls.line.colors.numpy())
+    np.testing.assert_array_equal(ls.point.positions.numpy(), pts)
 
 
 @pytest.mark.seed(7)
