@@ -74,8 +74,8 @@ class Deformer:
         ``weights`` instead.
     precision : {"float64", "float32"}
         The arithmetic on float32 points: float64 by default; "float32" lets the vectorized block
-        kernel (up to 8 euclidean point or segment constraints with Wyvill's or Murakami's
-        potential and no plateau) compute in float32, twice the lanes. Measured on a million
+        kernel (up to 16 euclidean point or segment constraints, isotropic) compute in float32,
+        twice the lanes. Measured on a million
         points in the unit cube: every coordinate within 2 ulp of the float64 result in ulp of
         the cloud's largest coordinate, and 99.99% within 2 ulp of their own (coordinates near
         0 at the edge of a constraint's reach, where f is small and its float32 value

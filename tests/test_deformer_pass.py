@@ -168,6 +168,13 @@ def test_float32_precision_within_2_ulp_of_float64(rng):
     cs.append(
         md.Segment(start=[0.1, 0.2, 0.3], end=[0.8, 0.7, 0.5], radius=0.2, offset=[0.02, 0, 0.01], potential="murakami")
     )
+    cs += [  # and the radial profiles: a Bezier potential, a plateau, Nishimura's
+        md.Point(
+            center=[0.4, 0.5, 0.5], radius=0.3, offset=[0.02, 0, 0.01], potential={"bezier": [1, 0.8, -0.2, 0.1, 0]}
+        ),
+        md.Point(center=[0.6, 0.5, 0.5], radius=0.3, plateau=0.1, offset=[0, 0.02, 0]),
+        md.Segment(start=[0.1, 0.1, 0.1], end=[0.9, 0.9, 0.9], radius=0.2, offset=[0, 0, 0.02], potential="nishimura"),
+    ]
     d64, d32 = md.Deformer(cs), md.Deformer(cs, precision="float32")
     a, b = d64(pts), d32(pts)
     assert b.dtype == np.float32 and not np.array_equal(a, b)  # the float32 path ran
