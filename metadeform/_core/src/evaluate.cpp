@@ -608,6 +608,11 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     alignas(64) A stage_in[3 * kBlock], stage_out[same ? 1 : 3 * kBlock];
     alignas(64) A nstage_in[kNormals ? 3 * kBlock : 1], nstage_out[kNormals && !same ? 3 * kBlock : 1];
     auto gather = [](const PointsView<T>& v, int64_t s, int64_t n, A* to) {
+        if (v.s0 == 3 && v.s1 == 1) {  // another type, C-contiguous: one conversion loop (vectorized)
+            const T* from = v.data + 3 * s;
+            for (int64_t i = 0; i < 3 * n; ++i) to[i] = A(from[i]);
+            return;
+        }
         for (int64_t j = 0; j < n; ++j)
             for (int a = 0; a < 3; ++a) to[3 * j + a] = A(v.data[(s + j) * v.s0 + a * v.s1]);
     };
