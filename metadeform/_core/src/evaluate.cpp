@@ -466,7 +466,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     for (size_t k = 0; k < K; ++k) {
         const Hot& h = hot_[k];
         const HotSegment& g = hot_seg_[k];
-        const bool has_o = h.offset.x != 0 || h.offset.y != 0 || h.offset.z != 0;
+        const bool row[3] = {h.offset.x != 0, h.offset.y != 0, h.offset.z != 0};
         cf[k] = {simd::splat(A(h.a.x)),
                  simd::splat(A(h.a.y)),
                  simd::splat(A(h.a.z)),
@@ -476,10 +476,10 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                  simd::splat(A(g.d.y)),
                  simd::splat(A(g.d.z)),
                  simd::splat(A(g.inv_len2)),
-                 simd::splat(A(has_o ? 1 : 0)),
+                 simd::splat(A(row[0] || row[1] || row[2] ? 1 : 0)),
                  &hot_prof_[k],
                  form_[k],
-                 {h.offset.x != 0, h.offset.y != 0, h.offset.z != 0}};
+                 {row[0], row[1], row[2]}};
     }
     const V zero{}, one = simd::splat(A(1)), c49 = simd::splat(A(4.0 / 9));
     const bool deformed = ps.deformed;
