@@ -1,6 +1,6 @@
 // Portable 64-byte vectors (GCC's and Clang's vector extension: the compiler lowers them to the
 // building machine's vector unit, one AVX-512 register or two AVX ones or four SSE ones) and the
-// moves between an interleaved (N, 3) array and one vector per axis, for the fused block kernel
+// moves between an interleaved (N, 3) array and one vector per axis, for the block kernel
 // (evaluate.cpp).
 #pragma once
 
