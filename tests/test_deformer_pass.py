@@ -293,3 +293,30 @@ def test_large_outputs_written_whole_lines_agree_bitwise(rng, dtype):
         assert np.array_equal(d(pts, weights=w, out=out), want_w, equal_nan=True)
         assert np.array_equal(d.displacement(pts, out=out), want_d)
     assert (want[1:] != pts[1:]).any(axis=1).mean() > 0.3 and np.isnan(want[7]).all()
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("layout", ["strided", "fortran", "offset columns", "contiguous"])
+def test_block_kernel_any_layout_agrees_with_per_point_loop(rng, dtype, layout):
+    """Points and normals of any memory layout (copied per block into the kernel's own) give the
+    per-point loop's bits: positions, weighted positions, displacements, and (to rounding) normals;
+    sizes that end inside a vector of lanes."""
+    generic = md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")
+    for n in (1, 7, 17, 1001, 2 * 4096 + 3):
+        base = rng.random((2 * n, 6)).astype(dtype)
+        pts = {
+            "strided": base[::2, :3],
+            "fortran": np.asfortranarray(base[:n, :3]),
+            "offset columns": base[:n, 1:4],
+            "contiguous": np.ascontiguousarray(base[:n, :3]),
+        }[layout]
+        nrm = np.asfortranarray(rng.normal(size=(n, 3)).astype(dtype))
+        w = rng.random(n)
+        cs = _RADIAL[:3] + _POLYNOMIAL[2:]
+        d, far = md.Deformer(cs), md.Deformer([*cs, generic])
+        assert np.array_equal(d(pts), far(pts))
+        assert np.array_equal(d(pts, weights=w), far(pts, weights=w))
+        assert np.array_equal(d.displacement(pts), far.displacement(pts))
+        (m1, n1), (m2, n2) = d.deform_with_normals(pts, nrm, weights=w), far.deform_with_normals(pts, nrm, weights=w)
+        assert np.array_equal(m1, m2)
+        np.testing.assert_allclose(n1, n2, rtol=0, atol=1e-6 if dtype == np.float32 else 1e-12)
