@@ -292,6 +292,8 @@ def test_large_outputs_written_whole_lines_agree_bitwise(rng, dtype):
         assert np.array_equal(d(pts, out=out), want, equal_nan=True)
         assert np.array_equal(d(pts, weights=w, out=out), want_w, equal_nan=True)
         assert np.array_equal(d.displacement(pts, out=out), want_d)
+    inplace = pts.copy()  # out = points: every vector is read before its lines are written
+    assert np.array_equal(d(inplace, out=inplace), want, equal_nan=True)
     assert (want[1:] != pts[1:]).any(axis=1).mean() > 0.3 and np.isnan(want[7]).all()
 
 

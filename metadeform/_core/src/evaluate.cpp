@@ -467,21 +467,21 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         const Hot& h = hot_[k];
         const HotSegment& g = hot_seg_[k];
         const bool row[3] = {h.offset.x != 0, h.offset.y != 0, h.offset.z != 0};
-        cf[k] = {simd::splat(A(h.a.x)),
-                 simd::splat(A(h.a.y)),
-                 simd::splat(A(h.a.z)),
-                 simd::splat(A(h.inv_R2)),
-                 {simd::splat(A(h.offset.x)), simd::splat(A(h.offset.y)), simd::splat(A(h.offset.z))},
-                 simd::splat(A(g.d.x)),
-                 simd::splat(A(g.d.y)),
-                 simd::splat(A(g.d.z)),
-                 simd::splat(A(g.inv_len2)),
-                 simd::splat(A(row[0] || row[1] || row[2] ? 1 : 0)),
+        cf[k] = {simd::lit<V>(h.a.x),
+                 simd::lit<V>(h.a.y),
+                 simd::lit<V>(h.a.z),
+                 simd::lit<V>(h.inv_R2),
+                 {simd::lit<V>(h.offset.x), simd::lit<V>(h.offset.y), simd::lit<V>(h.offset.z)},
+                 simd::lit<V>(g.d.x),
+                 simd::lit<V>(g.d.y),
+                 simd::lit<V>(g.d.z),
+                 simd::lit<V>(g.inv_len2),
+                 simd::lit<V>(row[0] || row[1] || row[2] ? 1 : 0),
                  &hot_prof_[k],
                  form_[k],
                  {row[0], row[1], row[2]}};
     }
-    const V zero{}, one = simd::splat(A(1)), c49 = simd::splat(A(4.0 / 9));
+    const V zero{}, one = simd::lit<V>(1), c49 = simd::lit<V>(4.0 / 9);
     const bool deformed = ps.deformed;
     // kLanes points at `in` (their weights at w, or none; their normals at nin) through the
     // constraints act[0 .. na) into o (and the normals into no), interleaved
@@ -517,9 +517,9 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 const bool wyvill = c.form & POLY_WYVILL;
                 f = wyvill ? u * u * (one - c49 * t2) : u * u;
                 if constexpr (kNormals) {
-                    const V dft2 = wyvill ? u * (simd::splat(A(-22.0 / 9)) + simd::splat(A(12.0 / 9)) * t2)
-                                          : simd::splat(A(-2)) * u;
-                    gs = in ? simd::splat(A(2)) * dft2 * c.iR2 : zero;
+                    const V dft2 =
+                        wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2) : simd::lit<V>(-2) * u;
+                    gs = in ? simd::lit<V>(2) * dft2 * c.iR2 : zero;
                 }
             } else {  // any sign for a Bezier potential
                 const V r = simd::sqrt<A>(d2);

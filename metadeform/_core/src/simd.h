@@ -33,10 +33,6 @@ using Vec = typename VecOf<A>::type;
 template <class A>
 constexpr int kLanes = int(64 / sizeof(A));
 
-template <class A>
-inline Vec<A> splat(A v) {
-    return Vec<A>{} + v;
-}
 // The constant v as an A: a number (A float or double) or a vector of them (every lane v).
 template <class A>
 inline A lit(double v) {
