@@ -322,3 +322,95 @@ def test_block_kernel_any_layout_agrees_with_per_point_loop(rng, dtype, layout):
         (m1, n1), (m2, n2) = d.deform_with_normals(pts, nrm, weights=w), far.deform_with_normals(pts, nrm, weights=w)
         assert np.array_equal(m1, m2)
         np.testing.assert_allclose(n1, n2, rtol=0, atol=1e-6 if dtype == np.float32 else 1e-12)
+
+
+_CURVES = [  # Bezier curves: cubic (planar and not), quadratic, degree 5 (beyond the Newton limit)
+    md.Bezier(control_points=[[0.2, 0.5, 0.5], [0.4, 0.7, 0.5], [0.6, 0.3, 0.5], [0.8, 0.5, 0.5]], radius=0.2,
+              offset=[0, 0, 0.02]),
+    md.Bezier(control_points=[[0.1, 0.1, 0.1], [0.9, 0.2, 0.4], [0.1, 0.8, 0.6], [0.7, 0.9, 0.9]], radius=0.15,
+              offset=[0.01, -0.01, 0.01], plateau=0.03, potential="nishimura"),
+    md.Bezier(control_points=[[0.3, 0.2, 0.8], [0.5, 1.2, 0.8], [0.7, 0.2, 0.8]], radius=0.1, offset=[0, 0.02, 0],
+              potential="murakami"),
+    md.Bezier(control_points=[[0, 0.5, 0.2], [0.2, 0.9, 0.3], [0.4, 0.1, 0.2], [0.6, 0.9, 0.3], [0.8, 0.1, 0.2],
+                              [1, 0.5, 0.3]], radius=0.12, offset=[0.02, 0, 0], potential={"bezier": [1, 0.7, 0.2, 0]}),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_bezier_curves_in_the_block_kernel(rng, dtype):
+    """Up to four Bezier curves (beside points) take the block kernel, their nearest points found a
+    vector of points at a time: the same bits as the per-point loop, for positions, weights and
+    displacements; normals to rounding; and the numpy reference's distances (paper section 1)."""
+    from reference import bezier_curve_distance, bezier_eval
+
+    on = np.concatenate([bezier_eval(np.asarray(c.control_points), rng.random(200)) for c in _CURVES])
+    pts = np.concatenate([rng.random((40_000, 3)), on, on + rng.normal(0, 0.01, on.shape)]).astype(dtype)
+    pts[5] = np.nan
+    pts[6] = np.asarray(_CURVES[0].control_points[0])  # an end point exactly
+    cs = [*_CURVES, md.Point(center=[0.5, 0.5, 0.5], radius=0.3, offset=[0, 0, 0.01])]
+    d = md.Deformer(cs)
+    far = md.Deformer([*cs, md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")])
+    w = rng.random(len(pts))
+    want = far(pts)
+    assert np.array_equal(d(pts), want, equal_nan=True)
+    assert np.array_equal(d(pts, weights=w), far(pts, weights=w), equal_nan=True)
+    assert np.array_equal(d.displacement(pts), far.displacement(pts), equal_nan=True)
+    nrm = rng.normal(size=pts.shape).astype(dtype)
+    moved, normals = d.deform_with_normals(pts, nrm)
+    assert np.array_equal(moved, want, equal_nan=True)
+    np.testing.assert_allclose(normals, far.deform_with_normals(pts, nrm)[1], rtol=0,
+                               atol=1e-12 if dtype == np.float64 else 1e-6)  # fmt: skip
+    # the reference: eq. 3 with the curves' exact distances
+    ok = np.isfinite(pts).all(axis=1)
+    ok[:40_000] &= np.arange(40_000) % 8 == 0  # an eighth of the random points (the reference takes its time)
+    p = pts[ok].astype(np.float64)
+    ref = p.copy()
+    for c in cs:
+        if c.kind == "bezier":
+            r = bezier_curve_distance(p, np.asarray(c.control_points))
+        else:
+            r = np.linalg.norm(p - c.center, axis=1)
+        ref += falloff(r, c.radius, c.to_dict().get("potential", "wyvill"), c.plateau)[:, None] * c.offset
+    np.testing.assert_allclose(want[ok], ref, atol=1e-12 if dtype == np.float64 else 2e-7)
+    assert want[5].tobytes() == pts[5].tobytes()
+    assert (want[:40_000] != pts[:40_000]).any(axis=1).mean() > 0.2
+    # float32 arithmetic (the offsets rounded to float): within float32 rounding of the float64 result
+    if dtype == np.float32:
+        f32 = md.Deformer(cs, precision="float32")(pts)
+        np.testing.assert_allclose(f32, want, rtol=0, atol=4e-7)
+    # a fifth curve: the per-point loop, the same reference
+    five = md.Deformer([*cs, md.Bezier(control_points=[[5, 5, 5], [6, 6, 6]], radius=0.1, offset=[0, 0, 0.01])])
+    assert np.array_equal(five(pts), want, equal_nan=True)
+
+
+@pytest.mark.parametrize("curve", range(len(_CURVES)))
+def test_bezier_curve_nearest_point_is_stationary(rng, curve):
+    """The curve's nearest point itself, read back from the Jacobian (J - I = o grad f, grad f along
+    p - B(u*)): B(u*) lies on the curve at the reference distance from p, and p - B(u*) is
+    perpendicular to B'(u*) (to first order in u*: the distance alone is second order)."""
+    from reference import bezier_curve_distance, bezier_eval
+
+    c = _CURVES[curve]
+    ctrl = np.asarray(c.control_points)
+    one = md.Bezier(control_points=c.control_points, radius=c.radius, offset=[0, 0, 0.01])
+    d = md.Deformer([one])
+    pts = bezier_eval(ctrl, rng.random(3000)) + rng.normal(0, c.radius / 2, (3000, 3))
+    r = bezier_curve_distance(pts, ctrl)
+    J = d.jacobian(pts)
+    grad = (J[:, 2, :] - [0, 0, 1]) / 0.01
+    g = np.linalg.norm(grad, axis=1)
+    use = (r < 0.9 * c.radius) & (r > 1e-3) & (g > 1e-6)
+    assert use.sum() > 1000
+    q = pts[use] + r[use, None] * grad[use] / g[use, None]  # f decreases away from the curve
+    # the parameter of q on the curve: dense samples, then Newton on |B(u) - q|^2
+    us = np.linspace(0, 1, 4001)
+    u = us[np.argmin(((bezier_eval(ctrl, us)[None] - q[:, None]) ** 2).sum(-1), axis=1)]
+    for _ in range(30):
+        b, b1, b2 = bezier_eval(ctrl, u, derivatives=True)
+        h, dh = ((b - q) * b1).sum(1), (b1 * b1).sum(1) + ((b - q) * b2).sum(1)
+        u = np.clip(u - h / dh, 0, 1)
+    b, b1, _ = bezier_eval(ctrl, u, derivatives=True)
+    assert np.abs(b - q).max() < 1e-9  # on the curve
+    inner = (u > 1e-9) & (u < 1 - 1e-9)
+    cos = np.abs(((pts[use] - q) * b1).sum(1)) / (r[use] * np.linalg.norm(b1, axis=1))
+    assert cos[inner].max() < 1e-9

@@ -1,10 +1,11 @@
 // The Evaluator of evaluate.h: the lazily built spatial index (a uniform grid of constraint lists
 // over the influence bounds) and the parallel pass over the points: per point, the constraints of
 // its cell, each through its specialized form (euclidean point or segment, with t^2 and no square
-// root for the polynomial potentials) or its kind's distance. The pass computes, on request, the
-// moved points (or displacements), the Jacobians and the normals carried by J^-T (paper eq. 3; the
-// Jacobian as in docs/paper.md).
+// root for the polynomial potentials; a Bezier curve's nearest point, then as a point) or its kind's
+// distance. The pass computes, on request, the moved points (or displacements), the Jacobians and
+// the normals carried by J^-T (paper eq. 3; the Jacobian as in docs/paper.md).
 #include "evaluate.h"
+#include "kinds/bezier_lanes.h"
 #include "simd.h"
 
 #include <tbb/blocked_range.h>
@@ -27,6 +28,8 @@ constexpr int64_t kMaxCells = 1 << 21;     // grid size cap
 constexpr int64_t kGlobalCells = 1 << 12;  // a constraint covering more cells goes to the global list
 constexpr int64_t kGrain = 4096;           // points per parallel task
 constexpr int64_t kStreamBytes = 8 << 20;  // outputs from this size on: non-temporal stores
+constexpr int kCurveMax = 4;               // Bezier curves among the block kernel's constraints, at most
+constexpr int64_t kCurveChunk = 2048;      // points whose offsets from a curve are computed together
 // Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
 // serially for small n or threads == 1.
 template <class Fn>
@@ -67,6 +70,8 @@ void Evaluator::add_hot(const Constraint& c) {
             h.a = s->a;
             hs.d = s->d;
             hs.inv_len2 = s->inv_len2;
+        } else if (std::holds_alternative<BezierKind>(c.kind)) {
+            form = CURVE;
         }
     }
     HotProfile hp;
@@ -114,7 +119,7 @@ void Evaluator::build_index() const {
         }
     use_block_ = !cs_.empty() && cs_.size() <= kBlockMax && std::all_of(form_.begin(), form_.end(), [](uint8_t f) {
         return f & (POLY_WYVILL | POLY_MURAKAMI | RADIAL);
-    });
+    }) && std::count_if(form_.begin(), form_.end(), [](uint8_t f) { return f & CURVE; }) <= kCurveMax;
     cell_start_.clear();
     cell_items_.clear();
     global_items_.clear();
@@ -277,6 +282,27 @@ MD_INLINE double Evaluator::term(uint32_t k, Vec3 p, Vec3* grad) const {
         double t = dot(p - h.a, s.d) * s.inv_len2;
         t = t < 0 ? 0 : (t > 1 ? 1 : t);
         v = (p - h.a) - t * s.d;  // as the block kernel computes it: the same bits
+    } else if (form & CURVE) {    // as curve_chunk computes it: the same bits
+        const BezierKind& bk = std::get<BezierKind>(cs_[k].kind);
+        using VD = bezier_lanes::V;
+        alignas(64) double px[bezier_lanes::kLanes] = {p.x}, py[bezier_lanes::kLanes] = {p.y},
+                           pz[bezier_lanes::kLanes] = {p.z};
+        alignas(64) double best[bezier_lanes::kLanes], wx[bezier_lanes::kLanes], wy[bezier_lanes::kLanes],
+            wz[bezier_lanes::kLanes];
+        const bool near = simd::bits(bezier_lanes::bound_d2(bk, simd::load(px), simd::load(py), simd::load(pz)) <
+                                     simd::lit<VD>(h.R2)) &
+                          1;
+        if (near && simd::kAvx512) {
+            bezier_lanes::nearest(bk, 1, px, py, pz, best, wx, wy, wz);
+        } else if (near) {
+            best[0] = bk.nearest(p, v);
+            wx[0] = v.x, wy[0] = v.y, wz[0] = v.z;
+        }
+        if (!near || !(best[0] < h.R2)) {  // beyond the radius
+            if constexpr (kGrad) *grad = Vec3{};
+            return 0;
+        }
+        v = {wx[0], wy[0], wz[0]};
     } else {
         if constexpr (kGrad) *grad = Vec3{};
         const Constraint& c = cs_[k];
@@ -441,10 +467,93 @@ void Evaluator::run_range(const Pass<T>& ps, int64_t b, int64_t e, const Ordered
     }
 }
 
-// The block kernel: a few euclidean point or segment constraints (kBlockMax at most) with a
-// polynomial potential or a radial profile, every constraint whose box meets a block of kBlock
-// consecutive points applied to every point of the block; one vector of points (simd.h) goes from
-// its load to its store in registers. The arithmetic is of type A: double, or float for float32
+namespace {
+// The offsets p - B(u*) from a Bezier curve of the n points from s on (any type and layout), into
+// out[0 .. n), out[kCurveChunk ..), out[2 kCurveChunk ..) (one row per axis, n <= kCurveChunk): the
+// points within the radius of the curve's box (a vectorized test; most are beyond it) are gathered
+// for bezier_lanes::nearest, a chunk of blocks at a time so that its vectors are full; the others,
+// and the points where the curve is beyond the radius, get (2 R, 0, 0), beyond it too.
+template <class T, class A>
+void curve_chunk(const BezierKind& bk, const PointsView<T>& pts, int64_t s, int64_t n, A* out) {
+    using V = bezier_lanes::V;
+    constexpr int L = bezier_lanes::kLanes;
+    struct Scratch {  // per thread, kept between calls
+        std::vector<int32_t> idx = std::vector<int32_t>(kCurveChunk + L);
+        std::vector<double> c[7];
+        Scratch() {
+            for (auto& v : c) v.assign(kCurveChunk + L, 0.0);
+        }
+    };
+    thread_local Scratch sc;
+    int32_t* idx = sc.idx.data();
+    double *cx = sc.c[0].data(), *cy = sc.c[1].data(), *cz = sc.c[2].data(), *best = sc.c[3].data();
+    double *vx = sc.c[4].data(), *vy = sc.c[5].data(), *vz = sc.c[6].data();
+    const double cut2 = bk.cutoff * bk.cutoff;
+    const V vcut2 = simd::lit<V>(cut2);
+    for (int64_t i = 0; i < n; ++i) {
+        out[i] = A(2 * bk.cutoff);
+        out[kCurveChunk + i] = A(0);
+        out[2 * kCurveChunk + i] = A(0);
+    }
+    const bool direct = std::is_same_v<T, double> && pts.s0 == 3 && pts.s1 == 1;
+    int nc = 0;
+    for (int64_t j = 0; j < n; j += L) {
+        V x, y, z;
+        if (direct && j + L <= n) {
+            simd::load_xyz<double>(reinterpret_cast<const double*>(pts.data) + 3 * (s + j), x, y, z);
+        } else {
+            x = y = z = V{};
+            for (int64_t l = 0; l < L && j + l < n; ++l) {
+                const T* p = pts.data + (s + j + l) * pts.s0;
+                x[l] = double(p[0]);
+                y[l] = double(p[pts.s1]);
+                z[l] = double(p[2 * pts.s1]);
+            }
+        }
+        uint32_t m = simd::bits(bezier_lanes::bound_d2(bk, x, y, z) < vcut2);
+        if (j + L > n) m &= (1u << (n - j)) - 1;
+        simd::compress(m, x, cx + nc);
+        simd::compress(m, y, cy + nc);
+        simd::compress(m, z, cz + nc);
+        nc += simd::compress_index(m, int32_t(j), idx + nc);
+    }
+    for (int l = nc; l < nc + L; ++l) cx[l] = cy[l] = cz[l] = 0;  // the last vector's unused lanes
+    if constexpr (simd::kAvx512) {
+        bezier_lanes::nearest(bk, nc, cx, cy, cz, best, vx, vy, vz);
+    } else {  // without AVX-512's compress and gathers, the point by point search is faster
+        for (int q = 0; q < nc; ++q) {
+            Vec3 v;
+            best[q] = bk.nearest(Vec3{cx[q], cy[q], cz[q]}, v);
+            vx[q] = v.x;
+            vy[q] = v.y;
+            vz[q] = v.z;
+        }
+    }
+    for (int q = 0; q < nc; q += L) {  // where in reach (a mask, not a branch per point)
+        const uint32_t in =
+            simd::bits(simd::load(best + q) < vcut2) & (nc - q >= L ? (1u << L) - 1 : (1u << (nc - q)) - 1);
+        if constexpr (std::is_same_v<A, double>) {
+            simd::scatter(out, idx + q, in, simd::load(vx + q));
+            simd::scatter(out + kCurveChunk, idx + q, in, simd::load(vy + q));
+            simd::scatter(out + 2 * kCurveChunk, idx + q, in, simd::load(vz + q));
+        } else {
+            for (uint32_t b = in; b; b &= b - 1) {
+                const int l = __builtin_ctz(b);
+                const int64_t i = idx[q + l];
+                out[i] = A(vx[q + l]);
+                out[kCurveChunk + i] = A(vy[q + l]);
+                out[2 * kCurveChunk + i] = A(vz[q + l]);
+            }
+        }
+    }
+}
+}  // namespace
+
+// The block kernel: a few euclidean point, segment or Bezier curve constraints (kBlockMax at most,
+// kCurveMax curves) with a polynomial potential or a radial profile, every constraint whose box
+// meets a block of kBlock consecutive points applied to every point of the block; one vector of
+// points (simd.h) goes from its load to its store in registers, a curve's offsets read from those
+// curve_chunk computed for the chunk of blocks. The arithmetic is of type A: double, or float for float32
 // points with precision="float32" (twice the lanes; not with normals). Points, normals and outputs
 // of another type or layout go through a copy of the block in A. With kNormals
 // (Deformer.deform_with_normals), J - I is accumulated per point beside the displacement (the
@@ -458,11 +567,14 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     struct Coeffs {
         V ax, ay, az, iR2, o[3], sx, sy, sz, il2, ho;
         const HotProfile* hp;
+        const BezierKind* curve;  // CURVE, its offsets in cv[slot]
+        int slot;
         uint8_t form;
         bool row[3];  // offset component a is not 0: row a of J - I gets o_a grad f
     };
     const size_t K = hot_.size();
     Coeffs cf[kBlockMax];
+    int curves = 0;
     for (size_t k = 0; k < K; ++k) {
         const Hot& h = hot_[k];
         const HotSegment& g = hot_seg_[k];
@@ -478,6 +590,8 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                  simd::lit<V>(g.inv_len2),
                  simd::lit<V>(row[0] || row[1] || row[2] ? 1 : 0),
                  &hot_prof_[k],
+                 std::get_if<BezierKind>(&cs_[k].kind),
+                 form_[k] & CURVE ? curves++ : -1,
                  form_[k],
                  {row[0], row[1], row[2]}};
     }
@@ -485,7 +599,13 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     const bool deformed = ps.deformed;
     // kLanes points at `in` (their weights at w, or none; their normals at nin) through the
     // constraints act[0 .. na) into o (and the normals into no), interleaved
-    auto kernel = [&](const A* in, const double* w, const uint32_t* act, int na, V(&o)[3], const A* nin,
+    // the curves' offsets for a chunk of points (curve_chunk), per thread
+    thread_local std::vector<A> cvbuf;
+    if (curves > 0 && cvbuf.size() < size_t(3 * kCurveMax * kCurveChunk + N))
+        cvbuf.assign(3 * kCurveMax * kCurveChunk + N, A(0));
+    int64_t chunk_lo = 0, chunk_hi = 0;  // the points cvbuf holds
+    const A* cv = nullptr;               // the current block's first point there
+    auto kernel = [&](const A* in, int64_t jo, const double* w, const uint32_t* act, int na, V(&o)[3], const A* nin,
                       V(&no)[3]) MD_LAMBDA_INLINE {
         V x, y, z;
         simd::load_xyz<A>(in, x, y, z);
@@ -500,6 +620,11 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 vx = x - c.ax;
                 vy = y - c.ay;
                 vz = z - c.az;
+            } else if (c.form & CURVE) {
+                const A* q = cv + 3 * c.slot * kCurveChunk + jo;
+                vx = simd::load(q);
+                vy = simd::load(q + kCurveChunk);
+                vz = simd::load(q + 2 * kCurveChunk);
             } else {
                 const V wx = x - c.ax, wy = y - c.ay, wz = z - c.az;
                 V t = (wx * c.sx + wy * c.sy + wz * c.sz) * c.il2;
@@ -642,6 +767,18 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                           double(lo[1]) > box.hi.y || double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
             if (!misses) act[na++] = uint32_t(k);
         }
+        if (curves > 0) {
+            if (s + n > chunk_hi) {  // the next chunk's offsets, from this block on
+                chunk_lo = s;
+                chunk_hi = std::min(e, s + kCurveChunk);
+                for (size_t k = 0; k < K; ++k)
+                    if (cf[k].curve)
+                        curve_chunk<T, A>(*cf[k].curve, pts, chunk_lo, chunk_hi - chunk_lo,
+                                          cvbuf.data() + 3 * cf[k].slot * kCurveChunk);
+            }
+            cv = cvbuf.data() + (s - chunk_lo);
+        }
+
         // every point comes out as it went in (and its normal)
         const bool copy = na == 0 && deformed && !ps.weights;
         V o[3], no[3];
@@ -653,7 +790,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 if constexpr (kNormals)
                     for (int v = 0; v < 3; ++v) no[v] = simd::load(NP + 3 * j + v * N);
             } else {
-                kernel(in, ps.weights ? ps.weights + s + j : nullptr, act, na, o, NP + 3 * j, no);
+                kernel(in, j, ps.weights ? ps.weights + s + j : nullptr, act, na, o, NP + 3 * j, no);
             }
             for (int v = 0; v < 3; ++v) {
                 if (nt) simd::stream(O + 3 * j + v * N, o[v]);
@@ -668,7 +805,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             std::memcpy(in, P + 3 * j, bytes);
             if constexpr (kNormals) std::memcpy(nin, NP + 3 * j, bytes);
             if (ps.weights) std::memcpy(w, ps.weights + s + j, size_t(n - j) * sizeof(double));
-            kernel(in, ps.weights ? w : nullptr, act, na, o, nin, no);
+            kernel(in, j, ps.weights ? w : nullptr, act, na, o, nin, no);
             for (int v = 0; v < 3; ++v) {
                 simd::store(ob + v * N, o[v]);
                 if constexpr (kNormals) simd::store(nob + v * N, no[v]);
@@ -686,8 +823,9 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     int64_t head = 0;
     if (stream) {
         const uintptr_t a = reinterpret_cast<uintptr_t>(ps.out + 3 * b);
-        while (head < N && (a + uintptr_t(3 * head) * sizeof(A)) % 64 != 0) ++head;
-        if (head == N) stream = false, head = 0;  // not aligned to its own type
+        constexpr int64_t kLine = 64 / sizeof(A);  // 3 kLine points reach every line boundary
+        while (head < kLine && (a + uintptr_t(3 * head) * sizeof(A)) % 64 != 0) ++head;
+        if (head == kLine) stream = false, head = 0;  // not aligned to its own type
     }
     if (head > 0) block(b, std::min(head, e - b), false);
     for (int64_t s = b + head; s < e; s += kBlock) block(s, std::min(kBlock, e - s), stream);

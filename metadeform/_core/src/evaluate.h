@@ -91,7 +91,17 @@ private:
         Vec3 d;               // end - start
         double inv_len2 = 0;  // 1 / |d|^2
     };
-    enum Form : uint8_t { GENERIC = 0, POINT = 1, SEGMENT = 2, POLY_WYVILL = 4, POLY_MURAKAMI = 8, RADIAL = 16 };
+    // CURVE: a euclidean Bezier curve (at most kCurveMax in the block kernel): its offset p - B(u*)
+    // from bezier_lanes::nearest (BezierKind::nearest without AVX-512), then as a point.
+    enum Form : uint8_t {
+        GENERIC = 0,
+        POINT = 1,
+        SEGMENT = 2,
+        POLY_WYVILL = 4,
+        POLY_MURAKAMI = 8,
+        RADIAL = 16,
+        CURVE = 32
+    };
     // The radial profile of a point or segment constraint that is not a polynomial of t^2 without
     // plateau (RADIAL): f(r) from R, R_U and the potential; a Bezier potential of degree <= 8 as a
     // power-basis polynomial padded to 9 coefficients (the same operations for every point, so that

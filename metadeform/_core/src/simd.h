@@ -1,7 +1,7 @@
-// Portable 64-byte vectors (GCC's and Clang's vector extension: the compiler lowers them to the
-// building machine's vector unit, one AVX-512 register or two AVX ones or four SSE ones) and the
-// moves between an interleaved (N, 3) array and one vector per axis, for the block kernel
-// (evaluate.cpp).
+// Portable vectors of the building machine's register width (GCC's and Clang's vector extension:
+// 64 bytes with AVX-512, 32 with AVX, 16 otherwise; a wider vector than the registers spills, 20x
+// slower on AVX2 when they were 64 bytes everywhere) and the moves between an interleaved (N, 3)
+// array and one vector per axis, for the block kernel (evaluate.cpp).
 #pragma once
 
 #if defined(__x86_64__) || defined(__i386__)
@@ -15,23 +15,33 @@
 #include <type_traits>
 #include <utility>
 
+#if defined(__AVX512F__)
+#define MD_SIMD_BYTES 64
+#elif defined(__AVX__)
+#define MD_SIMD_BYTES 32
+#else
+#define MD_SIMD_BYTES 16
+#endif
+
 namespace md::simd {
+
+constexpr int kBytes = MD_SIMD_BYTES;
 
 template <class A>
 struct VecOf;
 template <>
 struct VecOf<double> {
-    typedef double type __attribute__((vector_size(64)));
+    typedef double type __attribute__((vector_size(MD_SIMD_BYTES)));
 };
 template <>
 struct VecOf<float> {
-    typedef float type __attribute__((vector_size(64)));
+    typedef float type __attribute__((vector_size(MD_SIMD_BYTES)));
 };
-// kLanes<A> values of type A in one 64-byte vector.
+// kLanes<A> values of type A in one vector.
 template <class A>
 using Vec = typename VecOf<A>::type;
 template <class A>
-constexpr int kLanes = int(64 / sizeof(A));
+constexpr int kLanes = int(kBytes / sizeof(A));
 
 // The constant v as an A: a number (A float or double) or a vector of them (every lane v).
 template <class A>
@@ -43,15 +53,97 @@ inline A lit(double v) {
         return A{} + Lane(v);
     }
 }
+// Whether the vectors are AVX-512 registers (the compress, gather and scatter below one instruction
+// each; elsewhere loops over the lanes).
+constexpr bool kAvx512 =
+#if defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512DQ__)
+    true;
+#else
+    false;
+#endif
+// Lane masks (bit q: lane q) of vectors of doubles, for the Bezier curves' candidates
+// (kinds/bezier_lanes.h): the set lanes of v stored contiguously at dst (which has room for a
+// whole vector), base + q for each set lane q likewise, and gathers and scatters through kLanes
+// indices.
+inline int compress(uint32_t m, Vec<double> v, double* dst) {
+#if defined(__AVX512F__)
+    _mm512_storeu_pd(dst, _mm512_maskz_compress_pd(__mmask8(m), __m512d(v)));
+#else
+    int k = 0;
+    for (int q = 0; q < kLanes<double>; ++q)
+        if (m >> q & 1) dst[k++] = v[q];
+#endif
+    return __builtin_popcount(m);
+}
+inline int compress_index(uint32_t m, int32_t base, int32_t* dst) {
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+    const __m256i v = _mm256_add_epi32(_mm256_set1_epi32(base), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst), _mm256_maskz_compress_epi32(__mmask8(m), v));
+#else
+    int k = 0;
+    for (int q = 0; q < kLanes<double>; ++q)
+        if (m >> q & 1) dst[k++] = base + q;
+#endif
+    return __builtin_popcount(m);
+}
+inline Vec<double> gather(const double* base, const int32_t* idx) {
+#if defined(__AVX512F__)
+    return Vec<double>(_mm512_i32gather_pd(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx)), base, 8));
+#else
+    Vec<double> v;
+    for (int q = 0; q < kLanes<double>; ++q) v[q] = base[idx[q]];
+    return v;
+#endif
+}
+inline void scatter(double* base, const int32_t* idx, uint32_t m, Vec<double> v) {
+#if defined(__AVX512F__)
+    _mm512_mask_i32scatter_pd(base, __mmask8(m), _mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx)), __m512d(v),
+                              8);
+#else
+    for (int q = 0; q < kLanes<double>; ++q)
+        if (m >> q & 1) base[idx[q]] = v[q];
+#endif
+}
+// 0, 1, 2, ... in the lanes of a vector of type A.
+template <class A>
+inline A iota() {
+    A v{};
+    for (int q = 0; q < int(sizeof(A) / sizeof(v[0])); ++q) v[q] = q;
+    return v;
+}
 // Square root of every lane (correctly rounded, as std::sqrt).
 template <class A>
 inline Vec<A> sqrt(Vec<A> v) {
 #if defined(__AVX512F__)
     if constexpr (sizeof(A) == 8) return Vec<A>(_mm512_sqrt_pd(__m512d(v)));
     else return Vec<A>(_mm512_sqrt_ps(__m512(v)));
+#elif defined(__AVX__)
+    if constexpr (sizeof(A) == 8) return Vec<A>(_mm256_sqrt_pd(__m256d(v)));
+    else return Vec<A>(_mm256_sqrt_ps(__m256(v)));
+#elif defined(__SSE2__)
+    if constexpr (sizeof(A) == 8) return Vec<A>(_mm_sqrt_pd(__m128d(v)));
+    else return Vec<A>(_mm_sqrt_ps(__m128(v)));
 #else
     for (int q = 0; q < kLanes<A>; ++q) v[q] = std::sqrt(v[q]);
     return v;
+#endif
+}
+// The lanes of a comparison's result that are true, as bits (lane q: bit q).
+template <class M>
+inline uint32_t bits(M m) {
+#if defined(__AVX512DQ__)
+    if constexpr (sizeof(m[0]) == 8) return uint32_t(_mm512_movepi64_mask(__m512i(m)));
+    else return uint32_t(_mm512_movepi32_mask(__m512i(m)));
+#elif defined(__AVX__)  // the sign bits
+    if constexpr (sizeof(m[0]) == 8) return uint32_t(_mm256_movemask_pd(__m256d(m)));
+    else return uint32_t(_mm256_movemask_ps(__m256(m)));
+#elif defined(__SSE2__)
+    if constexpr (sizeof(m[0]) == 8) return uint32_t(_mm_movemask_pd(__m128d(m)));
+    else return uint32_t(_mm_movemask_ps(__m128(m)));
+#else
+    uint32_t r = 0;
+    for (int q = 0; q < int(kBytes / sizeof(m[0])); ++q) r |= uint32_t(m[q] != 0) << q;
+    return r;
 #endif
 }
 template <class A>
@@ -66,7 +158,7 @@ inline Vec<A> load_from_double(const double* p) {
     if constexpr (sizeof(A) == sizeof(double)) {
         return load(p);
     } else {
-        typedef double Wide __attribute__((vector_size(64 * sizeof(double) / sizeof(A))));
+        typedef double Wide __attribute__((vector_size(MD_SIMD_BYTES * sizeof(double) / sizeof(A))));
         Wide w;
         std::memcpy(&w, p, sizeof w);
         return __builtin_convertvector(w, Vec<A>);
@@ -85,7 +177,7 @@ inline Vec<A> shuffle(Vec<A> a, Vec<A> b, std::index_sequence<Q...>) {
     return __builtin_shufflevector(a, b, F::at(Q)...);
 #else
     typedef std::conditional_t<sizeof(A) == 8, long long, int> Lane;
-    typedef Lane Mask __attribute__((vector_size(64)));
+    typedef Lane Mask __attribute__((vector_size(MD_SIMD_BYTES)));
     return __builtin_shuffle(a, b, Mask{Lane(F::at(Q))...});
 #endif
 }
@@ -142,8 +234,8 @@ inline void interleave_xyz(Vec<A> x, Vec<A> y, Vec<A> z, Vec<A> (&o)[3]) {
     o[2] = shuffle<A, FromZ<2, N>>(shuffle<A, FromXY<2, N>>(x, y), z);
 }
 
-// A 64-byte vector to 64-byte aligned memory with a non-temporal store: the cache line is written
-// whole, without being read first (what a large copy does).
+// A vector to memory aligned to its size with a non-temporal store: the cache line is written
+// whole, without being read first (what a large copy does), once its other vectors are stored too.
 template <class A>
 inline void stream(A* p, Vec<A> v) {
 #if !defined(MD_SIMD_X86)
@@ -151,11 +243,9 @@ inline void stream(A* p, Vec<A> v) {
 #elif defined(__AVX512F__)
     _mm512_stream_si512(reinterpret_cast<__m512i*>(p), reinterpret_cast<__m512i&>(v));
 #elif defined(__AVX__)
-    _mm256_stream_si256(reinterpret_cast<__m256i*>(p), reinterpret_cast<const __m256i*>(&v)[0]);
-    _mm256_stream_si256(reinterpret_cast<__m256i*>(p) + 1, reinterpret_cast<const __m256i*>(&v)[1]);
+    _mm256_stream_si256(reinterpret_cast<__m256i*>(p), reinterpret_cast<__m256i&>(v));
 #else
-    for (int h = 0; h < 4; ++h)
-        _mm_stream_si128(reinterpret_cast<__m128i*>(p) + h, reinterpret_cast<const __m128i*>(&v)[h]);
+    _mm_stream_si128(reinterpret_cast<__m128i*>(p), reinterpret_cast<__m128i&>(v));
 #endif
 }
 // Orders the non-temporal stores before what follows (end of a thread's range).

@@ -38,6 +38,7 @@ struct BezierKind {
     // the pieces' boxes, structure of arrays (box_lo[a][s]): the distances to all of them in one
     // vectorized loop
     std::array<std::array<double, kPieces>, 3> box_lo{}, box_hi{};
+    std::array<double, 3> hull_lo{}, hull_hi{};               // the union of the pieces' boxes
     double cutoff = std::numeric_limits<double>::infinity();  // the constraint's radius (set by the evaluator)
 
     static double binom(int n, int k) {
@@ -79,6 +80,8 @@ struct BezierKind {
             for (int a = 0; a < 3; ++a) {
                 k.box_lo[a][s] = box.lo[a];
                 k.box_hi[a][s] = box.hi[a];
+                k.hull_lo[a] = s == 0 ? box.lo[a] : std::min(k.hull_lo[a], box.lo[a]);
+                k.hull_hi[a] = s == 0 ? box.hi[a] : std::max(k.hull_hi[a], box.hi[a]);
             }
             pc.D = sub(k.D, pc.u0, pc.u1);
             pc.E = sub(k.E, pc.u0, pc.u1);
@@ -161,7 +164,9 @@ struct BezierKind {
 
     // The same root by Newton's method on the power form of c (Horner: value and derivative in
     // O(m), against de Casteljau's O(m^2) value alone), kept inside the shrinking sign-change
-    // bracket (a step that leaves it bisects), to machine precision. For low degrees
+    // bracket: a step that leaves it takes the bracket's false position instead (Illinois: the
+    // value kept at an end is halved when that end stays twice, so that both ends move), and
+    // bisects if that is not inside either; to machine precision. For low degrees
     // only (kNewtonMax), where the power form is well conditioned on [0, 1].
     static constexpr int kNewtonMax = 7;  // h of a curve of degree <= 4
     // to_power(m)[k][i]: the weight of c_i in the power coefficient a_k, C(m, k) (-1)^(k-i) C(k, i)
@@ -185,9 +190,10 @@ struct BezierKind {
             for (int i = 0; i <= k; ++i) sum += w[k][i] * c[i];
             a[k] = sum;
         }
-        double lo = 0, hi = 1;
-        const bool rising = c[m] > 0;     // the sign of c at 1; c[0] has the other
-        double s = c[0] / (c[0] - c[m]);  // the chord's root
+        double lo = 0, hi = 1, flo = c[0], fhi = c[m];  // h at the bracket's ends (Illinois-scaled)
+        const bool rising = c[m] > 0;                   // the sign of c at 1; c[0] has the other
+        double s = c[0] / (c[0] - c[m]);                // the chord's root
+        int side = 0;                                   // the end moved last: -1 hi, 1 lo
         for (int it = 0; it < 60; ++it) {
             double f = a[m], df = 0;
             for (int k = m - 1; k >= 0; --k) {
@@ -195,15 +201,28 @@ struct BezierKind {
                 f = f * s + a[k];
             }
             if (f == 0) return s;
-            if ((f > 0) == rising) hi = s;
-            else lo = s;
+            if ((f > 0) == rising) {
+                hi = s;
+                fhi = f;
+                if (side == -1) flo *= 0.5;
+                side = -1;
+            } else {
+                lo = s;
+                flo = f;
+                if (side == 1) fhi *= 0.5;
+                side = 1;
+            }
             double next = s - f / df;
-            if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
+            const bool newton_step = next > lo && next < hi;
+            if (!newton_step) {
+                next = (lo * fhi - hi * flo) / (fhi - flo);
+                if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
+            }
             const double step = std::fabs(next - s);
             s = next;
-            // quadratic convergence: after a step of 1e-10 the next one would be below the
+            // quadratic convergence: after a Newton step of 1e-10 the next one would be below the
             // rounding of s (a few 1e-17 times h''/h'), so s is already the root to a few ulp
-            if (step <= 1e-10 || hi - lo <= 4e-16) break;
+            if ((newton_step && step <= 1e-10) || hi - lo <= 4e-16) break;
         }
         return s;
     }
@@ -247,16 +266,17 @@ struct BezierKind {
         roots(right, m, mid, hi, depth + 1, out, nout);
     }
 
-    double distance(Vec3 p, const Metric&, Vec3* grad) const {
+    // The nearest point of the curve to p within the radius: returns |p - B(u*)|^2 and sets v to
+    // p - B(u*), or returns a value >= cutoff^2 (v untouched) when the curve is beyond the radius.
+    double nearest(Vec3 p, Vec3& v) const {
         const int m = int(D.size()) - 1;
         double best = std::numeric_limits<double>::infinity();
-        Vec3 best_v;
         auto consider = [&](Vec3 q) {
-            Vec3 v = p - q;
-            double r2 = norm2(v);
+            const Vec3 w = p - q;
+            const double r2 = norm2(w);
             if (r2 < best) {
                 best = r2;
-                best_v = v;
+                v = w;
             }
         };
         const double cut2 = cutoff * cutoff;
@@ -284,10 +304,6 @@ struct BezierKind {
             lb2[j] = d;
             order[j] = s;
         }
-        if (k == 0) {  // beyond the radius everywhere: f = 0
-            if (grad) *grad = Vec3{};
-            return cutoff;
-        }
         // a piece lies in its box: once a box is no nearer than the best point found (an end or a
         // stationary point of a nearer piece), neither is its piece nor any later one
         for (int q = 0; q < k && lb2[q] < best; ++q) {
@@ -301,12 +317,18 @@ struct BezierKind {
             roots(c, m, pc.u0, pc.u1, 0, cand, nc);
             for (int i = 0; i < nc; ++i) consider(point_at(cand[i]));
         }
-        if (!(best < cut2)) {
+        return best;
+    }
+
+    double distance(Vec3 p, const Metric&, Vec3* grad) const {
+        Vec3 v;
+        const double best = nearest(p, v);
+        if (!(best < cutoff * cutoff)) {  // beyond the radius everywhere: f = 0
             if (grad) *grad = Vec3{};
             return cutoff;
         }
         double r = std::sqrt(best);
-        if (grad) *grad = r > 0 ? best_v / r : Vec3{};
+        if (grad) *grad = r > 0 ? v / r : Vec3{};
         return r;
     }
 };

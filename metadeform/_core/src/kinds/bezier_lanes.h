@@ -1,0 +1,280 @@
+// The exact nearest point of a Bezier curve (paper section 1) for many points at once, a vector of
+// points at a time (simd.h; the block kernel's points near a curve, evaluate.cpp): BezierKind's
+// method, its work regrouped so that every lane is busy. The best point starts as the nearest piece
+// end; then, piece by piece, the points whose box distance is below their best are gathered, h's
+// Bernstein coefficients over the piece computed, and the points sorted by sign changes (Descartes'
+// rule): none, nothing to do; one (no zero coefficient), a Newton task; any other (two or more, a
+// zero coefficient, or a curve whose h is beyond BezierKind::kNewtonMax), BezierKind::roots for
+// that point. The Newton tasks of a piece are then run two vectors at a time (BezierKind::newton's
+// iteration, each lane stopping on its own test) and their points kept where nearer. Pieces in
+// their own order, not nearest box first: a piece is skipped only where its box is no nearer than
+// a point of the curve already found, so the result is the nearest point either way.
+#pragma once
+#include <cstdint>
+#include <limits>
+#include <vector>
+
+#include "../simd.h"
+#include "bezier.h"
+
+namespace md::bezier_lanes {
+
+using V = simd::Vec<double>;
+using M = decltype(V{} < V{});
+constexpr int kLanes = simd::kLanes<double>;
+
+// The squared distance of each lane's point to the box of piece s (0 inside; a lower bound of the
+// piece's own distance).
+MD_INLINE V box_d2(const BezierKind& k, int s, V x, V y, V z) {
+    const V zero{};
+    const V p[3] = {x, y, z};
+    V d2 = zero;
+    for (int a = 0; a < 3; ++a) {
+        const V lo = simd::lit<V>(k.box_lo[a][s]) - p[a], hi = p[a] - simd::lit<V>(k.box_hi[a][s]);
+        const V e = lo > hi ? lo : hi;  // not both > 0
+        const V ep = e > zero ? e : zero;
+        d2 += ep * ep;
+    }
+    return d2;
+}
+
+// The squared distance of each lane's point to the box of the whole control polygon (a lower bound
+// of every piece's box distance).
+MD_INLINE V bound_d2(const BezierKind& k, V x, V y, V z) {
+    const V zero{};
+    const V p[3] = {x, y, z};
+    V d2 = zero;
+    for (int a = 0; a < 3; ++a) {
+        const V lo = simd::lit<V>(k.hull_lo[a]) - p[a], hi = p[a] - simd::lit<V>(k.hull_hi[a]);
+        const V e = lo > hi ? lo : hi;
+        const V ep = e > zero ? e : zero;
+        d2 += ep * ep;
+    }
+    return d2;
+}
+
+// B(u) of every lane (de Casteljau, as BezierKind::point_at).
+inline void point_at(const BezierKind& k, V u, V& qx, V& qy, V& qz) {
+    const size_t n = k.b.size();
+    V wx[BezierKind::kMaxDegree + 1], wy[BezierKind::kMaxDegree + 1], wz[BezierKind::kMaxDegree + 1];
+    for (size_t i = 0; i < n; ++i) {
+        wx[i] = simd::lit<V>(k.b[i].x);
+        wy[i] = simd::lit<V>(k.b[i].y);
+        wz[i] = simd::lit<V>(k.b[i].z);
+    }
+    const V iu = simd::lit<V>(1) - u;
+    for (size_t m = n; m > 1; --m)
+        for (size_t i = 0; i + 1 < m; ++i) {
+            wx[i] = iu * wx[i] + u * wx[i + 1];
+            wy[i] = iu * wy[i] + u * wy[i + 1];
+            wz[i] = iu * wz[i] + u * wz[i + 1];
+        }
+    qx = wx[0];
+    qy = wy[0];
+    qz = wz[0];
+}
+
+// BezierKind::newton for the lanes live[g] of kGroups vectors at once (independent chains, whose
+// latencies overlap), each lane with exactly one sign change and non-zero ends: the root in (0, 1)
+// of the Bernstein polynomial c[g] of degree m <= kNewtonMax, the same steps.
+constexpr int kGroups = 2;
+inline void newton(const V (&c)[kGroups][BezierKind::kNewtonMax + 1], int m, const M (&live)[kGroups],
+                   V (&root)[kGroups]) {
+    const BezierKind::PowerTable& w = BezierKind::to_power(m);
+    const V zero{}, half = simd::lit<V>(0.5);
+    V a[kGroups][BezierKind::kNewtonMax + 1], lo[kGroups], hi[kGroups], flo[kGroups], fhi[kGroups];
+    M rising[kGroups], run[kGroups], moved_hi[kGroups], moved_lo[kGroups];
+    for (int g = 0; g < kGroups; ++g) {
+        for (int k = 0; k <= m; ++k) {
+            V sum = zero;
+            for (int i = 0; i <= k; ++i) sum += simd::lit<V>(w[k][i]) * c[g][i];
+            a[g][k] = sum;
+        }
+        lo[g] = zero;
+        hi[g] = simd::lit<V>(1);
+        flo[g] = c[g][0];
+        fhi[g] = c[g][m];
+        rising[g] = c[g][m] > zero;
+        root[g] = c[g][0] / (c[g][0] - c[g][m]);
+        run[g] = live[g];
+        moved_hi[g] = moved_lo[g] = live[g] & ~live[g];
+    }
+    for (int it = 0; it < 60; ++it) {
+        uint32_t any = 0;
+        for (int g = 0; g < kGroups; ++g) any |= simd::bits(run[g]);
+        if (!any) break;
+        for (int g = 0; g < kGroups; ++g) {
+            V& s = root[g];
+            V f = a[g][m], df = zero;
+            for (int k = m - 1; k >= 0; --k) {
+                df = df * s + f;
+                f = f * s + a[g][k];
+            }
+            run[g] &= ~(f == zero);  // the root itself
+            const M up = run[g] & ((f > zero) == rising[g]), down = run[g] & ~up;
+            hi[g] = up ? s : hi[g];
+            fhi[g] = up ? f : fhi[g];
+            flo[g] = up && moved_hi[g] ? half * flo[g] : flo[g];
+            lo[g] = down ? s : lo[g];
+            flo[g] = down ? f : flo[g];
+            fhi[g] = down && moved_lo[g] ? half * fhi[g] : fhi[g];
+            moved_hi[g] = up ? up : (down ? up : moved_hi[g]);
+            moved_lo[g] = down ? down : (up ? down : moved_lo[g]);
+            V next = s - f / df;
+            const M newton_step = next > lo[g] && next < hi[g];
+            const V falsi = (lo[g] * fhi[g] - hi[g] * flo[g]) / (fhi[g] - flo[g]);
+            const V other = falsi > lo[g] && falsi < hi[g] ? falsi : half * (lo[g] + hi[g]);
+            next = newton_step ? next : other;
+            const V step = next > s ? next - s : s - next;
+            s = run[g] ? next : s;
+            run[g] &= ~((newton_step && step <= simd::lit<V>(1e-10)) || hi[g] - lo[g] <= simd::lit<V>(4e-16));
+        }
+    }
+}
+
+// Working memory of nearest for up to n points (per thread, kept between calls).
+struct Scratch {
+    std::vector<int32_t> sel, task;
+    std::vector<double> coef;  // the tasks' coefficients, (kNewtonMax + 1) rows of n + kLanes
+    size_t stride = 0;
+    void reserve(int n) {
+        const size_t want = size_t(n) + kGroups * kLanes;
+        if (want <= stride) return;
+        stride = want;
+        sel.assign(want, 0);
+        task.assign(want, 0);
+        coef.assign(want * (BezierKind::kNewtonMax + 1), 0.0);
+    }
+    static Scratch& local() {
+        thread_local Scratch s;
+        return s;
+    }
+};
+
+// The nearest points of the curve to n points (x, y, z; the arrays have room for kLanes more):
+// best[i] = |p_i - B(u*)|^2 and v_i = p_i - B(u*), or best[i] >= cutoff^2 where the curve is beyond
+// the radius. Piece by piece: the points whose box distance is below their best so far are
+// gathered a vector at a time, h's coefficients computed and the lanes sorted by sign changes;
+// those with one go to a list of Newton tasks, run a full vector at a time (every lane busy,
+// whatever the pieces and the sign changes of the other points).
+inline void nearest(const BezierKind& k, int n, const double* x, const double* y, const double* z, double* best,
+                    double* vx, double* vy, double* vz) {
+    const int m = int(k.D.size()) - 1;
+    const bool fast = m <= BezierKind::kNewtonMax;
+    const V zero{}, inf = simd::lit<V>(std::numeric_limits<double>::infinity());
+    const V cut2 = simd::lit<V>(k.cutoff * k.cutoff);
+    Scratch& sc = Scratch::local();
+    sc.reserve(n);
+    int32_t* sel = sc.sel.data();
+    int32_t* task = sc.task.data();
+    double* coef = sc.coef.data();
+    const size_t stride = sc.stride;
+    // every piece end
+    for (int g = 0; g < n; g += kLanes) {
+        const V px = simd::load(x + g), py = simd::load(y + g), pz = simd::load(z + g);
+        V b = inf, bx = zero, by = zero, bz = zero;
+        for (int s = 0; s <= BezierKind::kPieces; ++s) {
+            const Vec3 q = s < BezierKind::kPieces ? k.pieces[size_t(s)].p0 : k.pieces.back().p1;
+            const V wx = px - simd::lit<V>(q.x), wy = py - simd::lit<V>(q.y), wz = pz - simd::lit<V>(q.z);
+            const V r2 = wx * wx + wy * wy + wz * wz;
+            const M better = r2 < b;
+            b = better ? r2 : b;
+            bx = better ? wx : bx;
+            by = better ? wy : by;
+            bz = better ? wz : bz;
+        }
+        simd::store(best + g, b);
+        simd::store(vx + g, bx);
+        simd::store(vy + g, by);
+        simd::store(vz + g, bz);
+    }
+    auto keep = [&](const int32_t* idx, uint32_t mask, V wx, V wy, V wz) {  // where nearer
+        const V r2 = wx * wx + wy * wy + wz * wz;
+        const uint32_t better = simd::bits(r2 < simd::gather(best, idx)) & mask;
+        simd::scatter(best, idx, better, r2);
+        simd::scatter(vx, idx, better, wx);
+        simd::scatter(vy, idx, better, wy);
+        simd::scatter(vz, idx, better, wz);
+    };
+    for (int s = 0; s < BezierKind::kPieces; ++s) {
+        const BezierKind::Piece& pc = k.pieces[size_t(s)];
+        int ns = 0;  // the points this piece may be nearer for
+        for (int g = 0; g < n; g += kLanes) {
+            const V px = simd::load(x + g), py = simd::load(y + g), pz = simd::load(z + g);
+            const V lb = box_d2(k, s, px, py, pz);
+            const uint32_t live = n - g >= kLanes ? (1u << kLanes) - 1 : (1u << (n - g)) - 1;
+            ns += simd::compress_index(simd::bits(lb < simd::load(best + g) && lb < cut2) & live, g, sel + ns);
+        }
+        int nt = 0;  // the Newton tasks among them
+        for (int g = 0; g < ns; g += kLanes) {
+            const int cnt = std::min(kLanes, ns - g);
+            for (int l = cnt; l < kLanes; ++l) sel[g + l] = sel[g + cnt - 1];
+            const uint32_t live = (1u << cnt) - 1;
+            const V px = simd::gather(x, sel + g), py = simd::gather(y, sel + g), pz = simd::gather(z, sel + g);
+            V c[2 * BezierKind::kMaxDegree];
+            M zeros = px != px;  // NaN only: none
+            for (int i = 0; i <= m; ++i) {
+                c[i] = px * simd::lit<V>(pc.D[size_t(i)].x) + py * simd::lit<V>(pc.D[size_t(i)].y) +
+                       pz * simd::lit<V>(pc.D[size_t(i)].z) - simd::lit<V>(pc.E[size_t(i)]);
+                zeros |= c[i] == zero;
+            }
+            uint32_t slow = live;  // the lanes for BezierKind::roots
+            if (fast) {
+                V changes = zero;  // sign changes (no zero coefficient)
+                for (int i = 0; i < m; ++i) changes += (c[i] > zero) != (c[i + 1] > zero) ? simd::lit<V>(1) : zero;
+                const uint32_t one = simd::bits(~zeros & (changes == simd::lit<V>(1))) & live;
+                slow = simd::bits(zeros | (changes > simd::lit<V>(1))) & live;
+                for (int i = 0; i <= m; ++i) simd::compress(one, c[i], coef + size_t(i) * stride + nt);
+                for (uint32_t b = one; b; b &= b - 1) task[nt++] = sel[g + __builtin_ctz(b)];
+            }
+            for (uint32_t b = slow; b; b &= b - 1) {
+                const int l = __builtin_ctz(b), i = sel[g + l];
+                double cl[2 * BezierKind::kMaxDegree];
+                for (int q = 0; q <= m; ++q) cl[q] = c[q][l];
+                double cand[4 * BezierKind::kMaxDegree + 2];
+                int nc = 0;
+                BezierKind::roots(cl, m, pc.u0, pc.u1, 0, cand, nc);
+                const Vec3 p{x[i], y[i], z[i]};
+                for (int q = 0; q < nc; ++q) {
+                    const Vec3 w = p - k.point_at(cand[q]);
+                    const double r2 = norm2(w);
+                    if (r2 < best[i]) {
+                        best[i] = r2;
+                        vx[i] = w.x;
+                        vy[i] = w.y;
+                        vz[i] = w.z;
+                    }
+                }
+            }
+        }
+        // one point at most once per piece: no scatter conflicts
+        for (int g0 = 0; g0 < nt; g0 += kGroups * kLanes) {
+            const int total = std::min(kGroups * kLanes, nt - g0);
+            for (int l = total; l < kGroups * kLanes; ++l) task[g0 + l] = task[g0 + total - 1];
+            V c[kGroups][BezierKind::kNewtonMax + 1], r[kGroups];
+            M live[kGroups];
+            for (int q = 0; q < kGroups; ++q) {
+                const int g = g0 + q * kLanes, cnt = std::clamp(total - q * kLanes, 0, kLanes);
+                for (int i = 0; i <= m; ++i) {
+                    double* row = coef + size_t(i) * stride;
+                    for (int l = cnt; l < kLanes; ++l) row[g + l] = row[g0 + total - 1];
+                    c[q][i] = simd::load(row + g);
+                }
+                live[q] = simd::lit<V>(double(cnt)) > simd::iota<V>();
+            }
+            newton(c, m, live, r);
+            for (int q = 0; q < kGroups; ++q) {
+                const int g = g0 + q * kLanes, cnt = std::clamp(total - q * kLanes, 0, kLanes);
+                if (cnt == 0) break;
+                const V u = simd::lit<V>(pc.u0) + r[q] * simd::lit<V>(pc.u1 - pc.u0);
+                V qx, qy, qz;
+                point_at(k, u, qx, qy, qz);
+                const int32_t* idx = task + g;
+                keep(idx, (1u << cnt) - 1, simd::gather(x, idx) - qx, simd::gather(y, idx) - qy,
+                     simd::gather(z, idx) - qz);
+            }
+        }
+    }
+}
+
+}  // namespace md::bezier_lanes
