@@ -268,6 +268,26 @@ MD_INLINE A Evaluator::radial(const HotProfile& hp, A r, A* dfdr) {
     }
 }
 
+namespace {
+// The offset v = p - B(u*) of p from a Bezier curve, as curve_chunk computes it (the same bits),
+// when the curve is within sqrt(R2) of p. Out of line: the per-point pass's cold path.
+MD_NOINLINE bool curve_offset(const BezierKind& bk, double R2, Vec3 p, Vec3& v) {
+    using VD = bezier_lanes::V;
+    constexpr int L = bezier_lanes::kLanes;
+    alignas(64) double px[L] = {p.x}, py[L] = {p.y}, pz[L] = {p.z}, best[L], wx[L], wy[L], wz[L];
+    if (!(simd::bits(bezier_lanes::bound_d2(bk, simd::load(px), simd::load(py), simd::load(pz)) < simd::lit<VD>(R2)) &
+          1))
+        return false;
+    if constexpr (simd::kAvx512) {
+        bezier_lanes::nearest(bk, 1, px, py, pz, best, wx, wy, wz);
+        v = {wx[0], wy[0], wz[0]};
+        return best[0] < R2;
+    } else {
+        return bk.nearest(p, v) < R2;
+    }
+}
+}  // namespace
+
 // f(r(P, C_k)) and, with kGrad, its gradient with respect to P (world units^-1); 0 beyond the
 // constraint's radius (for the generic kinds: outside its bounds, looked at first).
 template <bool kGrad>
@@ -282,27 +302,11 @@ MD_INLINE double Evaluator::term(uint32_t k, Vec3 p, Vec3* grad) const {
         double t = dot(p - h.a, s.d) * s.inv_len2;
         t = t < 0 ? 0 : (t > 1 ? 1 : t);
         v = (p - h.a) - t * s.d;  // as the block kernel computes it: the same bits
-    } else if (form & CURVE) {    // as curve_chunk computes it: the same bits
-        const BezierKind& bk = std::get<BezierKind>(cs_[k].kind);
-        using VD = bezier_lanes::V;
-        alignas(64) double px[bezier_lanes::kLanes] = {p.x}, py[bezier_lanes::kLanes] = {p.y},
-                           pz[bezier_lanes::kLanes] = {p.z};
-        alignas(64) double best[bezier_lanes::kLanes], wx[bezier_lanes::kLanes], wy[bezier_lanes::kLanes],
-            wz[bezier_lanes::kLanes];
-        const bool near = simd::bits(bezier_lanes::bound_d2(bk, simd::load(px), simd::load(py), simd::load(pz)) <
-                                     simd::lit<VD>(h.R2)) &
-                          1;
-        if (near && simd::kAvx512) {
-            bezier_lanes::nearest(bk, 1, px, py, pz, best, wx, wy, wz);
-        } else if (near) {
-            best[0] = bk.nearest(p, v);
-            wx[0] = v.x, wy[0] = v.y, wz[0] = v.z;
-        }
-        if (!near || !(best[0] < h.R2)) {  // beyond the radius
+    } else if (form & CURVE) {
+        if (!curve_offset(std::get<BezierKind>(cs_[k].kind), h.R2, p, v)) {  // beyond the radius
             if constexpr (kGrad) *grad = Vec3{};
             return 0;
         }
-        v = {wx[0], wy[0], wz[0]};
     } else {
         if constexpr (kGrad) *grad = Vec3{};
         const Constraint& c = cs_[k];
