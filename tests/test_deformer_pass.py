@@ -355,6 +355,8 @@ def test_bezier_curves_in_the_block_kernel(rng, dtype):
     assert np.array_equal(d(pts), want, equal_nan=True)
     assert np.array_equal(d(pts, weights=w), far(pts, weights=w), equal_nan=True)
     assert np.array_equal(d.displacement(pts), far.displacement(pts), equal_nan=True)
+    for view in (np.asfortranarray(pts), np.repeat(pts, 2, axis=0)[::2]):  # other layouts, the same bits
+        assert np.array_equal(d(view), want, equal_nan=True)
     nrm = rng.normal(size=pts.shape).astype(dtype)
     moved, normals = d.deform_with_normals(pts, nrm)
     assert np.array_equal(moved, want, equal_nan=True)
