@@ -136,30 +136,44 @@ struct BezierKind {
         return w[0];
     }
 
+    // A sign-change bracket [lo, hi] of a root in (0, 1) with the values at its ends, for the
+    // Illinois method: the value kept at an end is halved when the same end stays twice, so that
+    // both ends move, and the false position of the ends is the next guess.
+    struct Bracket {
+        double flo, fhi, lo = 0, hi = 1;
+        int side = 0;  // the end moved last: -1 hi, 1 lo
+        // s, with value f, becomes the hi end (hi_side: f has the sign at hi) or the lo end
+        void move(double s, double f, bool hi_side) {
+            if (hi_side) {
+                hi = s;
+                fhi = f;
+                if (side == -1) flo *= 0.5;
+                side = -1;
+            } else {
+                lo = s;
+                flo = f;
+                if (side == 1) fhi *= 0.5;
+                side = 1;
+            }
+        }
+        double false_position() const { return (lo * fhi - hi * flo) / (fhi - flo); }
+        bool inside(double s) const { return s > lo && s < hi; }
+    };
+
     // The one root in (0, 1) of the Bernstein polynomial c of degree m, whose end coefficients
     // differ in sign: the Illinois method on de Casteljau evaluations, to a bracket of a few ulp
     // (1e-17 could never be reached near t = 1/2: the loop then ran its 100 iterations). Any degree.
     static double illinois(const double* c, int m) {
-        double a = 0, b = 1, fa = c[0], fb = c[m];
-        int side = 0;
-        for (int it = 0; it < 100 && b - a > 4e-16; ++it) {
-            double s = (a * fb - b * fa) / (fb - fa);
-            if (!(s > a && s < b)) s = 0.5 * (a + b);
-            double fs = bern_eval(c, m, s);
+        Bracket br{c[0], c[m]};
+        const bool rising = c[m] > 0;  // the sign of c at 1; c[0] has the other
+        for (int it = 0; it < 100 && br.hi - br.lo > 4e-16; ++it) {
+            double s = br.false_position();
+            if (!br.inside(s)) s = 0.5 * (br.lo + br.hi);
+            const double fs = bern_eval(c, m, s);
             if (fs == 0) return s;
-            if ((fs > 0) == (fb > 0)) {
-                b = s;
-                fb = fs;
-                if (side == -1) fa *= 0.5;
-                side = -1;
-            } else {
-                a = s;
-                fa = fs;
-                if (side == 1) fb *= 0.5;
-                side = 1;
-            }
+            br.move(s, fs, (fs > 0) == rising);
         }
-        return 0.5 * (a + b);
+        return 0.5 * (br.lo + br.hi);
     }
 
     // The same root by Newton's method on the power form of c (Horner: value and derivative in
@@ -190,10 +204,9 @@ struct BezierKind {
             for (int i = 0; i <= k; ++i) sum += w[k][i] * c[i];
             a[k] = sum;
         }
-        double lo = 0, hi = 1, flo = c[0], fhi = c[m];  // h at the bracket's ends (Illinois-scaled)
-        const bool rising = c[m] > 0;                   // the sign of c at 1; c[0] has the other
-        double s = c[0] / (c[0] - c[m]);                // the chord's root
-        int side = 0;                                   // the end moved last: -1 hi, 1 lo
+        Bracket br{c[0], c[m]};
+        const bool rising = c[m] > 0;     // the sign of c at 1; c[0] has the other
+        double s = c[0] / (c[0] - c[m]);  // the chord's root
         for (int it = 0; it < 60; ++it) {
             double f = a[m], df = 0;
             for (int k = m - 1; k >= 0; --k) {
@@ -201,28 +214,18 @@ struct BezierKind {
                 f = f * s + a[k];
             }
             if (f == 0) return s;
-            if ((f > 0) == rising) {
-                hi = s;
-                fhi = f;
-                if (side == -1) flo *= 0.5;
-                side = -1;
-            } else {
-                lo = s;
-                flo = f;
-                if (side == 1) fhi *= 0.5;
-                side = 1;
-            }
+            br.move(s, f, (f > 0) == rising);
             double next = s - f / df;
-            const bool newton_step = next > lo && next < hi;
+            const bool newton_step = br.inside(next);
             if (!newton_step) {
-                next = (lo * fhi - hi * flo) / (fhi - flo);
-                if (!(next > lo && next < hi)) next = 0.5 * (lo + hi);
+                next = br.false_position();
+                if (!br.inside(next)) next = 0.5 * (br.lo + br.hi);
             }
             const double step = std::fabs(next - s);
             s = next;
             // quadratic convergence: after a Newton step of 1e-10 the next one would be below the
             // rounding of s (a few 1e-17 times h''/h'), so s is already the root to a few ulp
-            if ((newton_step && step <= 1e-10) || hi - lo <= 4e-16) break;
+            if ((newton_step && step <= 1e-10) || br.hi - br.lo <= 4e-16) break;
         }
         return s;
     }
