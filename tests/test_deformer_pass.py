@@ -416,3 +416,17 @@ def test_bezier_curve_nearest_point_is_stationary(rng, curve):
     inner = (u > 1e-9) & (u < 1 - 1e-9)
     cos = np.abs(((pts[use] - q) * b1).sum(1)) / (r[use] * np.linalg.norm(b1, axis=1))
     assert cos[inner].max() < 1e-9
+
+
+def test_bezier_curves_in_scan_order(rng):
+    """Points in scan order: blocks cull the curves they do not meet, and a curve's offsets are
+    computed from the first block it meets; the same bits as the per-point loop."""
+    pts = rng.random((60_000, 3))
+    pts = np.ascontiguousarray(pts[np.lexsort((pts[:, 0], np.floor(pts[:, 1] * 50), np.floor(pts[:, 2] * 20)))])
+    cs = [_CURVES[0], _CURVES[2], md.Point(center=[0.5, 0.5, 0.5], radius=0.2, offset=[0, 0.01, 0])]
+    far = md.Deformer([*cs, md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")])
+    d = md.Deformer(cs)
+    want = far(pts)
+    assert np.array_equal(d(pts), want)
+    assert np.array_equal(d(pts[7:]), want[7:])  # blocks starting elsewhere
+    assert (want != pts).any(axis=1).mean() > 0.05

@@ -601,14 +601,15 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     }
     const V zero{}, one = simd::lit<V>(1), c49 = simd::lit<V>(4.0 / 9);
     const bool deformed = ps.deformed;
-    // kLanes points at `in` (their weights at w, or none; their normals at nin) through the
-    // constraints act[0 .. na) into o (and the normals into no), interleaved
-    // the curves' offsets for a chunk of points (curve_chunk), per thread
+    // the curves' offsets (curve_chunk), per thread: curve q's for the points [lo[q], hi[q]) from
+    // cvbuf + 3 q kCurveChunk on, computed from the first block the curve's box meets
     thread_local std::vector<A> cvbuf;
     if (curves > 0 && cvbuf.size() < size_t(3 * kCurveMax * kCurveChunk + N))
         cvbuf.assign(3 * kCurveMax * kCurveChunk + N, A(0));
-    int64_t chunk_lo = 0, chunk_hi = 0;  // the points cvbuf holds
-    const A* cv = nullptr;               // the current block's first point there
+    int64_t chunk_lo[kCurveMax] = {}, chunk_hi[kCurveMax] = {};
+    const A* cv[kCurveMax] = {};  // the current block's first point there
+    // kLanes points at `in` (their weights at w, or none; their normals at nin) through the
+    // constraints act[0 .. na) into o (and the normals into no), interleaved
     auto kernel = [&](const A* in, int64_t jo, const double* w, const uint32_t* act, int na, V(&o)[3], const A* nin,
                       V(&no)[3]) MD_LAMBDA_INLINE {
         V x, y, z;
@@ -625,7 +626,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 vy = y - c.ay;
                 vz = z - c.az;
             } else if (c.form & CURVE) {
-                const A* q = cv + 3 * c.slot * kCurveChunk + jo;
+                const A* q = cv[c.slot] + jo;
                 vx = simd::load(q);
                 vy = simd::load(q + kCurveChunk);
                 vz = simd::load(q + 2 * kCurveChunk);
@@ -771,16 +772,16 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                           double(lo[1]) > box.hi.y || double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
             if (!misses) act[na++] = uint32_t(k);
         }
-        if (curves > 0) {
-            if (s + n > chunk_hi) {  // the next chunk's offsets, from this block on
-                chunk_lo = s;
-                chunk_hi = std::min(e, s + kCurveChunk);
-                for (size_t k = 0; k < K; ++k)
-                    if (cf[k].curve)
-                        curve_chunk<T, A>(*cf[k].curve, pts, chunk_lo, chunk_hi - chunk_lo,
-                                          cvbuf.data() + 3 * cf[k].slot * kCurveChunk);
+        for (int a = 0; a < na && curves > 0; ++a) {
+            const Coeffs& c = cf[act[a]];
+            if (!c.curve) continue;
+            A* buf = cvbuf.data() + 3 * c.slot * kCurveChunk;
+            if (s < chunk_lo[c.slot] || s + n > chunk_hi[c.slot]) {  // the next chunk, from this block on
+                chunk_lo[c.slot] = s;
+                chunk_hi[c.slot] = std::min(e, s + kCurveChunk);
+                curve_chunk<T, A>(*c.curve, pts, s, chunk_hi[c.slot] - s, buf);
             }
-            cv = cvbuf.data() + (s - chunk_lo);
+            cv[c.slot] = buf + (s - chunk_lo[c.slot]);
         }
 
         // every point comes out as it went in (and its normal)
