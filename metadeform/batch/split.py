@@ -39,7 +39,7 @@ import numpy as np
 from .. import io
 from ..errors import InputError
 from ..io import _ply_stream, npy
-from ..io._atomic import sync
+from ..io._atomic import replace, sync
 from ..io._format import Chunk
 from ..io._records import copy_range
 from ..process import FileReport, Tally, deform_chunk
@@ -282,7 +282,7 @@ def finish(ctx: Context, p: SplitPlan) -> dict[str, Any]:
             os.chmod(p.tmp, os.stat(p.output).st_mode & 0o7777)
         out_sha = storage.sha256(p.tmp)
         in_sha = storage.sha256(p.path)
-        os.replace(p.tmp, p.output)
+        replace(p.tmp, p.output)
     except Exception as exc:
         return {"status": "failed", "error": reason(exc, p.source), "seconds": time.perf_counter() - t0}
     return {"status": "ok", "input_sha256": in_sha, "output_sha256": out_sha, "seconds": time.perf_counter() - t0}

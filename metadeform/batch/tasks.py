@@ -10,7 +10,9 @@ The deformer is built once per worker process and spec (baked grids are read onc
 Open3D scene is built once), and checks before each chunk whether the batch is being abandoned:
 a local worker is told by SIGTERM, a Dask worker by a :class:`distributed.Event` named in the
 :class:`Context`. The task then raises :class:`Abandoned` through the writer, which removes its
-temporary file, and returns ``{"status": "abandoned"}``.
+temporary file, and returns ``{"status": "abandoned"}``. A task is committed just before its
+output is renamed into place (:func:`metadeform.io._atomic.before_replace`): a signal from then on
+lets it finish and report the file, so that no output is ever left without its report line.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 from .. import io
 from ..deformer import Deformer, FoldWarning
 from ..errors import MetadeformError, MetadeformWarning
+from ..io._atomic import before_replace
 from ..process import deform_file
 from . import storage
 from .report import new_row
@@ -303,7 +306,8 @@ def run_task(kind: str, ctx: Context, *args: Any) -> dict[str, Any]:
     global _in_task, _committed
     _in_task, _committed = True, False
     try:
-        return _tasks()[kind](ctx, *args)
+        with before_replace(_commit):  # committed as the output is renamed into place
+            return _tasks()[kind](ctx, *args)
     except Abandoned:
         return {"status": "abandoned"}
     finally:

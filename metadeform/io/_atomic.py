@@ -12,12 +12,39 @@ from __future__ import annotations
 import contextlib
 import os
 import secrets
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import IO
 
 from ..errors import InputError
 
-__all__ = ["atomic_output", "atomic_path", "sync"]
+__all__ = ["atomic_output", "atomic_path", "before_replace", "replace", "sync"]
+
+
+#: Called, in order, just before a temporary file is renamed onto its target (see before_replace).
+_before_replace: list[Callable[[], None]] = []
+
+
+@contextlib.contextmanager
+def before_replace(fn: Callable[[], None]) -> Iterator[None]:
+    """Call ``fn`` just before every rename onto a target within the block.
+
+    A batch worker marks its task committed there: a signal that arrives after the mark lets the
+    task finish and report its file, one that arrives before abandons it and its temporary file, so
+    that no output is ever left without its report line.
+    """
+    _before_replace.append(fn)
+    try:
+        yield
+    finally:
+        _before_replace.remove(fn)
+
+
+def replace(tmp: str | os.PathLike, target: str | os.PathLike) -> None:
+    """Rename the finished temporary file ``tmp`` onto ``target`` (:func:`os.replace`), after the
+    callbacks of :func:`before_replace`."""
+    for fn in list(_before_replace):
+        fn()
+    os.replace(tmp, target)
 
 
 def sync(f: IO) -> None:
@@ -71,7 +98,7 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
             with contextlib.suppress(OSError):
                 os.chmod(tmp, old_mode)
         yield tmp
-        os.replace(tmp, target)
+        replace(tmp, target)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
