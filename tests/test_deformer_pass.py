@@ -430,3 +430,25 @@ def test_bezier_curves_in_scan_order(rng):
     assert np.array_equal(d(pts), want)
     assert np.array_equal(d(pts[7:]), want[7:])  # blocks starting elsewhere
     assert (want != pts).any(axis=1).mean() > 0.05
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_sixteen_small_constraints_agree_bitwise(rng, dtype):
+    """Sixteen small constraints on random-order points: every block meets them all, and where the
+    vectors are narrow (AVX2, SSE) such blocks go point by point through the index; either way the
+    same bits as the per-point loop, with normals to rounding."""
+    cs = [md.Point(center=c, radius=0.03, offset=[0.002, 0, 0.003]) for c in rng.uniform(0.1, 0.9, (12, 3))]
+    cs += [md.Segment(start=s, end=s + 0.05, radius=0.02, offset=[0, 0.002, 0]) for s in rng.uniform(0.1, 0.8, (4, 3))]
+    pts = rng.random((30_000, 3)).astype(dtype)
+    nrm = rng.normal(size=pts.shape).astype(dtype)
+    d = md.Deformer(cs)
+    far = md.Deformer([*cs[:-1], md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")])
+    near = md.Deformer(cs[:-1])  # the same constraints as far but the generic one: the fast passes
+    w = rng.random(len(pts))
+    assert np.array_equal(near(pts), far(pts)) and np.array_equal(near(pts, weights=w), far(pts, weights=w))
+    moved, normals = d.deform_with_normals(pts, nrm)
+    assert np.array_equal(moved, d(pts))
+    np.testing.assert_allclose(
+        normals, d.transform_normals(pts, nrm), rtol=0, atol=1e-12 if dtype == np.float64 else 1e-6
+    )
+    assert (d(pts) != pts).any(axis=1).mean() > 0.001

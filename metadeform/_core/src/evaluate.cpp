@@ -30,6 +30,9 @@ constexpr int64_t kGrain = 4096;           // points per parallel task
 constexpr int64_t kStreamBytes = 8 << 20;  // outputs from this size on: non-temporal stores
 constexpr int kCurveMax = 4;               // Bezier curves among the block kernel's constraints, at most
 constexpr int64_t kCurveChunk = 2048;      // points whose offsets from a curve are computed together
+// The block kernel or the per-point pass for a block (run_blocks): cycles of a vector and
+// constraint in the kernel, of a point and of each of its candidates through the index.
+constexpr double kBlockCycles = 10, kPointCycles = 25, kCandidateCycles = 12;
 // Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
 // serially for small n or threads == 1.
 template <class Fn>
@@ -179,6 +182,7 @@ void Evaluator::build_index() const {
             std::fill(count.begin(), count.end(), 0);
         }
     }
+    index_candidates_ = double(cell_items_.size()) / double(ncell) + double(global_items_.size());
 }
 
 Evaluator::IndexStats Evaluator::index_stats() const {
@@ -730,6 +734,15 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         }
     };
     const PointsView<T>& pts = ps.pts;
+    // The cost of a point through the index (cell look-up, then its candidates), against a block's
+    // na constraints on every one of its points: with few lanes (AVX2, SSE) and many small
+    // constraints on points in random order (every block meets them all), the per-point pass is
+    // cheaper, and gives the same bits (float64 arithmetic, no curve: not considered otherwise).
+    // Cycles measured on the bench's cases: about 10 a vector and constraint here, 25 a point and
+    // 12 a candidate there; with AVX-512's 8 lanes a block of 16 constraints never switches.
+    const double per_point_cycles = use_index_ && std::is_same_v<A, double> && curves == 0
+                                        ? kPointCycles + kCandidateCycles * index_candidates_
+                                        : std::numeric_limits<double>::infinity();
     constexpr bool same = std::is_same_v<T, A>;
     const bool direct = same && pts.s0 == 3 && pts.s1 == 1;  // the points themselves, no copy
     const PointsView<T>* nv = ps.normals;
@@ -771,6 +784,10 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 valid && (double(hi[0]) < box.lo.x || double(lo[0]) > box.hi.x || double(hi[1]) < box.lo.y ||
                           double(lo[1]) > box.hi.y || double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
             if (!misses) act[na++] = uint32_t(k);
+        }
+        if (double(na) * kBlockCycles / double(N) > per_point_cycles) {  // cheaper point by point
+            run_range<T, kNormals>(ps, s, s + n, nullptr);
+            return;
         }
         for (int a = 0; a < na && curves > 0; ++a) {
             const Coeffs& c = cf[act[a]];

@@ -151,6 +151,7 @@ private:
     mutable double inv_cell_ = 0;
     mutable int64_t dims_[3] = {0, 0, 0};
     mutable int64_t ncell_ = 0;
+    mutable double index_candidates_ = 0;  // constraints per point through the index, on average over its cells
     mutable std::vector<uint32_t> cell_start_, cell_items_, global_items_;
 };
 
