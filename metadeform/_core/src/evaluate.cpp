@@ -738,8 +738,9 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // na constraints on every one of its points: with few lanes (AVX2, SSE) and many small
     // constraints on points in random order (every block meets them all), the per-point pass is
     // cheaper, and gives the same bits (float64 arithmetic, no curve: not considered otherwise).
-    // Cycles measured on the bench's cases: about 10 a vector and constraint here, 25 a point and
-    // 12 a candidate there; with AVX-512's 8 lanes a block of 16 constraints never switches.
+    // Cycles estimated from the bench's cases (and timed there, README): about 10 a vector and
+    // constraint here, 25 a point and 12 a candidate there; with AVX-512's 8 lanes a block of 16
+    // constraints never switches.
     const double per_point_cycles = use_index_ && std::is_same_v<A, double> && curves == 0
                                         ? kPointCycles + kCandidateCycles * index_candidates_
                                         : std::numeric_limits<double>::infinity();

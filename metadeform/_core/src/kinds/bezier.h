@@ -315,12 +315,25 @@ struct BezierKind {
             consider(pc.p1);
             double c[2 * kMaxDegree];
             for (int i = 0; i <= m; ++i) c[i] = dot(p, pc.D[i]) - pc.E[i];
-            double cand[4 * kMaxDegree + 2];
-            int nc = 0;
-            roots(c, m, pc.u0, pc.u1, 0, cand, nc);
-            for (int i = 0; i < nc; ++i) consider(point_at(cand[i]));
+            stationary_points(pc, c, p, best, v);
         }
         return best;
+    }
+
+    // The stationary points of |p - B(u)|^2 on the piece, the roots of h with coefficients c over
+    // it (roots): where one is nearer than best, best = its squared distance and v = p - B(u).
+    void stationary_points(const Piece& pc, const double* c, Vec3 p, double& best, Vec3& v) const {
+        double cand[4 * kMaxDegree + 2];
+        int nc = 0;
+        roots(c, int(D.size()) - 1, pc.u0, pc.u1, 0, cand, nc);
+        for (int i = 0; i < nc; ++i) {
+            const Vec3 w = p - point_at(cand[i]);
+            const double r2 = norm2(w);
+            if (r2 < best) {
+                best = r2;
+                v = w;
+            }
+        }
     }
 
     double distance(Vec3 p, const Metric&, Vec3* grad) const {

@@ -23,34 +23,32 @@ using V = simd::Vec<double>;
 using M = decltype(V{} < V{});
 constexpr int kLanes = simd::kLanes<double>;
 
-// The squared distance of each lane's point to the box of piece s (0 inside; a lower bound of the
-// piece's own distance).
-MD_INLINE V box_d2(const BezierKind& k, int s, V x, V y, V z) {
+// The squared distance of each lane's point to the box [lo, hi] (0 inside).
+MD_INLINE V box_dist2(const double (&lo)[3], const double (&hi)[3], V x, V y, V z) {
     const V zero{};
     const V p[3] = {x, y, z};
     V d2 = zero;
     for (int a = 0; a < 3; ++a) {
-        const V lo = simd::lit<V>(k.box_lo[a][s]) - p[a], hi = p[a] - simd::lit<V>(k.box_hi[a][s]);
-        const V e = lo > hi ? lo : hi;  // not both > 0
+        const V below = simd::lit<V>(lo[a]) - p[a], above = p[a] - simd::lit<V>(hi[a]);
+        const V e = below > above ? below : above;  // not both > 0
         const V ep = e > zero ? e : zero;
         d2 += ep * ep;
     }
     return d2;
 }
 
-// The squared distance of each lane's point to the box of the whole control polygon (a lower bound
-// of every piece's box distance).
+// To the box of piece s (a lower bound of the piece's own squared distance).
+MD_INLINE V box_d2(const BezierKind& k, int s, V x, V y, V z) {
+    const double lo[3] = {k.box_lo[0][s], k.box_lo[1][s], k.box_lo[2][s]};
+    const double hi[3] = {k.box_hi[0][s], k.box_hi[1][s], k.box_hi[2][s]};
+    return box_dist2(lo, hi, x, y, z);
+}
+
+// To the box of the whole control polygon (a lower bound of every piece's box distance).
 MD_INLINE V bound_d2(const BezierKind& k, V x, V y, V z) {
-    const V zero{};
-    const V p[3] = {x, y, z};
-    V d2 = zero;
-    for (int a = 0; a < 3; ++a) {
-        const V lo = simd::lit<V>(k.hull_lo[a]) - p[a], hi = p[a] - simd::lit<V>(k.hull_hi[a]);
-        const V e = lo > hi ? lo : hi;
-        const V ep = e > zero ? e : zero;
-        d2 += ep * ep;
-    }
-    return d2;
+    const double lo[3] = {k.hull_lo[0], k.hull_lo[1], k.hull_lo[2]};
+    const double hi[3] = {k.hull_hi[0], k.hull_hi[1], k.hull_hi[2]};
+    return box_dist2(lo, hi, x, y, z);
 }
 
 // B(u) of every lane (de Casteljau, as BezierKind::point_at).
@@ -118,8 +116,9 @@ inline void newton(const V (&c)[kGroups][BezierKind::kNewtonMax + 1], int m, con
             lo[g] = down ? s : lo[g];
             flo[g] = down ? f : flo[g];
             fhi[g] = down && moved_lo[g] ? half * fhi[g] : fhi[g];
-            moved_hi[g] = up ? up : (down ? up : moved_hi[g]);
-            moved_lo[g] = down ? down : (up ? down : moved_lo[g]);
+            const M moved = up | down;  // the end moved last: hi where up, lo where down
+            moved_hi[g] = moved ? up : moved_hi[g];
+            moved_lo[g] = moved ? down : moved_lo[g];
             V next = s - f / df;
             const M newton_step = next > lo[g] && next < hi[g];
             const V falsi = (lo[g] * fhi[g] - hi[g] * flo[g]) / (fhi[g] - flo[g]);
@@ -212,7 +211,7 @@ inline void nearest(const BezierKind& k, int n, const double* x, const double* y
             const uint32_t live = (1u << cnt) - 1;
             const V px = simd::gather(x, sel + g), py = simd::gather(y, sel + g), pz = simd::gather(z, sel + g);
             V c[2 * BezierKind::kMaxDegree];
-            M zeros = px != px;  // NaN only: none
+            M zeros{};  // a zero coefficient
             for (int i = 0; i <= m; ++i) {
                 c[i] = px * simd::lit<V>(pc.D[size_t(i)].x) + py * simd::lit<V>(pc.D[size_t(i)].y) +
                        pz * simd::lit<V>(pc.D[size_t(i)].z) - simd::lit<V>(pc.E[size_t(i)]);
@@ -231,20 +230,11 @@ inline void nearest(const BezierKind& k, int n, const double* x, const double* y
                 const int l = __builtin_ctz(b), i = sel[g + l];
                 double cl[2 * BezierKind::kMaxDegree];
                 for (int q = 0; q <= m; ++q) cl[q] = c[q][l];
-                double cand[4 * BezierKind::kMaxDegree + 2];
-                int nc = 0;
-                BezierKind::roots(cl, m, pc.u0, pc.u1, 0, cand, nc);
-                const Vec3 p{x[i], y[i], z[i]};
-                for (int q = 0; q < nc; ++q) {
-                    const Vec3 w = p - k.point_at(cand[q]);
-                    const double r2 = norm2(w);
-                    if (r2 < best[i]) {
-                        best[i] = r2;
-                        vx[i] = w.x;
-                        vy[i] = w.y;
-                        vz[i] = w.z;
-                    }
-                }
+                Vec3 v{vx[i], vy[i], vz[i]};
+                k.stationary_points(pc, cl, Vec3{x[i], y[i], z[i]}, best[i], v);
+                vx[i] = v.x;
+                vy[i] = v.y;
+                vz[i] = v.z;
             }
         }
         // one point at most once per piece: no scatter conflicts
