@@ -155,7 +155,7 @@ void Evaluator::build_index() const {
             hi[k] = std::clamp<int64_t>(int64_t(std::floor((b.hi[k] - glo_[k]) * inv_cell_)), 0, dims_[k] - 1);
         }
     };
-    std::vector<uint32_t> count(ncell + 1, 0);
+    std::vector<uint32_t> count(ncell + 2, 0);  // and cell ncell, outside the grid: always empty
     std::vector<char> global(cs_.size(), 0);
     for (int pass = 0; pass < 2; ++pass) {
         for (size_t i = 0; i < cs_.size(); ++i) {
@@ -176,7 +176,7 @@ void Evaluator::build_index() const {
                     }
         }
         if (pass == 0) {
-            for (int64_t c = 0; c < ncell; ++c) count[c + 1] += count[c];
+            for (int64_t c = 0; c <= ncell; ++c) count[c + 1] += count[c];
             cell_start_.assign(count.begin(), count.end());
             cell_items_.assign(cell_start_.back(), 0);
             std::fill(count.begin(), count.end(), 0);
@@ -195,27 +195,23 @@ Evaluator::IndexStats Evaluator::index_stats() const {
 }
 
 MD_INLINE int64_t Evaluator::cell_of(Vec3 p) const {
-    // In cell units from the grid's corner; NaN fails every comparison, so it is outside.
+    // In cell units from the grid's corner; NaN fails every comparison, so it is outside. Without
+    // branches: a third of the points may lie outside, in no predictable order.
     const double fx = (p.x - glo_.x) * inv_cell_, fy = (p.y - glo_.y) * inv_cell_, fz = (p.z - glo_.z) * inv_cell_;
-    if (!(fx >= 0 && fy >= 0 && fz >= 0 && fx < double(dims_[0]) && fy < double(dims_[1]) && fz < double(dims_[2])))
-        return ncell_;
-    return (int64_t(fz) * dims_[1] + int64_t(fy)) * dims_[0] + int64_t(fx);
-}
-
-// The constraints that can reach p: [list, list + n) and [list2, list2 + n2).
-MD_INLINE void Evaluator::candidates(Vec3 p, Span& s1, Span& s2) const {
-    if (!use_index_) {
-        s1 = {all_items_.data(), uint32_t(all_items_.size())};
-        s2 = {nullptr, 0};
-        return;
-    }
-    s1 = {global_items_.data(), uint32_t(global_items_.size())};
-    const int64_t cidx = cell_of(p);
-    if (cidx == ncell_) {
-        s2 = {nullptr, 0};
-        return;
-    }
-    s2 = {cell_items_.data() + cell_start_[cidx], cell_start_[cidx + 1] - cell_start_[cidx]};
+    const double nx = double(dims_[0]), ny = double(dims_[1]), nz = double(dims_[2]);
+    const int64_t inside = int64_t((fx >= 0) & (fy >= 0) & (fz >= 0) & (fx < nx) & (fy < ny) & (fz < nz));
+    // clamped into the grid first (NaN to 0: the comparison fails), so that every conversion is defined
+    auto clamp = [](double f, double n) MD_LAMBDA_INLINE {
+#if defined(MD_SIMD_X86)  // maxsd gives its second operand for NaN; no branch
+        return _mm_cvtsd_f64(_mm_min_sd(_mm_max_sd(_mm_set_sd(f), _mm_setzero_pd()), _mm_set_sd(n)));
+#else
+        return f > 0 ? (f < n ? f : n) : 0.0;
+#endif
+    };
+    const double cx = clamp(fx, nx), cy = clamp(fy, ny), cz = clamp(fz, nz);
+    const int64_t cell = (int64_t(cz) * dims_[1] + int64_t(cy)) * dims_[0] + int64_t(cx);
+    const int64_t m = -inside;  // all ones inside
+    return (cell & m) | (ncell_ & ~m);
 }
 
 template <int kPot, class A>
@@ -282,7 +278,7 @@ MD_NOINLINE bool curve_offset(const BezierKind& bk, double R2, Vec3 p, Vec3& v) 
     if (!(simd::bits(bezier_lanes::bound_d2(bk, simd::load(px), simd::load(py), simd::load(pz)) < simd::lit<VD>(R2)) &
           1))
         return false;
-    if constexpr (simd::kAvx512) {
+    if constexpr (simd::kCompress) {
         bezier_lanes::nearest(bk, 1, px, py, pz, best, wx, wy, wz);
         v = {wx[0], wy[0], wz[0]};
         return best[0] < R2;
@@ -385,9 +381,7 @@ MD_INLINE void Evaluator::accumulate(uint32_t k, Vec3 p, Vec3& d, double (&J)[3]
 template <class T, bool kGrad>
 void Evaluator::run_range(const Pass<T>& ps, int64_t b, int64_t e, const Ordered<T>* order) const {
     const PointsView<T>& pts = ps.pts;
-    for (int64_t q = b; q < e; ++q) {
-        int64_t i;
-        T px, py, pz;
+    auto read = [&](int64_t q, int64_t& i, T& px, T& py, T& pz) MD_LAMBDA_INLINE {
         if (order) {  // the points copied in bucketed order: sequential reads
             const Ordered<T>& it = order[q - b];
             i = it.i;
@@ -401,74 +395,102 @@ void Evaluator::run_range(const Pass<T>& ps, int64_t b, int64_t e, const Ordered
             py = src[pts.s1];
             pz = src[2 * pts.s1];
         }
-        const Vec3 p{double(px), double(py), double(pz)};
-        Vec3 d{};
-        double J[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};  // J - I
-        bool moved = false, bent = false;
-        {  // a non-finite point is outside the grid and beyond every radius: it does not move
-            Span s1, s2;
-            candidates(p, s1, s2);
-            for (uint32_t j = 0; j < s1.n; ++j) accumulate<kGrad>(s1.items[j], p, d, J, moved, bent);
-            for (uint32_t j = 0; j < s2.n; ++j) accumulate<kGrad>(s2.items[j], p, d, J, moved, bent);
-        }
-        if (ps.weights) {
-            const double w = ps.weights[i];
-            if (w == 0) {
-                moved = bent = false;
-                d = Vec3{};
-            } else if (w != 1) {
-                d = w * d;
-                for (auto& row : J)
-                    for (double& x : row) x *= w;
+    };
+    // The candidates of a group of points are looked up before any of them is evaluated: the
+    // cells' entries, then their lists, are fetched for all of them together (each is a likely cache
+    // miss, and the points are in no spatial order).
+    constexpr int kGroup = 16;
+    const Span global = use_index_ ? Span{global_items_.data(), uint32_t(global_items_.size())}
+                                   : Span{all_items_.data(), uint32_t(all_items_.size())};
+    for (int64_t q0 = b; q0 < e; q0 += kGroup) {
+        const int g = int(std::min<int64_t>(kGroup, e - q0));
+        uint32_t first[kGroup] = {}, count[kGroup] = {};  // each point's cell list
+        if (use_index_) {
+            int64_t cell[kGroup];
+            for (int j = 0; j < g; ++j) {
+                int64_t i;
+                T px, py, pz;
+                read(q0 + j, i, px, py, pz);
+                cell[j] = cell_of(Vec3{double(px), double(py), double(pz)});
+                __builtin_prefetch(cell_start_.data() + cell[j]);
+            }
+            for (int j = 0; j < g; ++j) {
+                first[j] = cell_start_[cell[j]];
+                count[j] = cell_start_[cell[j] + 1] - first[j];
+                __builtin_prefetch(cell_items_.data() + first[j]);
             }
         }
-        if (ps.out) {
-            T* o = ps.out + 3 * i;
-            if (!ps.deformed) {
-                o[0] = T(d.x);
-                o[1] = T(d.y);
-                o[2] = T(d.z);
-            } else if (moved) {
-                o[0] = T(p.x + d.x);
-                o[1] = T(p.y + d.y);
-                o[2] = T(p.z + d.z);
-            } else {  // bit-identical (also -0.0 and NaN payloads)
-                o[0] = px;
-                o[1] = py;
-                o[2] = pz;
+        for (int j = 0; j < g; ++j) {
+            int64_t i;
+            T px, py, pz;
+            read(q0 + j, i, px, py, pz);
+            const Vec3 p{double(px), double(py), double(pz)};
+            Vec3 d{};
+            double J[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};  // J - I
+            bool moved = false, bent = false;
+            // a non-finite point is outside the grid and beyond every radius: it does not move
+            for (uint32_t c = 0; c < global.n; ++c) accumulate<kGrad>(global.items[c], p, d, J, moved, bent);
+            const uint32_t* list = cell_items_.data() + first[j];
+            for (uint32_t c = 0; c < count[j]; ++c) accumulate<kGrad>(list[c], p, d, J, moved, bent);
+            if (ps.weights) {
+                const double w = ps.weights[i];
+                if (w == 0) {
+                    moved = bent = false;
+                    d = Vec3{};
+                } else if (w != 1) {
+                    d = w * d;
+                    for (auto& row : J)
+                        for (double& x : row) x *= w;
+                }
             }
-        }
-        if constexpr (kGrad) {
-            if (ps.jac) {
-                double* o = ps.jac + 9 * i;
-                for (int a = 0; a < 3; ++a)
-                    for (int c = 0; c < 3; ++c) o[3 * a + c] = J[a][c] + (a == c ? 1.0 : 0.0);
+            if (ps.out) {
+                T* o = ps.out + 3 * i;
+                if (!ps.deformed) {
+                    o[0] = T(d.x);
+                    o[1] = T(d.y);
+                    o[2] = T(d.z);
+                } else if (moved) {
+                    o[0] = T(p.x + d.x);
+                    o[1] = T(p.y + d.y);
+                    o[2] = T(p.z + d.z);
+                } else {  // bit-identical (also -0.0 and NaN payloads)
+                    o[0] = px;
+                    o[1] = py;
+                    o[2] = pz;
+                }
             }
-            if (ps.normals_out) {
-                const PointsView<T>& nv = *ps.normals;
-                const T* ns = nv.data + i * nv.s0;
-                const T nx = ns[0], ny = ns[nv.s1], nz = ns[2 * nv.s1];
-                T* o = ps.normals_out + 3 * i;
-                if (!bent) {
-                    o[0] = nx;
-                    o[1] = ny;
-                    o[2] = nz;
-                } else {
-                    // n' = J^-T n = cof(J) n / det J; with J's columns a, b, c, cof(J)'s are
-                    // b x c, c x a, a x b. Only the sign of det J matters: n' keeps n's length.
-                    const Vec3 ca{1 + J[0][0], J[1][0], J[2][0]}, cb{J[0][1], 1 + J[1][1], J[2][1]},
-                        cc{J[0][2], J[1][2], 1 + J[2][2]};
-                    const Vec3 n{double(nx), double(ny), double(nz)};
-                    const Vec3 bc = cross(cb, cc);
-                    Vec3 t = n.x * bc + n.y * cross(cc, ca) + n.z * cross(ca, cb);
-                    const double det = dot(ca, bc);
-                    const double sgn = det > 0 ? 1.0 : (det < 0 ? -1.0 : 0.0);
-                    t = sgn * t;
-                    const double tl = norm(t);
-                    const double scale = tl > 0 ? norm(n) / tl : 0.0;
-                    o[0] = T(t.x * scale);
-                    o[1] = T(t.y * scale);
-                    o[2] = T(t.z * scale);
+            if constexpr (kGrad) {
+                if (ps.jac) {
+                    double* o = ps.jac + 9 * i;
+                    for (int a = 0; a < 3; ++a)
+                        for (int c = 0; c < 3; ++c) o[3 * a + c] = J[a][c] + (a == c ? 1.0 : 0.0);
+                }
+                if (ps.normals_out) {
+                    const PointsView<T>& nv = *ps.normals;
+                    const T* ns = nv.data + i * nv.s0;
+                    const T nx = ns[0], ny = ns[nv.s1], nz = ns[2 * nv.s1];
+                    T* o = ps.normals_out + 3 * i;
+                    if (!bent) {
+                        o[0] = nx;
+                        o[1] = ny;
+                        o[2] = nz;
+                    } else {
+                        // n' = J^-T n = cof(J) n / det J; with J's columns a, b, c, cof(J)'s are
+                        // b x c, c x a, a x b. Only the sign of det J matters: n' keeps n's length.
+                        const Vec3 ca{1 + J[0][0], J[1][0], J[2][0]}, cb{J[0][1], 1 + J[1][1], J[2][1]},
+                            cc{J[0][2], J[1][2], 1 + J[2][2]};
+                        const Vec3 n{double(nx), double(ny), double(nz)};
+                        const Vec3 bc = cross(cb, cc);
+                        Vec3 t = n.x * bc + n.y * cross(cc, ca) + n.z * cross(ca, cb);
+                        const double det = dot(ca, bc);
+                        const double sgn = det > 0 ? 1.0 : (det < 0 ? -1.0 : 0.0);
+                        t = sgn * t;
+                        const double tl = norm(t);
+                        const double scale = tl > 0 ? norm(n) / tl : 0.0;
+                        o[0] = T(t.x * scale);
+                        o[1] = T(t.y * scale);
+                        o[2] = T(t.z * scale);
+                    }
                 }
             }
         }
@@ -526,9 +548,9 @@ void curve_chunk(const BezierKind& bk, const PointsView<T>& pts, int64_t s, int6
         nc += simd::compress_index(m, int32_t(j), idx + nc);
     }
     for (int l = nc; l < nc + L; ++l) cx[l] = cy[l] = cz[l] = 0;  // the last vector's unused lanes
-    if constexpr (simd::kAvx512) {
+    if constexpr (simd::kCompress) {
         bezier_lanes::nearest(bk, nc, cx, cy, cz, best, vx, vy, vz);
-    } else {  // without AVX-512's compress and gathers, the point by point search is faster
+    } else {  // without cheap compress and gathers, the point by point search is faster
         for (int q = 0; q < nc; ++q) {
             Vec3 v;
             best[q] = bk.nearest(Vec3{cx[q], cy[q], cz[q]}, v);
@@ -808,6 +830,15 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         int64_t j = 0;
         for (; j + N <= n; j += N) {
             const A* in = P + 3 * j;
+            if (direct) {  // the next block's lines, read by its bounds while this one computes
+                __builtin_prefetch(in + 3 * kBlock);
+                __builtin_prefetch(in + 3 * kBlock + 64 / sizeof(A));
+                if constexpr (kNormals)
+                    if (ndirect) {
+                        __builtin_prefetch(NP + 3 * (j + kBlock));
+                        __builtin_prefetch(NP + 3 * (j + kBlock) + 64 / sizeof(A));
+                    }
+            }
             if (copy) {
                 for (int v = 0; v < 3; ++v) o[v] = simd::load(in + v * N);
                 if constexpr (kNormals)

@@ -123,7 +123,6 @@ private:
         const uint32_t* items;
         uint32_t n;
     };
-    void candidates(Vec3 p, Span& s1, Span& s2) const;
     template <bool kGrad>
     void accumulate(uint32_t k, Vec3 p, Vec3& d, double (&J)[3][3], bool& moved, bool& bent) const;
     int64_t cell_of(Vec3 p) const;  // grid cell of p; the cell count when outside (or NaN)

@@ -53,13 +53,37 @@ inline A lit(double v) {
         return A{} + Lane(v);
     }
 }
-// Whether the vectors are AVX-512 registers (the compress, gather and scatter below one instruction
-// each; elsewhere loops over the lanes).
-constexpr bool kAvx512 =
-#if defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512DQ__)
+// Whether compress and gather below are a few instructions (AVX-512; AVX2's four lanes through a
+// table of permutations), so that lanes can be regrouped cheaply; elsewhere loops over the lanes.
+constexpr bool kCompress =
+#if (defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512DQ__)) || \
+    (defined(__AVX2__) && MD_SIMD_BYTES == 32)
     true;
 #else
     false;
+#endif
+#if defined(__AVX2__) && MD_SIMD_BYTES == 32 && !defined(__AVX512F__)
+#define MD_SIMD_AVX2_TABLES 1
+namespace detail {
+// For each mask of four lanes: the 32-bit halves of its set lanes first (compress), and the set
+// lanes' numbers first (compress_index).
+struct CompressTables {
+    alignas(32) int32_t halves[16][8] = {};
+    alignas(16) int32_t lanes[16][4] = {};
+    constexpr CompressTables() {
+        for (int m = 0; m < 16; ++m) {
+            int k = 0;
+            for (int q = 0; q < 4; ++q)
+                if (m >> q & 1) {
+                    halves[m][2 * k] = 2 * q;
+                    halves[m][2 * k + 1] = 2 * q + 1;
+                    lanes[m][k++] = q;
+                }
+        }
+    }
+};
+inline constexpr CompressTables kCompressTables{};
+}  // namespace detail
 #endif
 // Lane masks (bit q: lane q) of vectors of doubles, for the Bezier curves' candidates
 // (kinds/bezier_lanes.h): the set lanes of v stored contiguously at dst (which has room for a
@@ -68,6 +92,9 @@ constexpr bool kAvx512 =
 inline int compress(uint32_t m, Vec<double> v, double* dst) {
 #if defined(__AVX512F__)
     _mm512_storeu_pd(dst, _mm512_maskz_compress_pd(__mmask8(m), __m512d(v)));
+#elif defined(MD_SIMD_AVX2_TABLES)
+    const __m256i perm = _mm256_load_si256(reinterpret_cast<const __m256i*>(detail::kCompressTables.halves[m]));
+    _mm256_storeu_pd(dst, _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(__m256d(v)), perm)));
 #else
     int k = 0;
     for (int q = 0; q < kLanes<double>; ++q)
@@ -79,6 +106,9 @@ inline int compress_index(uint32_t m, int32_t base, int32_t* dst) {
 #if defined(__AVX512F__) && defined(__AVX512VL__)
     const __m256i v = _mm256_add_epi32(_mm256_set1_epi32(base), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(dst), _mm256_maskz_compress_epi32(__mmask8(m), v));
+#elif defined(MD_SIMD_AVX2_TABLES)
+    const __m128i q = _mm_load_si128(reinterpret_cast<const __m128i*>(detail::kCompressTables.lanes[m]));
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(dst), _mm_add_epi32(_mm_set1_epi32(base), q));
 #else
     int k = 0;
     for (int q = 0; q < kLanes<double>; ++q)
@@ -89,6 +119,8 @@ inline int compress_index(uint32_t m, int32_t base, int32_t* dst) {
 inline Vec<double> gather(const double* base, const int32_t* idx) {
 #if defined(__AVX512F__)
     return Vec<double>(_mm512_i32gather_pd(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(idx)), base, 8));
+#elif defined(MD_SIMD_AVX2_TABLES)
+    return Vec<double>(_mm256_i32gather_pd(base, _mm_loadu_si128(reinterpret_cast<const __m128i*>(idx)), 8));
 #else
     Vec<double> v;
     for (int q = 0; q < kLanes<double>; ++q) v[q] = base[idx[q]];
@@ -219,6 +251,18 @@ inline void load_xyz(const A* p, Vec<A>& x, Vec<A>& y, Vec<A>& z) {
     using namespace detail;
     constexpr int N = kLanes<A>;
     const Vec<A> a = load(p), b = load(p + N), c = load(p + 2 * N);
+#if defined(__AVX__) && !defined(__AVX512F__)
+    if constexpr (sizeof(A) == 8) {  // 4 points: two blends, one lane swap, three in-lane shuffles
+        // a = x0 y0 z0 x1, b = y1 z1 x2 y2, c = z2 x3 y3 z3
+        const __m256d u = _mm256_blend_pd(__m256d(a), __m256d(b), 0b1100);       // x0 y0 | x2 y2
+        const __m256d v = _mm256_permute2f128_pd(__m256d(a), __m256d(c), 0x21);  // z0 x1 | z2 x3
+        const __m256d w = _mm256_blend_pd(__m256d(b), __m256d(c), 0b1100);       // y1 z1 | y3 z3
+        x = Vec<A>(_mm256_shuffle_pd(u, v, 0b1010));
+        y = Vec<A>(_mm256_shuffle_pd(u, w, 0b0101));
+        z = Vec<A>(_mm256_shuffle_pd(v, w, 0b1010));
+        return;
+    }
+#endif
     x = shuffle<A, AxisFromC<0, N>>(shuffle<A, AxisFromAB<0, N>>(a, b), c);
     y = shuffle<A, AxisFromC<1, N>>(shuffle<A, AxisFromAB<1, N>>(a, b), c);
     z = shuffle<A, AxisFromC<2, N>>(shuffle<A, AxisFromAB<2, N>>(a, b), c);
@@ -229,6 +273,17 @@ template <class A>
 inline void interleave_xyz(Vec<A> x, Vec<A> y, Vec<A> z, Vec<A> (&o)[3]) {
     using namespace detail;
     constexpr int N = kLanes<A>;
+#if defined(__AVX__) && !defined(__AVX512F__)
+    if constexpr (sizeof(A) == 8) {                                           // load_xyz's steps backwards
+        const __m256d u = _mm256_shuffle_pd(__m256d(x), __m256d(y), 0b0000);  // x0 y0 | x2 y2
+        const __m256d v = _mm256_shuffle_pd(__m256d(z), __m256d(x), 0b1010);  // z0 x1 | z2 x3
+        const __m256d w = _mm256_shuffle_pd(__m256d(y), __m256d(z), 0b1111);  // y1 z1 | y3 z3
+        o[0] = Vec<A>(_mm256_permute2f128_pd(u, v, 0x20));
+        o[1] = Vec<A>(_mm256_blend_pd(w, u, 0b1100));
+        o[2] = Vec<A>(_mm256_permute2f128_pd(v, w, 0x31));
+        return;
+    }
+#endif
     o[0] = shuffle<A, FromZ<0, N>>(shuffle<A, FromXY<0, N>>(x, y), z);
     o[1] = shuffle<A, FromZ<1, N>>(shuffle<A, FromXY<1, N>>(x, y), z);
     o[2] = shuffle<A, FromZ<2, N>>(shuffle<A, FromXY<2, N>>(x, y), z);
