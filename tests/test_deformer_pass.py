@@ -452,3 +452,60 @@ def test_sixteen_small_constraints_agree_bitwise(rng, dtype):
         normals, d.transform_normals(pts, nrm), rtol=0, atol=1e-12 if dtype == np.float64 else 1e-6
     )
     assert (d(pts) != pts).any(axis=1).mean() > 0.001
+
+
+@pytest.mark.parametrize("order", ["random", "scan"])
+@pytest.mark.parametrize("n", [4099, 30_000])  # not a multiple of a vector, a sub-block or a block
+def test_radial_profiles_gathered_where_few_points_reach_agree_bitwise(rng, order, n):
+    """Small radial constraints (a Bezier potential, linear, Nishimura, a plateau) beside polynomial
+    ones and a curve: blocks whose constraints cover little of them gather the points in reach for
+    the square roots and profiles; the same bits as the per-point loop (with weights, as
+    displacements, from Fortran-order and float32 points, with NaN points), and the reference's."""
+    cs = [
+        md.Point(center=c, radius=0.08, offset=[0.002, 0.001, 0.003], potential=p)
+        for c, p in zip(
+            rng.uniform(0.1, 0.9, (6, 3)),
+            [{"bezier": [1, 1, 0, 0]}, "linear", "nishimura", {"bezier": [1, 0.8, -0.2, 0.1, 0]}, "wyvill", "murakami"],
+        )
+    ]
+    cs += [md.Point(center=[0.5, 0.5, 0.5], radius=0.1, plateau=0.03, offset=[0, 0.004, 0])]
+    cs += [
+        md.Segment(start=[0.2, 0.2, 0.7], end=[0.4, 0.3, 0.7], radius=0.06, offset=[0, 0, 0.003], potential="linear")
+    ]
+    cs += [md.Bezier(control_points=[[0.6, 0.2, 0.2], [0.7, 0.4, 0.3], [0.8, 0.2, 0.4]], radius=0.05,
+                     offset=[0.003, 0, 0], potential={"bezier": [1, 1, 0, 0]})]  # fmt: skip
+    pts = rng.random((n, 3))
+    if order == "scan":
+        pts = np.ascontiguousarray(pts[np.lexsort((pts[:, 0], np.floor(pts[:, 1] * 50)))])
+    pts[11] = np.nan
+    d = md.Deformer(cs)
+    far = md.Deformer([*cs, md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")])
+    w = rng.random(n)
+    want = far(pts)
+    assert np.array_equal(d(pts), want, equal_nan=True)
+    assert np.array_equal(d(pts, weights=w), far(pts, weights=w), equal_nan=True)
+    # (displacements to rounding: a segment's offset may differ by an ulp between the vector and
+    # the scalar code, which p + d absorbs)
+    np.testing.assert_allclose(d.displacement(pts), far.displacement(pts), rtol=0, atol=1e-17)
+    assert np.array_equal(d(np.asfortranarray(pts)), want, equal_nan=True)
+    p32 = pts.astype(np.float32)
+    assert np.array_equal(d(p32), far(p32), equal_nan=True)
+    from reference import falloff
+
+    ref = pts.copy()
+    for c in cs[:-1]:  # the curve's distances are checked against the reference elsewhere: its points left out
+        if c.kind == "point":
+            r = np.linalg.norm(pts - c.center, axis=1)
+        else:
+            dd = c.end - c.start
+            t = np.clip(((pts - c.start) @ dd) / (dd @ dd), 0, 1)
+            r = np.linalg.norm(pts - (c.start + t[:, None] * dd), axis=1)
+        ref += (
+            np.nan_to_num(falloff(r, c.radius, c.to_dict().get("potential", "wyvill"), c.plateau))[:, None] * c.offset
+        )
+    cp = np.array(cs[-1].control_points)
+    near_curve = ((pts > cp.min(axis=0) - 0.05) & (pts < cp.max(axis=0) + 0.05)).all(axis=1)
+    ok = np.isfinite(pts).all(axis=1) & ~near_curve
+    np.testing.assert_allclose(d(pts)[ok], ref[ok], atol=1e-12)
+    assert np.isnan(d(pts)[11]).all()
+    assert ((want != pts).any(axis=1) & ok).mean() > 0.01

@@ -33,6 +33,11 @@ constexpr int64_t kCurveChunk = 2048;      // points whose offsets from a curve 
 // The block kernel or the per-point pass for a block (run_blocks): cycles of a vector and
 // constraint in the kernel, of a point and of each of its candidates through the index.
 constexpr double kBlockCycles = 10, kPointCycles = 25, kCandidateCycles = 12;
+// A block takes the radial pass (run_blocks) when its radial constraints' boxes cover less than
+// this share of its own box, on average (a point's ball fills half its box; measured: the pass is
+// 1.3x faster with 7 % of the points in reach of each of 8 constraints, as fast with about 35 %,
+// 1.34x slower with all in reach).
+constexpr double kRadialShare = 0.4;
 // Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
 // serially for small n or threads == 1.
 template <class Fn>
@@ -634,6 +639,151 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         cvbuf.assign(3 * kCurveMax * kCurveChunk + N, A(0));
     int64_t chunk_lo[kCurveMax] = {}, chunk_hi[kCurveMax] = {};
     const A* cv[kCurveMax] = {};  // the current block's first point there
+    // The offset v of kLanes points (x, y, z; the block's points jo on) from constraint c's nearest point.
+    auto offset = [&](const Coeffs& c, V x, V y, V z, int64_t jo, V& vx, V& vy, V& vz) MD_LAMBDA_INLINE {
+        if (c.form & POINT) {
+            vx = x - c.ax;
+            vy = y - c.ay;
+            vz = z - c.az;
+        } else if (c.form & CURVE) {
+            const A* q = cv[c.slot] + jo;
+            vx = simd::load(q);
+            vy = simd::load(q + kCurveChunk);
+            vz = simd::load(q + 2 * kCurveChunk);
+        } else {
+            const V wx = x - c.ax, wy = y - c.ay, wz = z - c.az;
+            V t = (wx * c.sx + wy * c.sy + wz * c.sz) * c.il2;
+            t = t < zero ? zero : (t > one ? one : t);
+            vx = wx - t * c.sx;
+            vy = wy - t * c.sy;
+            vz = wz - t * c.sz;
+        }
+    };
+    // f of a radial profile at the distances r (and df/dr at dp, unless null); any sign for a Bezier potential
+    auto profile = [](const HotProfile& hp, V r, V* dp) MD_LAMBDA_INLINE {
+        switch (hp.pot) {
+            case Potential::WYVILL: return radial_as<Potential::WYVILL, V>(hp, r, dp);
+            case Potential::MURAKAMI: return radial_as<Potential::MURAKAMI, V>(hp, r, dp);
+            case Potential::NISHIMURA: return radial_as<Potential::NISHIMURA, V>(hp, r, dp);
+            case Potential::LINEAR: return radial_as<Potential::LINEAR, V>(hp, r, dp);
+            case kCubic: return radial_as<kCubic, V>(hp, r, dp);
+            default: return radial_as<Potential::BEZIER, V>(hp, r, dp);
+        }
+    };
+    // The points x, y, z moved by d (weighted by w, unless null) where mv != 0, into o, interleaved.
+    auto place = [&](V x, V y, V z, V dx, V dy, V dz, V mv, const double* w, V(&o)[3]) MD_LAMBDA_INLINE {
+        if (w) {
+            const V wv = simd::load_from_double<A>(w);
+            dx *= wv;
+            dy *= wv;
+            dz *= wv;
+            mv *= wv;
+        }
+        // unmoved points come out bit-identical (-0.0 stays -0.0) and with a zero displacement
+        // (+0 where w = 0 made w d a -0)
+        const auto m = mv != zero;
+        if (deformed) {
+            x = m ? x + dx : x;
+            y = m ? y + dy : y;
+            z = m ? z + dz : z;
+        } else {
+            x = m ? dx : zero;
+            y = m ? dy : zero;
+            z = m ? dz : zero;
+        }
+        simd::interleave_xyz<A>(x, y, z, o);
+    };
+    // A radial profile costs a square root per constraint and vector of points, wherever they lie;
+    // with few points in reach of each constraint (the usual case), it is cheaper to gather the
+    // squared distances of those in reach and take the roots and the profile a full vector at a
+    // time. A block with such a constraint goes in sub-blocks of kSub points: (1) f of every
+    // polynomial constraint, and the in-reach squared distances of every radial one, into fb;
+    // (2) the radial profiles over the gathered distances, scattered back into fb; (3) the sums in
+    // constraint order, as the kernel adds them (the same bits). Float64, without normals, where
+    // compress is a few instructions (simd.h).
+    constexpr bool kRadialPass = std::is_same_v<A, double> && !kNormals && simd::kCompress;
+    constexpr int kSub = 64;
+    alignas(64) double fb[kRadialPass ? kBlockMax : 1][kSub];
+    alignas(64) double rd2[kRadialPass ? kBlockMax : 1][kSub + N] = {};  // finite beyond the count
+    alignas(16) int32_t rix[kRadialPass ? kBlockMax : 1][kSub + N];
+    // the n points at P (of the block from s on) through act[0 .. na) into O (non-temporal with nt;
+    // the next block prefetched with pf)
+    auto radial_block = [&](const A* P, A* O, int64_t s, int64_t n, const uint32_t* act, int na, bool nt, bool pf) {
+        if constexpr (kRadialPass) {
+            const int64_t full = n / N * N;  // the rest through a padded copy
+            alignas(64) A tin[3 * N] = {}, tout[3 * N];
+            double tw[N] = {};
+            if (full < n) {
+                std::memcpy(tin, P + 3 * full, size_t(3 * (n - full)) * sizeof(A));
+                if (ps.weights) std::memcpy(tw, ps.weights + s + full, size_t(n - full) * sizeof(double));
+            }
+            for (int64_t j0 = 0; j0 < n; j0 += kSub) {
+                const int64_t j1 = std::min(n, j0 + kSub);
+                int cnt[kBlockMax] = {};
+                for (int64_t j = j0; j < j1; j += N) {  // (1)
+                    const A* in = j < full ? P + 3 * j : tin;
+                    if (pf) {
+                        __builtin_prefetch(in + 3 * kBlock);
+                        __builtin_prefetch(in + 3 * kBlock + 64 / sizeof(A));
+                    }
+                    const uint32_t lanes = j < full ? (1u << N) - 1 : (1u << (n - j)) - 1;
+                    V x, y, z;
+                    simd::load_xyz<A>(in, x, y, z);
+                    for (int q = 0; q < na; ++q) {
+                        const Coeffs& c = cf[act[q]];
+                        V vx, vy, vz;
+                        offset(c, x, y, z, j, vx, vy, vz);
+                        const V d2 = vx * vx + vy * vy + vz * vz;
+                        const V t2 = d2 * c.iR2;
+                        const auto reach = t2 < one;
+                        A* f = fb[q] + (j - j0);
+                        if (c.form & RADIAL) {
+                            const uint32_t m = simd::bits(reach) & lanes;
+                            simd::compress(m, d2, rd2[q] + cnt[q]);
+                            cnt[q] += simd::compress_index(m, int32_t(j - j0), rix[q] + cnt[q]);
+                            simd::store(f, zero);
+                        } else {
+                            const V u = one - t2;
+                            const V fv = c.form & POLY_WYVILL ? u * u * (one - c49 * t2) : u * u;
+                            simd::store(f, reach ? fv : zero);
+                        }
+                    }
+                }
+                for (int q = 0; q < na; ++q) {  // (2)
+                    const Coeffs& c = cf[act[q]];
+                    if (!(c.form & RADIAL)) continue;
+                    for (int e = 0; e < cnt[q]; e += N) {
+                        const V f = profile(*c.hp, simd::sqrt<A>(simd::load(rd2[q] + e)), nullptr);
+                        for (int l = 0; l < std::min<int>(N, cnt[q] - e); ++l) fb[q][rix[q][e + l]] = f[l];
+                    }
+                }
+                for (int64_t j = j0; j < j1; j += N) {  // (3)
+                    const bool whole = j < full;
+                    V x, y, z, o[3];
+                    simd::load_xyz<A>(whole ? P + 3 * j : tin, x, y, z);
+                    V dx = zero, dy = zero, dz = zero, mv = zero;
+                    for (int q = 0; q < na; ++q) {
+                        const Coeffs& c = cf[act[q]];
+                        const V f = simd::load(fb[q] + (j - j0));
+                        dx += f * c.o[0];
+                        dy += f * c.o[1];
+                        dz += f * c.o[2];
+                        mv += f < zero ? -f : f;
+                    }
+                    place(x, y, z, dx, dy, dz, mv, ps.weights ? (whole ? ps.weights + s + j : tw) : nullptr, o);
+                    if (whole) {
+                        for (int v = 0; v < 3; ++v) {
+                            if (nt) simd::stream(O + 3 * j + v * N, o[v]);
+                            else simd::store(O + 3 * j + v * N, o[v]);
+                        }
+                    } else {
+                        for (int v = 0; v < 3; ++v) simd::store(tout + v * N, o[v]);
+                        std::memcpy(O + 3 * j, tout, size_t(3 * (n - j)) * sizeof(A));
+                    }
+                }
+            }
+        }
+    };
     // kLanes points at `in` (their weights at w, or none; their normals at nin) through the
     // constraints act[0 .. na) into o (and the normals into no), interleaved
     auto kernel = [&](const A* in, int64_t jo, const double* w, const uint32_t* act, int na, V(&o)[3], const A* nin,
@@ -647,23 +797,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         for (int q = 0; q < na; ++q) {
             const Coeffs& c = cf[act[q]];
             V vx, vy, vz;
-            if (c.form & POINT) {
-                vx = x - c.ax;
-                vy = y - c.ay;
-                vz = z - c.az;
-            } else if (c.form & CURVE) {
-                const A* q = cv[c.slot] + jo;
-                vx = simd::load(q);
-                vy = simd::load(q + kCurveChunk);
-                vz = simd::load(q + 2 * kCurveChunk);
-            } else {
-                const V wx = x - c.ax, wy = y - c.ay, wz = z - c.az;
-                V t = (wx * c.sx + wy * c.sy + wz * c.sz) * c.il2;
-                t = t < zero ? zero : (t > one ? one : t);
-                vx = wx - t * c.sx;
-                vy = wy - t * c.sy;
-                vz = wz - t * c.sz;
-            }
+            offset(c, x, y, z, jo, vx, vy, vz);
             const V d2 = vx * vx + vy * vy + vz * vz;
             const V t2 = d2 * c.iR2;
             const auto in = t2 < one;
@@ -680,15 +814,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             } else {  // any sign for a Bezier potential
                 const V r = simd::sqrt<A>(d2);
                 V dfdr;
-                V* dp = kNormals ? &dfdr : nullptr;
-                switch (c.hp->pot) {
-                    case Potential::WYVILL: f = radial_as<Potential::WYVILL, V>(*c.hp, r, dp); break;
-                    case Potential::MURAKAMI: f = radial_as<Potential::MURAKAMI, V>(*c.hp, r, dp); break;
-                    case Potential::NISHIMURA: f = radial_as<Potential::NISHIMURA, V>(*c.hp, r, dp); break;
-                    case Potential::LINEAR: f = radial_as<Potential::LINEAR, V>(*c.hp, r, dp); break;
-                    case kCubic: f = radial_as<kCubic, V>(*c.hp, r, dp); break;
-                    default: f = radial_as<Potential::BEZIER, V>(*c.hp, r, dp);
-                }
+                f = profile(*c.hp, r, kNormals ? &dfdr : nullptr);
                 if constexpr (kNormals) gs = in && r > zero ? dfdr / r : zero;
             }
             f = in ? f : zero;
@@ -705,30 +831,13 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         for (int k = 0; k < 3; ++k) J[3 * a + k] += c.o[a] * g[k];
             }
         }
-        if (w) {
-            const V wv = simd::load_from_double<A>(w);
-            dx *= wv;
-            dy *= wv;
-            dz *= wv;
-            mv *= wv;
-            if constexpr (kNormals) {
+        if constexpr (kNormals)
+            if (w) {
+                const V wv = simd::load_from_double<A>(w);
                 bt *= wv;
                 for (V& v : J) v *= wv;
             }
-        }
-        // unmoved points come out bit-identical (-0.0 stays -0.0) and with a zero displacement
-        // (+0 where w = 0 made w d a -0)
-        const auto m = mv != zero;
-        if (deformed) {
-            x = m ? x + dx : x;
-            y = m ? y + dy : y;
-            z = m ? z + dz : z;
-        } else {
-            x = m ? dx : zero;
-            y = m ? dy : zero;
-            z = m ? dz : zero;
-        }
-        simd::interleave_xyz<A>(x, y, z, o);
+        place(x, y, z, dx, dy, dz, mv, w, o);
         if constexpr (kNormals) {
             // n' = cof(J) n / det J up to a positive scale (as in run_range), the length of n kept;
             // where J = I, n bit-identical
@@ -827,7 +936,26 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         // every point comes out as it went in (and its normal)
         const bool copy = na == 0 && deformed && !ps.weights;
         V o[3], no[3];
-        int64_t j = 0;
+        bool radial = false;
+        if constexpr (kRadialPass) {  // where the radial constraints' boxes cover little of the block's
+            double share = 0;
+            int nr = 0;
+            for (int a = 0; a < na; ++a)
+                if (cf[act[a]].form & RADIAL) {
+                    const AABB& box = cs_[act[a]].box;
+                    double f = 1;
+                    for (int ax = 0; ax < 3; ++ax) {
+                        const double l = double(lo[ax]), h = double(hi[ax]);
+                        const double over = std::min(h, box.hi[ax]) - std::max(l, box.lo[ax]);
+                        f *= h > l ? std::clamp(over / (h - l), 0.0, 1.0) : 1.0;
+                    }
+                    share += f;
+                    ++nr;
+                }
+            radial = nr > 0 && valid && share < kRadialShare * nr;
+        }
+        if (radial) radial_block(P, O, s, n, act, na, nt, direct);
+        int64_t j = radial ? n : 0;
         for (; j + N <= n; j += N) {
             const A* in = P + 3 * j;
             if (direct) {  // the next block's lines, read by its bounds while this one computes

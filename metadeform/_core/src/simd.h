@@ -50,7 +50,11 @@ inline A lit(double v) {
         return A(v);
     } else {
         using Lane = std::remove_cv_t<std::remove_reference_t<decltype(std::declval<A>()[0])>>;
-        return A{} + Lane(v);
+        // lane by lane, which compilers make one broadcast; A{} + v would be an addition (of +0,
+        // which changes -0: it cannot be folded away)
+        A r;
+        for (size_t q = 0; q < sizeof(A) / sizeof(Lane); ++q) r[q] = Lane(v);
+        return r;
     }
 }
 // Whether compress and gather below are a few instructions (AVX-512; AVX2's four lanes through a
