@@ -265,6 +265,16 @@ inline void load_xyz(const A* p, Vec<A>& x, Vec<A>& y, Vec<A>& z) {
         y = Vec<A>(_mm256_shuffle_pd(u, w, 0b0101));
         z = Vec<A>(_mm256_shuffle_pd(v, w, 0b1010));
         return;
+    } else {  // 8 points: each 128-bit half made to hold 4 of them (SSE's layout), five shuffles
+        const __m256 m03 = _mm256_blend_ps(__m256(a), __m256(b), 0xF0);         // points 0-1 | 4-5
+        const __m256 m14 = _mm256_permute2f128_ps(__m256(a), __m256(c), 0x21);  // 1-2 | 5-6
+        const __m256 m25 = _mm256_blend_ps(__m256(b), __m256(c), 0xF0);         // 2-3 | 6-7
+        const __m256 xy = _mm256_shuffle_ps(m14, m25, _MM_SHUFFLE(2, 1, 3, 2));
+        const __m256 yz = _mm256_shuffle_ps(m03, m14, _MM_SHUFFLE(1, 0, 2, 1));
+        x = Vec<A>(_mm256_shuffle_ps(m03, xy, _MM_SHUFFLE(2, 0, 3, 0)));
+        y = Vec<A>(_mm256_shuffle_ps(yz, xy, _MM_SHUFFLE(3, 1, 2, 0)));
+        z = Vec<A>(_mm256_shuffle_ps(yz, m25, _MM_SHUFFLE(3, 0, 3, 1)));
+        return;
     }
 #endif
     x = shuffle<A, AxisFromC<0, N>>(shuffle<A, AxisFromAB<0, N>>(a, b), c);
@@ -285,6 +295,17 @@ inline void interleave_xyz(Vec<A> x, Vec<A> y, Vec<A> z, Vec<A> (&o)[3]) {
         o[0] = Vec<A>(_mm256_permute2f128_pd(u, v, 0x20));
         o[1] = Vec<A>(_mm256_blend_pd(w, u, 0b1100));
         o[2] = Vec<A>(_mm256_permute2f128_pd(v, w, 0x31));
+        return;
+    } else {
+        const __m256 rxy = _mm256_shuffle_ps(__m256(x), __m256(y), _MM_SHUFFLE(2, 0, 2, 0));
+        const __m256 ryz = _mm256_shuffle_ps(__m256(y), __m256(z), _MM_SHUFFLE(3, 1, 3, 1));
+        const __m256 rzx = _mm256_shuffle_ps(__m256(z), __m256(x), _MM_SHUFFLE(3, 1, 2, 0));
+        const __m256 r03 = _mm256_shuffle_ps(rxy, rzx, _MM_SHUFFLE(2, 0, 2, 0));
+        const __m256 r14 = _mm256_shuffle_ps(ryz, rxy, _MM_SHUFFLE(3, 1, 2, 0));
+        const __m256 r25 = _mm256_shuffle_ps(rzx, ryz, _MM_SHUFFLE(3, 1, 3, 1));
+        o[0] = Vec<A>(_mm256_permute2f128_ps(r03, r14, 0x20));
+        o[1] = Vec<A>(_mm256_permute2f128_ps(r25, r03, 0x30));
+        o[2] = Vec<A>(_mm256_permute2f128_ps(r14, r25, 0x31));
         return;
     }
 #endif
