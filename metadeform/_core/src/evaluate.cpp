@@ -33,6 +33,12 @@ constexpr int64_t kCurveChunk = 2048;      // points whose offsets from a curve 
 // The block kernel or the per-point pass for a block (run_blocks): cycles of a vector and
 // constraint in the kernel, of a point and of each of its candidates through the index.
 constexpr double kBlockCycles = 10, kPointCycles = 25, kCandidateCycles = 12;
+// With normals: J - I beside the displacement, and per vector the normals' transform, in the
+// kernel; per point, the gradients of the candidates and the transform of the moved points
+// (fitted on AVX2 with 1e6 random points, K = 4 to 16 constraints of R = 0.02 to 0.25: the kernel
+// 43 cycles a point plus 10 a point and constraint, the per-point pass 57 plus 75 a candidate).
+constexpr double kBlockFixedNormals = 172, kBlockCyclesNormals = 40, kPointCyclesNormals = 57,
+                 kCandidateCyclesNormals = 75;
 // A block takes the radial pass (run_blocks) when its radial constraints' boxes cover less than
 // this share of its own box, on average (a point's ball fills half its box; measured: the pass is
 // 1.3x faster with 7 % of the points in reach of each of 8 constraints, as fast with about 35 %,
@@ -871,10 +877,15 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // cheaper, and gives the same bits (float64 arithmetic, no curve: not considered otherwise).
     // Cycles estimated from the bench's cases (and timed there, README): about 10 a vector and
     // constraint here, 25 a point and 12 a candidate there; with AVX-512's 8 lanes a block of 16
-    // constraints never switches.
+    // constraints never switches. With normals, the costs of kBlockFixedNormals and after.
     const double per_point_cycles = use_index_ && std::is_same_v<A, double> && curves == 0
-                                        ? kPointCycles + kCandidateCycles * index_candidates_
+                                        ? (kNormals ? kPointCyclesNormals + kCandidateCyclesNormals * index_candidates_
+                                                    : kPointCycles + kCandidateCycles * index_candidates_)
                                         : std::numeric_limits<double>::infinity();
+    auto kernel_cycles = [](int na) {  // a point's, through the kernel
+        return kNormals ? (kBlockFixedNormals + double(na) * kBlockCyclesNormals) / double(N)
+                        : double(na) * kBlockCycles / double(N);
+    };
     constexpr bool same = std::is_same_v<T, A>;
     const bool direct = same && pts.s0 == 3 && pts.s1 == 1;  // the points themselves, no copy
     const PointsView<T>* nv = ps.normals;
@@ -917,7 +928,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                           double(lo[1]) > box.hi.y || double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
             if (!misses) act[na++] = uint32_t(k);
         }
-        if (double(na) * kBlockCycles / double(N) > per_point_cycles) {  // cheaper point by point
+        if (kernel_cycles(na) > per_point_cycles) {  // cheaper point by point
             run_range<T, kNormals>(ps, s, s + n, nullptr);
             return;
         }

@@ -72,30 +72,39 @@ bool write_field(uint8_t* p, char type, double scale, double offset, T v, bool f
     }
 }
 
+// Whether the three values at a and b have the same bits (integer compares: memcmp was a call
+// per record).
 template <class T>
 bool same_bits(const T* a, const T* b) {
-    return std::memcmp(a, b, 3 * sizeof(T)) == 0;
+    using U = std::conditional_t<sizeof(T) == 8, uint64_t, uint32_t>;
+    U x[3], y[3];
+    std::memcpy(x, a, sizeof x);
+    std::memcpy(y, b, sizeof y);
+    return ((x[0] ^ y[0]) | (x[1] ^ y[1]) | (x[2] ^ y[2])) == 0;
 }
 
-// The positions of records [b, b + n) into P (3 n values), the field type fixed at compile time
+// Three fields (at byte offsets off[3] of each record, scaled by scale[a] and shifted by
+// offset[a]) of records [b, b + n) into P (3 n values), the field type fixed at compile time
 // (the gather is the one loop over every record; a switch per value kept it from vectorizing).
 template <class T, char kType>
-void gather_positions(const RecordLayout& rl, int64_t b, int64_t n, T* P) {
+void gather_fields(const RecordLayout& rl, const int64_t* off, const double* scale, const double* offset, int64_t b,
+                   int64_t n, T* P) {
     const int64_t is = rl.itemsize;
     const uint8_t* base = rl.data + b * is;
     for (int a = 0; a < 3; ++a) {
-        const uint8_t* f = base + rl.pos[a];
-        const double sc = rl.scale[a], of = rl.offset[a];
+        const uint8_t* f = base + off[a];
+        const double sc = scale[a], of = offset[a];
         for (int64_t i = 0; i < n; ++i) P[3 * i + a] = read_field<T>(f + i * is, kType, sc, of);
     }
 }
 
 template <class T>
-void gather_positions(const RecordLayout& rl, int64_t b, int64_t n, T* P) {
-    switch (rl.pos_type) {
-        case 'f': return gather_positions<T, 'f'>(rl, b, n, P);
-        case 'i': return gather_positions<T, 'i'>(rl, b, n, P);
-        default: return gather_positions<T, 'd'>(rl, b, n, P);
+void gather_fields(const RecordLayout& rl, char type, const int64_t* off, const double* scale, const double* offset,
+                   int64_t b, int64_t n, T* P) {
+    switch (type) {
+        case 'f': return gather_fields<T, 'f'>(rl, off, scale, offset, b, n, P);
+        case 'i': return gather_fields<T, 'i'>(rl, off, scale, offset, b, n, P);
+        default: return gather_fields<T, 'd'>(rl, off, scale, offset, b, n, P);
     }
 }
 
@@ -127,17 +136,15 @@ RecordResult run(const Evaluator& ev, const RecordLayout& rl, const double* weig
         sc.fit(n, rl.has_normals);
         std::vector<T>&P = sc.P, &O = sc.O, &N = sc.N, &NO = sc.NO;
         const int64_t is = rl.itemsize;
-        gather_positions<T>(rl, b, n, P.data());
+        gather_fields<T>(rl, rl.pos_type, rl.pos, rl.scale, rl.offset, b, n, P.data());
         Pass<T> pass{PointsView<T>{P.data(), n, 3, 1}};
         pass.out = O.data();
         pass.weights = weights ? weights + b : nullptr;
         pass.f32 = f32;
         PointsView<T> nv{nullptr, n, 3, 1};
         if (rl.has_normals) {
-            for (int64_t i = 0; i < n; ++i) {
-                const uint8_t* rec = rl.data + (b + i) * is;
-                for (int a = 0; a < 3; ++a) N[3 * i + a] = read_field<T>(rec + rl.nrm[a], rl.nrm_type, 1.0, 0.0);
-            }
+            const double unit[3] = {1, 1, 1}, none[3] = {0, 0, 0};
+            gather_fields<T>(rl, rl.nrm_type, rl.nrm, unit, none, b, n, N.data());
             nv.data = N.data();
             pass.normals = &nv;
             pass.normals_out = NO.data();
