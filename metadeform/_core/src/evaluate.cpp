@@ -710,12 +710,15 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     constexpr bool kRadialPass = std::is_same_v<A, double> && !kNormals && simd::kCompress;
     constexpr int kSub = 64;
     alignas(64) double fb[kRadialPass ? kBlockMax : 1][kSub];
-    alignas(64) double rd2[kRadialPass ? kBlockMax : 1][kSub + N] = {};  // finite beyond the count
+    alignas(64) double rd2[kRadialPass ? kBlockMax : 1][kSub + N];  // finite beyond the count, once zeroed
+    bool rd2_zeroed = false;  // by the first block that takes the pass (not on every call)
     alignas(16) int32_t rix[kRadialPass ? kBlockMax : 1][kSub + N];
     // the n points at P (of the block from s on) through act[0 .. na) into O (non-temporal with nt;
     // the next block prefetched with pf)
     auto radial_block = [&](const A* P, A* O, int64_t s, int64_t n, const uint32_t* act, int na, bool nt, bool pf) {
         if constexpr (kRadialPass) {
+            if (!rd2_zeroed) std::memset(rd2, 0, sizeof rd2);
+            rd2_zeroed = true;
             const int64_t full = n / N * N;  // the rest through a padded copy
             alignas(64) A tin[3 * N] = {}, tout[3 * N];
             double tw[N] = {};
