@@ -23,7 +23,6 @@ namespace {
 constexpr size_t kLinearScanMax = 2;       // up to this many constraints: no index
 constexpr size_t kBlockMax = 16;           // up to this many fast-form constraints: the block kernel
 constexpr int64_t kBlock = 256;            // points of one block (its constraints culled together)
-constexpr int64_t kOrderChunk = 1 << 17;   // points bucketed together when grids are sampled
 constexpr int64_t kMaxCells = 1 << 21;     // grid size cap
 constexpr int64_t kGlobalCells = 1 << 12;  // a constraint covering more cells goes to the global list
 constexpr int64_t kGrain = 4096;           // points per parallel task
@@ -1034,15 +1033,18 @@ void Evaluator::run(const Pass<T>& pass, int threads) const {
     const bool grad = pass.jac || pass.normals_out;
     const bool blocks = use_block_ && !grad && pass.out;
     const bool block_normals = use_block_ && pass.normals_out && !pass.jac && pass.out && pass.deformed;
-    if (use_order_ && pass.pts.n >= kOrderChunk) {
+    if (use_order_ && pass.pts.n >= int64_t(2 * GridShape::kOrderChunkMin)) {
         // Grid constraints: each chunk in an order bucketed by the finest grid's leaf nodes, so
         // that its accessor keeps finding the leaf in its cache (order.h).
-        parallel_ranges(pass.pts.n, kOrderChunk, threads, [&](int64_t b, int64_t e) {
+        // (two chunks a worker at least: parallel_ranges runs fewer than two grains serially)
+        const int64_t chunk = int64_t(GridShape::order_chunk(
+            size_t(pass.pts.n), 2 * size_t(threads > 0 ? threads : tbb::this_task_arena::max_concurrency())));
+        parallel_ranges(pass.pts.n, chunk, threads, [&](int64_t b, int64_t e) {
             std::vector<uint32_t> key, count;
             std::vector<Ordered<T>> order;
             const PointsView<T>& pts = pass.pts;
-            for (int64_t s = b; s < e; s += kOrderChunk) {
-                const int64_t t = std::min(e, s + kOrderChunk);
+            for (int64_t s = b; s < e; s += chunk) {
+                const int64_t t = std::min(e, s + chunk);
                 order.resize(size_t(t - s));
                 cell_order(
                     s, t, order_key_, [&](int64_t i) { return pts.at(i); }, key, count,

@@ -7,6 +7,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_sort.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cstdint>
@@ -27,7 +28,7 @@ void GridShape::sample_many(const double* pts, size_t n, double* r, double* grad
         }
     };
     if (!sorted) {  // chunks of points bucketed by leaf node (order.h), not a global sort
-        if (n < kOrderChunk) {
+        if (n < 2 * kOrderChunkMin) {
             Accessor& acc = local_accessor();
             for (size_t i = 0; i < n; ++i) body(i, at(i), acc);
             return;
@@ -37,12 +38,13 @@ void GridShape::sample_many(const double* pts, size_t n, double* r, double* grad
             Vec3 p;
             int64_t i;
         };
-        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, kOrderChunk), [&](const tbb::blocked_range<size_t>& rg) {
+        const size_t chunk = order_chunk(n, size_t(tbb::this_task_arena::max_concurrency()));
+        tbb::parallel_for(tbb::blocked_range<size_t>(0, n, chunk), [&](const tbb::blocked_range<size_t>& rg) {
             Accessor& acc = local_accessor();
             std::vector<uint32_t> key, count;
             std::vector<Item> items;
-            for (size_t s = rg.begin(); s < rg.end(); s += kOrderChunk) {
-                const size_t e = std::min(rg.end(), s + kOrderChunk);
+            for (size_t s = rg.begin(); s < rg.end(); s += chunk) {
+                const size_t e = std::min(rg.end(), s + chunk);
                 // The points copied into the bucketed order as they are read (sequential reads;
                 // the sampling then reads the copy in order, not the input through a permutation).
                 items.resize(e - s);

@@ -13,6 +13,7 @@
 #include <openvdb/tools/Interpolation.h>
 #include <tbb/enumerable_thread_specific.h>
 
+#include <algorithm>
 #include <cmath>
 #include <memory>
 #include <string>
@@ -187,7 +188,15 @@ public:
         const double b = band_distance();
         return CellKey(bounds_.grown({b, b, b}), leaf, kOrderBits);
     }
-    static constexpr size_t kOrderChunk = 1 << 17;  // points bucketed together
+    // Points bucketed together: kOrderChunk, or fewer (kOrderChunkMin at least) so that each of
+    // `workers` threads gets a chunk. The more points a chunk holds, the more of them share each
+    // leaf's visit: raw-scale cow, 1e6 near-surface points on AVX2 (Zen 3), against raw OpenVDB:
+    // chunks of 2^16 1.69x, 2^17 1.95x, 2^18 2.40x, 2^19 2.39x (1e7: 1.59x, 1.76x, 2.28x, 2.08x).
+    static constexpr size_t kOrderChunk = size_t(1) << 18, kOrderChunkMin = size_t(1) << 16;
+    static size_t order_chunk(size_t n, size_t workers) {
+        const size_t w = workers > 0 ? workers : 1;
+        return std::clamp((n + w - 1) / w, kOrderChunkMin, kOrderChunk);
+    }
     static constexpr int kOrderBits = 18;
 
     // Batch: r (and grad, 3 per point, may be null) for n points (3 doubles each), in parallel,
