@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from meshes import icosphere
 
+import metadeform as md
 from metadeform import vdb
 
 
@@ -52,3 +53,25 @@ def test_sampling_equals_openvdbs_box_sampler(rng):
         _ext.baseline.vdb_sample(g.handle, Q, raw)
         np.testing.assert_allclose(g.sample(Q), np.abs(raw), rtol=0, atol=1e-6)
         assert (np.abs(raw) < 0.3).mean() > 0.05  # points in the band, not only the background
+
+
+@pytest.mark.seed(6)
+@pytest.mark.parametrize("n", [2 * 65536 - 1, 2 * 65536 + 1, 300_001, 1_100_003])
+def test_bucketed_chunks_give_the_points_own_results(rng, n):
+    """Sizes around and beyond the bucketed path's threshold (several chunks of up to 2^18 points,
+    sorted by leaf within each): the same values as OpenVDB's BoxSampler in the given order, and
+    the deformer's pass over a grid constraint the same bits as calls on slices too small to be
+    bucketed."""
+    from metadeform._core import _ext
+
+    V, F = icosphere(2)
+    g = vdb.bake_mesh(V, F, radius=0.2, voxel_size=0.03)
+    P = rng.uniform(-1.3, 1.3, (n, 3))
+    raw = np.empty(n)
+    _ext.baseline.vdb_sample(g.handle, P, raw)
+    np.testing.assert_allclose(g.sample(P), np.abs(raw), rtol=0, atol=1e-6)
+    assert np.array_equal(g.sample(P), g.sample(P, sorted=True))
+    d = md.Deformer([md.Mesh(vertices=V, faces=F, radius=0.2, voxel_size=0.03, offset=[0.01, 0, 0.02])])
+    whole = d(P)
+    parts = np.concatenate([d(P[i : i + 60_000]) for i in range(0, n, 60_000)])
+    assert np.array_equal(whole, parts) and (whole != P).any(axis=1).mean() > 0.05
