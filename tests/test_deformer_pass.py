@@ -207,6 +207,22 @@ _RADIAL = [  # plateaus and the potentials that are not polynomials of t^2
 ]
 
 
+def _reference(pts, cs):
+    """Paper eq. 3 in numpy for point and segment constraints (any potential, plateaus)."""
+    from reference import falloff
+
+    ref = pts.astype(np.float64).copy()
+    for c in cs:
+        if c.kind == "point":
+            r = np.linalg.norm(pts - c.center, axis=1)
+        else:
+            dd = c.end - c.start
+            t = np.clip(((pts - c.start) @ dd) / (dd @ dd), 0, 1)
+            r = np.linalg.norm(pts - (c.start + t[:, None] * dd), axis=1)
+        ref += falloff(r, c.radius, c.to_dict().get("potential", "wyvill"), c.plateau)[:, None] * c.offset
+    return ref
+
+
 @pytest.mark.parametrize("order", ["random", "scan"])  # scan order: blocks cull constraints
 @pytest.mark.parametrize("cs", [_POLYNOMIAL, _RADIAL], ids=["polynomial", "radial"])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
@@ -231,19 +247,7 @@ def test_block_kernel_and_per_point_pass_agree_bitwise(rng, dtype, cs, order):
     assert still.any() and normals[still].tobytes() == nrm[still].tobytes()
     assert np.array_equal(d.deform_with_normals(pts, nrm, weights=w)[0], d(pts, weights=w))
     # and both against the numpy reference of paper eq. 3
-    from reference import falloff
-
-    ref = pts.astype(np.float64).copy()
-    for c in cs:
-        if c.kind == "point":
-            r = np.linalg.norm(pts - c.center, axis=1)
-        else:
-            dd = c.end - c.start
-            t = np.clip(((pts - c.start) @ dd) / (dd @ dd), 0, 1)
-            r = np.linalg.norm(pts - (c.start + t[:, None] * dd), axis=1)
-        pot = c.to_dict().get("potential", "wyvill")
-        ref += falloff(r, c.radius, pot, c.plateau)[:, None] * c.offset
-    np.testing.assert_allclose(d(pts), ref, atol=1e-12 if dtype == np.float64 else 2e-7)
+    np.testing.assert_allclose(d(pts), _reference(pts, cs), atol=1e-12 if dtype == np.float64 else 2e-7)
     assert np.array_equal(d(pts, weights=w), d.deform_with_normals(pts, nrm, weights=w)[0])
 
 
@@ -490,19 +494,7 @@ def test_radial_profiles_gathered_where_few_points_reach_agree_bitwise(rng, orde
     assert np.array_equal(d(np.asfortranarray(pts)), want, equal_nan=True)
     p32 = pts.astype(np.float32)
     assert np.array_equal(d(p32), far(p32), equal_nan=True)
-    from reference import falloff
-
-    ref = pts.copy()
-    for c in cs[:-1]:  # the curve's distances are checked against the reference elsewhere: its points left out
-        if c.kind == "point":
-            r = np.linalg.norm(pts - c.center, axis=1)
-        else:
-            dd = c.end - c.start
-            t = np.clip(((pts - c.start) @ dd) / (dd @ dd), 0, 1)
-            r = np.linalg.norm(pts - (c.start + t[:, None] * dd), axis=1)
-        ref += (
-            np.nan_to_num(falloff(r, c.radius, c.to_dict().get("potential", "wyvill"), c.plateau))[:, None] * c.offset
-        )
+    ref = _reference(pts, cs[:-1])  # the curve's distances are checked against the reference elsewhere
     cp = np.array(cs[-1].control_points)
     near_curve = ((pts > cp.min(axis=0) - 0.05) & (pts < cp.max(axis=0) + 0.05)).all(axis=1)
     ok = np.isfinite(pts).all(axis=1) & ~near_curve

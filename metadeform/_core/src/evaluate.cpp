@@ -664,6 +664,12 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             vz = wz - t * c.sz;
         }
     };
+    // f of Wyvill's or Murakami's potential at t^2 = r^2 / R^2 (for t^2 < 1); Wyvill's as
+    // (1 - s)^2 (1 - 4 s / 9), s = t^2: no cancellation near s = 1
+    auto polynomial = [&](const Coeffs& c, V t2) MD_LAMBDA_INLINE {
+        const V u = one - t2;
+        return c.form & POLY_WYVILL ? u * u * (one - c49 * t2) : u * u;
+    };
     // f of a radial profile at the distances r (and df/dr at dp, unless null); any sign for a Bezier potential
     auto profile = [](const HotProfile& hp, V r, V* dp) MD_LAMBDA_INLINE {
         switch (hp.pot) {
@@ -751,9 +757,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                             cnt[q] += simd::compress_index(m, int32_t(j - j0), rix[q] + cnt[q]);
                             simd::store(f, zero);
                         } else {
-                            const V u = one - t2;
-                            const V fv = c.form & POLY_WYVILL ? u * u * (one - c49 * t2) : u * u;
-                            simd::store(f, reach ? fv : zero);
+                            simd::store(f, reach ? polynomial(c, t2) : zero);
                         }
                     }
                 }
@@ -811,10 +815,10 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             const auto in = t2 < one;
             V f, gs;                   // gs: df/dr / r, the gradient's scale
             if (!(c.form & RADIAL)) {  // f >= 0 on [0, 1), 0 beyond
-                const V u = one - t2;  // Wyvill's (1 - s)^2 (1 - 4 s / 9), s = t^2: no cancellation near s = 1
-                const bool wyvill = c.form & POLY_WYVILL;
-                f = wyvill ? u * u * (one - c49 * t2) : u * u;
+                f = polynomial(c, t2);
                 if constexpr (kNormals) {
+                    const V u = one - t2;
+                    const bool wyvill = c.form & POLY_WYVILL;
                     const V dft2 =
                         wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2) : simd::lit<V>(-2) * u;
                     gs = in ? simd::lit<V>(2) * dft2 * c.iR2 : zero;
