@@ -644,7 +644,8 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         cvbuf.assign(3 * kCurveMax * kCurveChunk + N, A(0));
     int64_t chunk_lo[kCurveMax] = {}, chunk_hi[kCurveMax] = {};
     const A* cv[kCurveMax] = {};  // the current block's first point there
-    // The offset v of kLanes points (x, y, z; the block's points jo on) from constraint c's nearest point.
+    // The offset v of kLanes points (x, y, z; the block's points jo on) from constraint c's nearest
+    // point, and its squared length.
     auto offset = [&](const Coeffs& c, V x, V y, V z, int64_t jo, V& vx, V& vy, V& vz) MD_LAMBDA_INLINE {
         if (c.form & POINT) {
             vx = x - c.ax;
@@ -663,6 +664,13 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             vy = wy - t * c.sy;
             vz = wz - t * c.sz;
         }
+        return vx * vx + vy * vy + vz * vz;
+    };
+    // The next block's lines (from the point at `in` of a block read in place), read by its bounds
+    // while this one computes.
+    auto prefetch_next = [](const A* in) MD_LAMBDA_INLINE {
+        __builtin_prefetch(in + 3 * kBlock);
+        __builtin_prefetch(in + 3 * kBlock + 64 / sizeof(A));
     };
     // f of Wyvill's or Murakami's potential at t^2 = r^2 / R^2 (for t^2 < 1); Wyvill's as
     // (1 - s)^2 (1 - 4 s / 9), s = t^2: no cancellation near s = 1
@@ -736,18 +744,14 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 int cnt[kBlockMax] = {};
                 for (int64_t j = j0; j < j1; j += N) {  // (1)
                     const A* in = j < full ? P + 3 * j : tin;
-                    if (pf) {
-                        __builtin_prefetch(in + 3 * kBlock);
-                        __builtin_prefetch(in + 3 * kBlock + 64 / sizeof(A));
-                    }
+                    if (pf) prefetch_next(in);
                     const uint32_t lanes = j < full ? (1u << N) - 1 : (1u << (n - j)) - 1;
                     V x, y, z;
                     simd::load_xyz<A>(in, x, y, z);
                     for (int q = 0; q < na; ++q) {
                         const Coeffs& c = cf[act[q]];
                         V vx, vy, vz;
-                        offset(c, x, y, z, j, vx, vy, vz);
-                        const V d2 = vx * vx + vy * vy + vz * vz;
+                        const V d2 = offset(c, x, y, z, j, vx, vy, vz);
                         const V t2 = d2 * c.iR2;
                         const auto reach = t2 < one;
                         A* f = fb[q] + (j - j0);
@@ -809,8 +813,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         for (int q = 0; q < na; ++q) {
             const Coeffs& c = cf[act[q]];
             V vx, vy, vz;
-            offset(c, x, y, z, jo, vx, vy, vz);
-            const V d2 = vx * vx + vy * vy + vz * vz;
+            const V d2 = offset(c, x, y, z, jo, vx, vy, vz);
             const V t2 = d2 * c.iR2;
             const auto in = t2 < one;
             V f, gs;                   // gs: df/dr / r, the gradient's scale
@@ -972,18 +975,11 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             radial = nr > 0 && valid && share < kRadialShare * nr;
         }
         if (radial) radial_block(P, O, s, n, act, na, nt, direct);
-        int64_t j = radial ? n : 0;
+        int64_t j = radial ? n : 0;  // the vector loop and the tail below: nothing left after the pass
         for (; j + N <= n; j += N) {
             const A* in = P + 3 * j;
-            if (direct) {  // the next block's lines, read by its bounds while this one computes
-                __builtin_prefetch(in + 3 * kBlock);
-                __builtin_prefetch(in + 3 * kBlock + 64 / sizeof(A));
-                if constexpr (kNormals)
-                    if (ndirect) {
-                        __builtin_prefetch(NP + 3 * (j + kBlock));
-                        __builtin_prefetch(NP + 3 * (j + kBlock) + 64 / sizeof(A));
-                    }
-            }
+            if (direct) prefetch_next(in);
+            if (kNormals && ndirect) prefetch_next(NP + 3 * j);
             if (copy) {
                 for (int v = 0; v < 3; ++v) o[v] = simd::load(in + v * N);
                 if constexpr (kNormals)
