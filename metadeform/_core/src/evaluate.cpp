@@ -39,10 +39,10 @@ constexpr double kBlockCycles = 10, kPointCycles = 25, kCandidateCycles = 12;
 constexpr double kBlockFixedNormals = 172, kBlockCyclesNormals = 40, kPointCyclesNormals = 57,
                  kCandidateCyclesNormals = 75;
 // A block takes the radial pass (run_blocks) when its radial constraints' boxes cover less than
-// this share of its own box, on average (a point's ball fills half its box; measured: the pass is
-// 1.3x faster with 7 % of the points in reach of each of 8 constraints, as fast with about 35 %,
-// 1.34x slower with all in reach).
-constexpr double kRadialShare = 0.4;
+// this share of its own box, on average (a point's ball fills half its box; measured, one thread,
+// AVX2, 8 constraints on points in random order: the pass is 1.6x faster with 7 % of the points
+// in reach of each, 1.45x with 16 %, 1.2x with 41 %, 1.1x slower with 77 %, 1.25x with all).
+constexpr double kRadialShare = 0.7;
 // Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
 // serially for small n or threads == 1.
 template <class Fn>
@@ -713,25 +713,26 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         simd::interleave_xyz<A>(x, y, z, o);
     };
     // A radial profile costs a square root per constraint and vector of points, wherever they lie;
-    // with few points in reach of each constraint (the usual case), it is cheaper to gather the
-    // squared distances of those in reach and take the roots and the profile a full vector at a
-    // time. A block with such a constraint goes in sub-blocks of kSub points: (1) f of every
-    // polynomial constraint, and the in-reach squared distances of every radial one, into fb;
-    // (2) the radial profiles over the gathered distances, scattered back into fb; (3) the sums in
-    // constraint order, as the kernel adds them (the same bits). Float64, without normals, where
-    // compress is a few instructions (simd.h).
-    constexpr bool kRadialPass = std::is_same_v<A, double> && !kNormals && simd::kCompress;
-    constexpr int kSub = 64;
-    alignas(64) double fb[kRadialPass ? kBlockMax : 1][kSub];
-    alignas(64) double rd2[kRadialPass ? kBlockMax : 1][kSub + N];  // finite beyond the count, once zeroed
-    bool rd2_zeroed = false;  // by the first block that takes the pass (not on every call)
-    alignas(16) int32_t rix[kRadialPass ? kBlockMax : 1][kSub + N];
+    // with few points in reach of each constraint (the usual case), it is cheaper to take the roots
+    // and the profile over the in-reach points only, a full vector at a time. A block with such a
+    // constraint goes in sub-blocks of kSub points: (1) f of every polynomial constraint, and the
+    // squared distance of every radial one (0 out of reach, a bit per in-reach point), into fb;
+    // (2) the profiles of each radial constraint's in-reach points, read kLanes at a time through
+    // its bits (lanes past the last read fb[q][kSub]) and written back over their distances;
+    // (3) the sums in constraint order, as the kernel adds them (the same bits), one sub-block
+    // behind (1) and (2): f written lane by lane and read a vector at a time right after would
+    // wait for the stores to leave the store queue, so (3) reads the other of two buffers. Float64,
+    // without normals, with four lanes or more.
+    constexpr bool kRadialPass = std::is_same_v<A, double> && !kNormals && N >= 4;
+    constexpr int kSub = 64;  // the bits of a uint64_t; simd::lowest_bit(0) = kSub
+    alignas(64) double fbs[2][kRadialPass ? kBlockMax : 1][kSub + 8];
+    bool fb_zeroed = false;  // by the first block that takes the pass (not on every call)
     // the n points at P (of the block from s on) through act[0 .. na) into O (non-temporal with nt;
     // the next block prefetched with pf)
     auto radial_block = [&](const A* P, A* O, int64_t s, int64_t n, const uint32_t* act, int na, bool nt, bool pf) {
         if constexpr (kRadialPass) {
-            if (!rd2_zeroed) std::memset(rd2, 0, sizeof rd2);
-            rd2_zeroed = true;
+            if (!fb_zeroed) std::memset(fbs, 0, sizeof fbs);
+            fb_zeroed = true;
             const int64_t full = n / N * N;  // the rest through a padded copy
             alignas(64) A tin[3 * N] = {}, tout[3 * N];
             double tw[N] = {};
@@ -739,48 +740,17 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 std::memcpy(tin, P + 3 * full, size_t(3 * (n - full)) * sizeof(A));
                 if (ps.weights) std::memcpy(tw, ps.weights + s + full, size_t(n - full) * sizeof(double));
             }
-            for (int64_t j0 = 0; j0 < n; j0 += kSub) {
+            // (3) of the sub-block from j0 on (its f at F)
+            auto sums = [&](int64_t j0, const double (*F)[kSub + 8]) {
                 const int64_t j1 = std::min(n, j0 + kSub);
-                int cnt[kBlockMax] = {};
-                for (int64_t j = j0; j < j1; j += N) {  // (1)
-                    const A* in = j < full ? P + 3 * j : tin;
-                    if (pf) prefetch_next(in);
-                    const uint32_t lanes = j < full ? (1u << N) - 1 : (1u << (n - j)) - 1;
-                    V x, y, z;
-                    simd::load_xyz<A>(in, x, y, z);
-                    for (int q = 0; q < na; ++q) {
-                        const Coeffs& c = cf[act[q]];
-                        V vx, vy, vz;
-                        const V d2 = offset(c, x, y, z, j, vx, vy, vz);
-                        const V t2 = d2 * c.iR2;
-                        const auto reach = t2 < one;
-                        A* f = fb[q] + (j - j0);
-                        if (c.form & RADIAL) {
-                            const uint32_t m = simd::bits(reach) & lanes;
-                            simd::compress(m, d2, rd2[q] + cnt[q]);
-                            cnt[q] += simd::compress_index(m, int32_t(j - j0), rix[q] + cnt[q]);
-                            simd::store(f, zero);
-                        } else {
-                            simd::store(f, reach ? polynomial(c, t2) : zero);
-                        }
-                    }
-                }
-                for (int q = 0; q < na; ++q) {  // (2)
-                    const Coeffs& c = cf[act[q]];
-                    if (!(c.form & RADIAL)) continue;
-                    for (int e = 0; e < cnt[q]; e += N) {
-                        const V f = profile(*c.hp, simd::sqrt<A>(simd::load(rd2[q] + e)), nullptr);
-                        for (int l = 0; l < std::min<int>(N, cnt[q] - e); ++l) fb[q][rix[q][e + l]] = f[l];
-                    }
-                }
-                for (int64_t j = j0; j < j1; j += N) {  // (3)
+                for (int64_t j = j0; j < j1; j += N) {
                     const bool whole = j < full;
                     V x, y, z, o[3];
                     simd::load_xyz<A>(whole ? P + 3 * j : tin, x, y, z);
                     V dx = zero, dy = zero, dz = zero, mv = zero;
                     for (int q = 0; q < na; ++q) {
                         const Coeffs& c = cf[act[q]];
-                        const V f = simd::load(fb[q] + (j - j0));
+                        const V f = simd::load(F[q] + (j - j0));
                         dx += f * c.o[0];
                         dy += f * c.o[1];
                         dz += f * c.o[2];
@@ -797,7 +767,50 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         std::memcpy(O + 3 * j, tout, size_t(3 * (n - j)) * sizeof(A));
                     }
                 }
+            };
+            for (int64_t j0 = 0; j0 < n; j0 += kSub) {
+                const int64_t j1 = std::min(n, j0 + kSub);
+                double (*fb)[kSub + 8] = fbs[(j0 / kSub) & 1];
+                uint64_t reach_bits[kBlockMax] = {};    // of a radial constraint: bit j of point j0 + j
+                for (int64_t j = j0; j < j1; j += N) {  // (1)
+                    const A* in = j < full ? P + 3 * j : tin;
+                    if (pf) prefetch_next(in);
+                    const uint32_t lanes = j < full ? (1u << N) - 1 : (1u << (n - j)) - 1;
+                    V x, y, z;
+                    simd::load_xyz<A>(in, x, y, z);
+                    for (int q = 0; q < na; ++q) {
+                        const Coeffs& c = cf[act[q]];
+                        V vx, vy, vz;
+                        const V d2 = offset(c, x, y, z, j, vx, vy, vz);
+                        const V t2 = d2 * c.iR2;
+                        const auto reach = t2 < one;
+                        A* f = fb[q] + (j - j0);
+                        if (c.form & RADIAL) {
+                            reach_bits[q] |= uint64_t(simd::bits(reach) & lanes) << (j - j0);
+                            simd::store(f, reach ? d2 : zero);
+                        } else {
+                            simd::store(f, reach ? polynomial(c, t2) : zero);
+                        }
+                    }
+                }
+                for (int q = 0; q < na; ++q) {  // (2)
+                    const Coeffs& c = cf[act[q]];
+                    for (uint64_t m = reach_bits[q]; m;) {  // kLanes of them at a time
+                        int ix[N];
+                        V d2;
+                        for (int l = 0; l < int(N); ++l) {
+                            ix[l] = simd::lowest_bit(m);  // kSub once m is spent
+                            m &= m - 1;
+                            d2[l] = fb[q][ix[l]];
+                        }
+                        const V f = profile(*c.hp, simd::sqrt<A>(d2), nullptr);
+                        for (int l = 0; l < int(N); ++l) fb[q][ix[l]] = f[l];
+                    }
+                }
+                // (3) for the sub-block before this one
+                if (j0 > 0) sums(j0 - kSub, fbs[(j0 / kSub - 1) & 1]);
             }
+            sums((n - 1) / kSub * kSub, fbs[((n - 1) / kSub) & 1]);
         }
     };
     // kLanes points at `in` (their weights at w, or none; their normals at nin) through the

@@ -89,6 +89,14 @@ struct CompressTables {
 inline constexpr CompressTables kCompressTables{};
 }  // namespace detail
 #endif
+// The number of the lowest set bit of m, 64 where none is (tzcnt, without a branch, with BMI).
+inline int lowest_bit(uint64_t m) {
+#if defined(__BMI__)
+    return int(_tzcnt_u64(m));
+#else
+    return m ? __builtin_ctzll(m) : 64;
+#endif
+}
 // Lane masks (bit q: lane q) of vectors of doubles, for the Bezier curves' candidates
 // (kinds/bezier_lanes.h): the set lanes of v stored contiguously at dst (which has room for a
 // whole vector), base + q for each set lane q likewise, and gathers and scatters through kLanes
