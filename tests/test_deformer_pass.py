@@ -223,8 +223,18 @@ def _reference(pts, cs):
     return ref
 
 
+# blocks whose constraints are all points of one form take loops compiled for it
+_POINTS = {
+    f"{pot} points": [
+        md.Point(center=c, radius=0.3, offset=[0.01, 0.02, -0.01], potential=pot)
+        for c in ([0.2, 0.3, 0.4], [0.7, 0.6, 0.5], [0.5, 0.5, 0.5])
+    ]
+    for pot in ("wyvill", "murakami")
+} | {"radial points": [c for c in _RADIAL if c.kind == "point"]}
+
+
 @pytest.mark.parametrize("order", ["random", "scan"])  # scan order: blocks cull constraints
-@pytest.mark.parametrize("cs", [_POLYNOMIAL, _RADIAL], ids=["polynomial", "radial"])
+@pytest.mark.parametrize("cs", [_POLYNOMIAL, _RADIAL, *_POINTS.values()], ids=["polynomial", "radial", *_POINTS])
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_block_kernel_and_per_point_pass_agree_bitwise(rng, dtype, cs, order):
     """A few euclidean point and segment constraints take the vectorized block kernels (with and

@@ -268,14 +268,8 @@ MD_INLINE A Evaluator::radial_as(const HotProfile& hp, A r, A* dfdr) {
 
 template <class A>
 MD_INLINE A Evaluator::radial(const HotProfile& hp, A r, A* dfdr) {
-    switch (hp.pot) {
-        case Potential::WYVILL: return radial_as<Potential::WYVILL>(hp, r, dfdr);
-        case Potential::MURAKAMI: return radial_as<Potential::MURAKAMI>(hp, r, dfdr);
-        case Potential::NISHIMURA: return radial_as<Potential::NISHIMURA>(hp, r, dfdr);
-        case Potential::LINEAR: return radial_as<Potential::LINEAR>(hp, r, dfdr);
-        case kCubic: return radial_as<kCubic>(hp, r, dfdr);
-        default: return radial_as<Potential::BEZIER>(hp, r, dfdr);
-    }
+    return with_potential(hp,
+                          [&](auto kPot) MD_LAMBDA_INLINE { return radial_as<decltype(kPot)::value>(hp, r, dfdr); });
 }
 
 namespace {
@@ -646,8 +640,9 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     const A* cv[kCurveMax] = {};  // the current block's first point there
     // The offset v of kLanes points (x, y, z; the block's points jo on) from constraint c's nearest
     // point, and its squared length.
-    auto offset = [&](const Coeffs& c, V x, V y, V z, int64_t jo, V& vx, V& vy, V& vz) MD_LAMBDA_INLINE {
-        if (c.form & POINT) {
+    auto offset = [&](auto kForm, const Coeffs& c, V x, V y, V z, int64_t jo, V& vx, V& vy, V& vz) MD_LAMBDA_INLINE {
+        constexpr int kF = decltype(kForm)::value;  // 0, or a form every constraint has (POINT)
+        if (kF & POINT || c.form & POINT) {
             vx = x - c.ax;
             vy = y - c.ay;
             vz = z - c.az;
@@ -674,20 +669,14 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     };
     // f of Wyvill's or Murakami's potential at t^2 = r^2 / R^2 (for t^2 < 1); Wyvill's as
     // (1 - s)^2 (1 - 4 s / 9), s = t^2: no cancellation near s = 1
-    auto polynomial = [&](const Coeffs& c, V t2) MD_LAMBDA_INLINE {
+    auto polynomial = [&](bool wyvill, V t2) MD_LAMBDA_INLINE {
         const V u = one - t2;
-        return c.form & POLY_WYVILL ? u * u * (one - c49 * t2) : u * u;
+        return wyvill ? u * u * (one - c49 * t2) : u * u;
     };
     // f of a radial profile at the distances r (and df/dr at dp, unless null); any sign for a Bezier potential
     auto profile = [](const HotProfile& hp, V r, V* dp) MD_LAMBDA_INLINE {
-        switch (hp.pot) {
-            case Potential::WYVILL: return radial_as<Potential::WYVILL, V>(hp, r, dp);
-            case Potential::MURAKAMI: return radial_as<Potential::MURAKAMI, V>(hp, r, dp);
-            case Potential::NISHIMURA: return radial_as<Potential::NISHIMURA, V>(hp, r, dp);
-            case Potential::LINEAR: return radial_as<Potential::LINEAR, V>(hp, r, dp);
-            case kCubic: return radial_as<kCubic, V>(hp, r, dp);
-            default: return radial_as<Potential::BEZIER, V>(hp, r, dp);
-        }
+        return with_potential(
+            hp, [&](auto kPot) MD_LAMBDA_INLINE { return radial_as<decltype(kPot)::value, V>(hp, r, dp); });
     };
     // The points x, y, z moved by d (weighted by w, unless null) where mv != 0, into o, interleaved.
     auto place = [&](V x, V y, V z, V dx, V dy, V dz, V mv, const double* w, V(&o)[3]) MD_LAMBDA_INLINE {
@@ -729,7 +718,8 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     bool fb_zeroed = false;  // by the first block that takes the pass (not on every call)
     // the n points at P (of the block from s on) through act[0 .. na) into O (non-temporal with nt;
     // the next block prefetched with pf)
-    auto radial_block = [&](const A* P, A* O, int64_t s, int64_t n, const uint32_t* act, int na, bool nt, bool pf) {
+    auto radial_block = [&](auto kForm, const A* P, A* O, int64_t s, int64_t n, const uint32_t* act, int na, bool nt,
+                            bool pf) {
         if constexpr (kRadialPass) {
             if (!fb_zeroed) std::memset(fbs, 0, sizeof fbs);
             fb_zeroed = true;
@@ -774,38 +764,41 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 uint64_t reach_bits[kBlockMax] = {};    // of a radial constraint: bit j of point j0 + j
                 for (int64_t j = j0; j < j1; j += N) {  // (1)
                     const A* in = j < full ? P + 3 * j : tin;
-                    if (pf) prefetch_next(in);
+                    if (pf && j < full) prefetch_next(in);
                     const uint32_t lanes = j < full ? (1u << N) - 1 : (1u << (n - j)) - 1;
                     V x, y, z;
                     simd::load_xyz<A>(in, x, y, z);
                     for (int q = 0; q < na; ++q) {
                         const Coeffs& c = cf[act[q]];
                         V vx, vy, vz;
-                        const V d2 = offset(c, x, y, z, j, vx, vy, vz);
+                        const V d2 = offset(kForm, c, x, y, z, j, vx, vy, vz);
                         const V t2 = d2 * c.iR2;
                         const auto reach = t2 < one;
                         A* f = fb[q] + (j - j0);
-                        if (c.form & RADIAL) {
+                        if (decltype(kForm)::value & RADIAL || c.form & RADIAL) {
                             reach_bits[q] |= uint64_t(simd::bits(reach) & lanes) << (j - j0);
                             simd::store(f, reach ? d2 : zero);
                         } else {
-                            simd::store(f, reach ? polynomial(c, t2) : zero);
+                            simd::store(f, reach ? polynomial(c.form & POLY_WYVILL, t2) : zero);
                         }
                     }
                 }
                 for (int q = 0; q < na; ++q) {  // (2)
-                    const Coeffs& c = cf[act[q]];
-                    for (uint64_t m = reach_bits[q]; m;) {  // kLanes of them at a time
-                        int ix[N];
-                        V d2;
-                        for (int l = 0; l < int(N); ++l) {
-                            ix[l] = simd::lowest_bit(m);  // kSub once m is spent
-                            m &= m - 1;
-                            d2[l] = fb[q][ix[l]];
+                    const HotProfile& hp = *cf[act[q]].hp;
+                    auto profiles = [&](auto kPot) MD_LAMBDA_INLINE {
+                        for (uint64_t m = reach_bits[q]; m;) {  // kLanes of them at a time
+                            int ix[N];
+                            V d2;
+                            for (int l = 0; l < int(N); ++l) {
+                                ix[l] = simd::lowest_bit(m);  // kSub once m is spent
+                                m &= m - 1;
+                                d2[l] = fb[q][ix[l]];
+                            }
+                            const V f = radial_as<decltype(kPot)::value, V>(hp, simd::sqrt<A>(d2), nullptr);
+                            for (int l = 0; l < int(N); ++l) fb[q][ix[l]] = f[l];
                         }
-                        const V f = profile(*c.hp, simd::sqrt<A>(d2), nullptr);
-                        for (int l = 0; l < int(N); ++l) fb[q][ix[l]] = f[l];
-                    }
+                    };
+                    if (reach_bits[q]) with_potential(hp, profiles);
                 }
                 // (3) for the sub-block before this one
                 if (j0 > 0) sums(j0 - kSub, fbs[(j0 / kSub - 1) & 1]);
@@ -815,8 +808,10 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     };
     // kLanes points at `in` (their weights at w, or none; their normals at nin) through the
     // constraints act[0 .. na) into o (and the normals into no), interleaved
-    auto kernel = [&](const A* in, int64_t jo, const double* w, const uint32_t* act, int na, V(&o)[3], const A* nin,
-                      V(&no)[3]) MD_LAMBDA_INLINE {
+    // (kForm: 0, or POINT | POLY_WYVILL or POINT | POLY_MURAKAMI, the form of every one of them,
+    // tested at compile time)
+    auto kernel = [&](auto kForm, const A* in, int64_t jo, const double* w, const uint32_t* act, int na, V(&o)[3],
+                      const A* nin, V(&no)[3]) MD_LAMBDA_INLINE {
         V x, y, z;
         simd::load_xyz<A>(in, x, y, z);
         V dx = zero, dy = zero, dz = zero, mv = zero;
@@ -825,16 +820,17 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             for (V& v : J) v = zero;
         for (int q = 0; q < na; ++q) {
             const Coeffs& c = cf[act[q]];
+            constexpr int kF = decltype(kForm)::value;
+            const bool wyvill = kF ? (kF & POLY_WYVILL) != 0 : (c.form & POLY_WYVILL) != 0;
             V vx, vy, vz;
-            const V d2 = offset(c, x, y, z, jo, vx, vy, vz);
+            const V d2 = offset(kForm, c, x, y, z, jo, vx, vy, vz);
             const V t2 = d2 * c.iR2;
             const auto in = t2 < one;
-            V f, gs;                   // gs: df/dr / r, the gradient's scale
-            if (!(c.form & RADIAL)) {  // f >= 0 on [0, 1), 0 beyond
-                f = polynomial(c, t2);
+            V f, gs;                         // gs: df/dr / r, the gradient's scale
+            if (kF || !(c.form & RADIAL)) {  // f >= 0 on [0, 1), 0 beyond
+                f = polynomial(wyvill, t2);
                 if constexpr (kNormals) {
                     const V u = one - t2;
-                    const bool wyvill = c.form & POLY_WYVILL;
                     const V dft2 =
                         wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2) : simd::lit<V>(-2) * u;
                     gs = in ? simd::lit<V>(2) * dft2 * c.iR2 : zero;
@@ -987,25 +983,35 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 }
             radial = nr > 0 && valid && share < kRadialShare * nr;
         }
-        if (radial) radial_block(P, O, s, n, act, na, nt, direct);
+        uint8_t all = 0xff;  // the form bits every constraint has
+        for (int a = 0; a < na; ++a) all &= cf[act[a]].form;
+        using Any = std::integral_constant<int, 0>;
+        if (radial && all == (POINT | RADIAL))
+            radial_block(std::integral_constant<int, POINT | RADIAL>{}, P, O, s, n, act, na, nt, direct);
+        else if (radial) radial_block(Any{}, P, O, s, n, act, na, nt, direct);
         int64_t j = radial ? n : 0;  // the vector loop and the tail below: nothing left after the pass
-        for (; j + N <= n; j += N) {
-            const A* in = P + 3 * j;
-            if (direct) prefetch_next(in);
-            if (kNormals && ndirect) prefetch_next(NP + 3 * j);
-            if (copy) {
-                for (int v = 0; v < 3; ++v) o[v] = simd::load(in + v * N);
-                if constexpr (kNormals)
-                    for (int v = 0; v < 3; ++v) no[v] = simd::load(NP + 3 * j + v * N);
-            } else {
-                kernel(in, j, ps.weights ? ps.weights + s + j : nullptr, act, na, o, NP + 3 * j, no);
+        auto vectors = [&](auto kForm) MD_LAMBDA_INLINE {
+            for (; j + N <= n; j += N) {
+                const A* in = P + 3 * j;
+                if (direct) prefetch_next(in);
+                if (kNormals && ndirect) prefetch_next(NP + 3 * j);
+                if (copy) {
+                    for (int v = 0; v < 3; ++v) o[v] = simd::load(in + v * N);
+                    if constexpr (kNormals)
+                        for (int v = 0; v < 3; ++v) no[v] = simd::load(NP + 3 * j + v * N);
+                } else {
+                    kernel(kForm, in, j, ps.weights ? ps.weights + s + j : nullptr, act, na, o, NP + 3 * j, no);
+                }
+                for (int v = 0; v < 3; ++v) {
+                    if (nt) simd::stream(O + 3 * j + v * N, o[v]);
+                    else simd::store(O + 3 * j + v * N, o[v]);
+                    if constexpr (kNormals) simd::store(NO + 3 * j + v * N, no[v]);
+                }
             }
-            for (int v = 0; v < 3; ++v) {
-                if (nt) simd::stream(O + 3 * j + v * N, o[v]);
-                else simd::store(O + 3 * j + v * N, o[v]);
-                if constexpr (kNormals) simd::store(NO + 3 * j + v * N, no[v]);
-            }
-        }
+        };
+        if (all == (POINT | POLY_WYVILL)) vectors(std::integral_constant<int, POINT | POLY_WYVILL>{});
+        else if (all == (POINT | POLY_MURAKAMI)) vectors(std::integral_constant<int, POINT | POLY_MURAKAMI>{});
+        else vectors(Any{});
         if (j < n) {  // the last points of a range: through a padded copy
             alignas(64) A in[3 * N] = {}, ob[3 * N], nin[3 * N] = {}, nob[3 * N];
             double w[N] = {};
@@ -1013,7 +1019,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             std::memcpy(in, P + 3 * j, bytes);
             if constexpr (kNormals) std::memcpy(nin, NP + 3 * j, bytes);
             if (ps.weights) std::memcpy(w, ps.weights + s + j, size_t(n - j) * sizeof(double));
-            kernel(in, j, ps.weights ? w : nullptr, act, na, o, nin, no);
+            kernel(Any{}, in, j, ps.weights ? w : nullptr, act, na, o, nin, no);
             for (int v = 0; v < 3; ++v) {
                 simd::store(ob + v * N, o[v]);
                 if constexpr (kNormals) simd::store(nob + v * N, no[v]);

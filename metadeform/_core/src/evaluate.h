@@ -6,6 +6,7 @@
 // others go through their kind's distance.
 #pragma once
 #include <cstdint>
+#include <type_traits>
 #include <vector>
 
 #include "constraint.h"
@@ -116,6 +117,19 @@ private:
     static A radial_as(const HotProfile& hp, A r, A* dfdr);
     template <class A>
     static A radial(const HotProfile& hp, A r, A* dfdr);
+    // fn(std::integral_constant<int, hp.pot>{}): one switch for any number of radial_as calls
+    template <class Fn>
+    static decltype(auto) with_potential(const HotProfile& hp, Fn&& fn) {
+        using P = Potential;
+        switch (hp.pot) {
+            case P::WYVILL: return fn(std::integral_constant<int, P::WYVILL>{});
+            case P::MURAKAMI: return fn(std::integral_constant<int, P::MURAKAMI>{});
+            case P::NISHIMURA: return fn(std::integral_constant<int, P::NISHIMURA>{});
+            case P::LINEAR: return fn(std::integral_constant<int, P::LINEAR>{});
+            case kCubic: return fn(std::integral_constant<int, kCubic>{});
+            default: return fn(std::integral_constant<int, P::BEZIER>{});
+        }
+    }
     void add_hot(const Constraint& c);
     template <bool kGrad>
     double term(uint32_t k, Vec3 p, Vec3* grad) const;
