@@ -629,7 +629,8 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                  form_[k],
                  {row[0], row[1], row[2]}};
     }
-    const V zero{}, one = simd::lit<V>(1), c49 = simd::lit<V>(4.0 / 9);
+    // (constants, not captured: a store through a may-alias vector type would make every use reload them)
+    static constexpr V zero{}, one = V{} + A(1), c49 = V{} + A(4.0 / 9);
     const bool deformed = ps.deformed;
     // the curves' offsets (curve_chunk), per thread: curve q's for the points [lo[q], hi[q]) from
     // cvbuf + 3 q kCurveChunk on, computed from the first block the curve's box meets
