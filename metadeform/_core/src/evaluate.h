@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "constraint.h"
+#include "vec.h"
 
 namespace md {
 
@@ -119,7 +120,7 @@ private:
     static A radial(const HotProfile& hp, A r, A* dfdr);
     // fn(std::integral_constant<int, hp.pot>{}): one switch for any number of radial_as calls
     template <class Fn>
-    static decltype(auto) with_potential(const HotProfile& hp, Fn&& fn) {
+    MD_INLINE static decltype(auto) with_potential(const HotProfile& hp, Fn&& fn) {
         using P = Potential;
         switch (hp.pot) {
             case P::WYVILL: return fn(std::integral_constant<int, P::WYVILL>{});
