@@ -706,24 +706,30 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // with few points in reach of each constraint (the usual case), it is cheaper to take the roots
     // and the profile over the in-reach points only, a full vector at a time. A block with such a
     // constraint goes in sub-blocks of kSub points: (1) f of every polynomial constraint, and the
-    // squared distance of every radial one (0 out of reach, a bit per in-reach point), into fb;
-    // (2) the profiles of each radial constraint's in-reach points, read kLanes at a time through
-    // its bits (lanes past the last read fb[q][kSub]) and written back over their distances;
-    // (3) the sums in constraint order, as the kernel adds them (the same bits), one sub-block
-    // behind (1) and (2): f written lane by lane and read a vector at a time right after would
-    // wait for the stores to leave the store queue, so (3) reads the other of two buffers. Float64,
-    // without normals, with four lanes or more.
+    // squared distance of every radial one (with a bit per in-reach point), into fb; (2) in
+    // constraint order, each radial constraint's profile at its in-reach points, read kLanes at a
+    // time through its bits (lanes past the last read and write row [kSub]), added point by point
+    // to the sums of the displacement and of |f| (those of a polynomial constraint a vector at a
+    // time): the sums the kernel forms (the same bits; an offset's zero component adds +-0 to a
+    // sum that is never -0, so it is left out); (3) the points moved by their sums, one sub-block
+    // behind (1) and (2): sums written lane by lane and read a vector at a time right after would
+    // wait for the stores to leave the store queue, so (3) reads the other of two buffers (and
+    // zeroes it). Float64, without normals, with four lanes or more.
     constexpr bool kRadialPass = std::is_same_v<A, double> && !kNormals && N >= 4;
     constexpr int kSub = 64;  // the bits of a uint64_t; simd::lowest_bit(0) = kSub
-    alignas(64) double fbs[2][kRadialPass ? kBlockMax : 1][kSub + 8];
-    bool fb_zeroed = false;  // by the first block that takes the pass (not on every call)
+    alignas(64) double fb[kRadialPass ? kBlockMax : 1][kSub + 8];
+    alignas(64) double sums[2][4][kRadialPass ? kSub + 8 : 1];  // x, y, z, |f|
+    bool zeroed = false;  // by the first block that takes the pass (not on every call)
     // the n points at P (of the block from s on) through act[0 .. na) into O (non-temporal with nt;
     // the next block prefetched with pf)
     auto radial_block = [&](auto kForm, const A* P, A* O, int64_t s, int64_t n, const uint32_t* act, int na, bool nt,
                             bool pf) {
         if constexpr (kRadialPass) {
-            if (!fb_zeroed) std::memset(fbs, 0, sizeof fbs);
-            fb_zeroed = true;
+            if (!zeroed) {
+                std::memset(fb, 0, sizeof fb);
+                std::memset(sums, 0, sizeof sums);
+            }
+            zeroed = true;
             const int64_t full = n / N * N;  // the rest through a padded copy
             alignas(64) A tin[3 * N] = {}, tout[3 * N];
             double tw[N] = {};
@@ -731,23 +737,18 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 std::memcpy(tin, P + 3 * full, size_t(3 * (n - full)) * sizeof(A));
                 if (ps.weights) std::memcpy(tw, ps.weights + s + full, size_t(n - full) * sizeof(double));
             }
-            // (3) of the sub-block from j0 on (its f at F)
-            auto sums = [&](int64_t j0, const double (*F)[kSub + 8]) {
+            // (3) of the sub-block from j0 on (its sums at S, zeroed after)
+            auto move = [&](int64_t j0, double (*S)[kSub + 8]) {
                 const int64_t j1 = std::min(n, j0 + kSub);
                 for (int64_t j = j0; j < j1; j += N) {
                     const bool whole = j < full;
-                    V x, y, z, o[3];
+                    V x, y, z, d[4], o[3];
                     simd::load_xyz<A>(whole ? P + 3 * j : tin, x, y, z);
-                    V dx = zero, dy = zero, dz = zero, mv = zero;
-                    for (int q = 0; q < na; ++q) {
-                        const Coeffs& c = cf[act[q]];
-                        const V f = simd::load(F[q] + (j - j0));
-                        dx += f * c.o[0];
-                        dy += f * c.o[1];
-                        dz += f * c.o[2];
-                        mv += f < zero ? -f : f;
+                    for (int a = 0; a < 4; ++a) {
+                        d[a] = simd::load(S[a] + (j - j0));
+                        simd::store(S[a] + (j - j0), zero);
                     }
-                    place(x, y, z, dx, dy, dz, mv, ps.weights ? (whole ? ps.weights + s + j : tw) : nullptr, o);
+                    place(x, y, z, d[0], d[1], d[2], d[3], ps.weights ? (whole ? ps.weights + s + j : tw) : nullptr, o);
                     if (whole) {
                         for (int v = 0; v < 3; ++v) {
                             if (nt) simd::stream(O + 3 * j + v * N, o[v]);
@@ -761,7 +762,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             };
             for (int64_t j0 = 0; j0 < n; j0 += kSub) {
                 const int64_t j1 = std::min(n, j0 + kSub);
-                double (*fb)[kSub + 8] = fbs[(j0 / kSub) & 1];
+                double (*S)[kSub + 8] = sums[(j0 / kSub) & 1];
                 uint64_t reach_bits[kBlockMax] = {};    // of a radial constraint: bit j of point j0 + j
                 for (int64_t j = j0; j < j1; j += N) {  // (1)
                     const A* in = j < full ? P + 3 * j : tin;
@@ -778,14 +779,25 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         A* f = fb[q] + (j - j0);
                         if (decltype(kForm)::value & RADIAL || c.form & RADIAL) {
                             reach_bits[q] |= uint64_t(simd::bits(reach) & lanes) << (j - j0);
-                            simd::store(f, reach ? d2 : zero);
+                            simd::store(f, d2);
                         } else {
                             simd::store(f, reach ? polynomial(c.form & POLY_WYVILL, t2) : zero);
                         }
                     }
                 }
                 for (int q = 0; q < na; ++q) {  // (2)
-                    const HotProfile& hp = *cf[act[q]].hp;
+                    const Coeffs& c = cf[act[q]];
+                    if (!(decltype(kForm)::value & RADIAL || c.form & RADIAL)) {
+                        for (int64_t j = 0; j < j1 - j0; j += N) {
+                            const V f = simd::load(fb[q] + j);
+                            for (int a = 0; a < 3; ++a)
+                                if (c.row[a]) simd::store(S[a] + j, simd::load(S[a] + j) + f * c.o[a]);
+                            simd::store(S[3] + j, simd::load(S[3] + j) + f);  // f >= 0
+                        }
+                        continue;
+                    }
+                    const HotProfile& hp = *c.hp;
+                    const double o[3] = {c.o[0][0], c.o[1][0], c.o[2][0]};
                     auto profiles = [&](auto kPot) MD_LAMBDA_INLINE {
                         for (uint64_t m = reach_bits[q]; m;) {  // kLanes of them at a time
                             int ix[N];
@@ -796,15 +808,20 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                                 d2[l] = fb[q][ix[l]];
                             }
                             const V f = radial_as<decltype(kPot)::value, V>(hp, simd::sqrt<A>(d2), nullptr);
-                            for (int l = 0; l < int(N); ++l) fb[q][ix[l]] = f[l];
+                            for (int l = 0; l < int(N); ++l) {
+                                const double fl = f[l];
+                                for (int a = 0; a < 3; ++a)
+                                    if (c.row[a]) S[a][ix[l]] += fl * o[a];
+                                S[3][ix[l]] += fl < 0 ? -fl : fl;
+                            }
                         }
                     };
                     if (reach_bits[q]) with_potential(hp, profiles);
                 }
                 // (3) for the sub-block before this one
-                if (j0 > 0) sums(j0 - kSub, fbs[(j0 / kSub - 1) & 1]);
+                if (j0 > 0) move(j0 - kSub, sums[(j0 / kSub - 1) & 1]);
             }
-            sums((n - 1) / kSub * kSub, fbs[((n - 1) / kSub) & 1]);
+            move((n - 1) / kSub * kSub, sums[((n - 1) / kSub) & 1]);
         }
     };
     // kLanes points at `in` (their weights at w, or none; their normals at nin) through the
