@@ -504,6 +504,9 @@ def test_radial_profiles_gathered_where_few_points_reach_agree_bitwise(rng, orde
     assert np.array_equal(d(np.asfortranarray(pts)), want, equal_nan=True)
     p32 = pts.astype(np.float32)
     assert np.array_equal(d(p32), far(p32), equal_nan=True)
+    # float32 arithmetic takes the pass too: within 2 ulp of the cloud's scale of float64's
+    err = np.abs(md.Deformer(cs, precision="float32")(p32) - d(p32).astype(np.float64))
+    assert np.nanmax(err) <= 2 * np.spacing(np.float32(1)) and np.isnan(err[11]).all()
     ref = _reference(pts, cs[:-1])  # the curve's distances are checked against the reference elsewhere
     cp = np.array(cs[-1].control_points)
     near_curve = ((pts > cp.min(axis=0) - 0.05) & (pts < cp.max(axis=0) + 0.05)).all(axis=1)

@@ -714,11 +714,11 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // sum that is never -0, so it is left out); (3) the points moved by their sums, one sub-block
     // behind (1) and (2): sums written lane by lane and read a vector at a time right after would
     // wait for the stores to leave the store queue, so (3) reads the other of two buffers (and
-    // zeroes it). Float64, without normals, with four lanes or more.
-    constexpr bool kRadialPass = std::is_same_v<A, double> && !kNormals && N >= 4;
+    // zeroes it). In the arithmetic of the pass (float32 too), without normals, four lanes or more.
+    constexpr bool kRadialPass = !kNormals && N >= 4;
     constexpr int kSub = 64;  // the bits of a uint64_t; simd::lowest_bit(0) = kSub
-    alignas(64) double fb[kRadialPass ? kBlockMax : 1][kSub + 8];
-    alignas(64) double sums[2][4][kRadialPass ? kSub + 8 : 1];  // x, y, z, |f|
+    alignas(64) A fb[kRadialPass ? kBlockMax : 1][kSub + 16];
+    alignas(64) A sums[2][4][kRadialPass ? kSub + 16 : 1];  // x, y, z, |f|
     bool zeroed = false;  // by the first block that takes the pass (not on every call)
     // the n points at P (of the block from s on) through act[0 .. na) into O (non-temporal with nt;
     // the next block prefetched with pf)
@@ -738,7 +738,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 if (ps.weights) std::memcpy(tw, ps.weights + s + full, size_t(n - full) * sizeof(double));
             }
             // (3) of the sub-block from j0 on (its sums at S, zeroed after)
-            auto move = [&](int64_t j0, double (*S)[kSub + 8]) {
+            auto move = [&](int64_t j0, A(*S)[kSub + 16]) {
                 const int64_t j1 = std::min(n, j0 + kSub);
                 for (int64_t j = j0; j < j1; j += N) {
                     const bool whole = j < full;
@@ -762,7 +762,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             };
             for (int64_t j0 = 0; j0 < n; j0 += kSub) {
                 const int64_t j1 = std::min(n, j0 + kSub);
-                double (*S)[kSub + 8] = sums[(j0 / kSub) & 1];
+                A(*S)[kSub + 16] = sums[(j0 / kSub) & 1];
                 uint64_t reach_bits[kBlockMax] = {};    // of a radial constraint: bit j of point j0 + j
                 for (int64_t j = j0; j < j1; j += N) {  // (1)
                     const A* in = j < full ? P + 3 * j : tin;
@@ -797,7 +797,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         continue;
                     }
                     const HotProfile& hp = *c.hp;
-                    const double o[3] = {c.o[0][0], c.o[1][0], c.o[2][0]};
+                    const A o[3] = {c.o[0][0], c.o[1][0], c.o[2][0]};
                     auto profiles = [&](auto kPot) MD_LAMBDA_INLINE {
                         for (uint64_t m = reach_bits[q]; m;) {  // kLanes of them at a time
                             int ix[N];
@@ -809,7 +809,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                             }
                             const V f = radial_as<decltype(kPot)::value, V>(hp, simd::sqrt<A>(d2), nullptr);
                             for (int l = 0; l < int(N); ++l) {
-                                const double fl = f[l];
+                                const A fl = f[l];
                                 for (int a = 0; a < 3; ++a)
                                     if (c.row[a]) S[a][ix[l]] += fl * o[a];
                                 S[3][ix[l]] += fl < 0 ? -fl : fl;
