@@ -662,6 +662,19 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         }
         return vx * vx + vy * vy + vz * vz;
     };
+    // Whether constraint c takes a radial profile (else Wyvill's or Murakami's polynomial of t^2),
+    // and whether that polynomial is Wyvill's: from kForm where it says, else from c's form.
+    auto is_radial = [](auto kForm, const Coeffs& c) MD_LAMBDA_INLINE {
+        constexpr int kF = decltype(kForm)::value;
+        if constexpr (kF & RADIAL) return true;
+        else if constexpr (kF & (POLY_WYVILL | POLY_MURAKAMI)) return false;
+        else return (c.form & RADIAL) != 0;
+    };
+    auto is_wyvill = [](auto kForm, const Coeffs& c) MD_LAMBDA_INLINE {
+        constexpr int kF = decltype(kForm)::value;
+        if constexpr ((kF & (POLY_WYVILL | POLY_MURAKAMI)) != 0) return (kF & POLY_WYVILL) != 0;
+        else return (c.form & POLY_WYVILL) != 0;
+    };
     // The next block's lines (from the point at `in` of a block read in place), read by its bounds
     // while this one computes.
     auto prefetch_next = [](const A* in) MD_LAMBDA_INLINE {
@@ -777,17 +790,17 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         const V t2 = d2 * c.iR2;
                         const auto reach = t2 < one;
                         A* f = fb[q] + (j - j0);
-                        if (decltype(kForm)::value & RADIAL || c.form & RADIAL) {
+                        if (is_radial(kForm, c)) {
                             reach_bits[q] |= uint64_t(simd::bits(reach) & lanes) << (j - j0);
                             simd::store(f, d2);
                         } else {
-                            simd::store(f, reach ? polynomial(c.form & POLY_WYVILL, t2) : zero);
+                            simd::store(f, reach ? polynomial(is_wyvill(kForm, c), t2) : zero);
                         }
                     }
                 }
                 for (int q = 0; q < na; ++q) {  // (2)
                     const Coeffs& c = cf[act[q]];
-                    if (!(decltype(kForm)::value & RADIAL || c.form & RADIAL)) {
+                    if (!is_radial(kForm, c)) {
                         for (int64_t j = 0; j < j1 - j0; j += N) {
                             const V f = simd::load(fb[q] + j);
                             for (int a = 0; a < 3; ++a)
@@ -838,14 +851,13 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             for (V& v : J) v = zero;
         for (int q = 0; q < na; ++q) {
             const Coeffs& c = cf[act[q]];
-            constexpr int kF = decltype(kForm)::value;
-            const bool wyvill = kF ? (kF & POLY_WYVILL) != 0 : (c.form & POLY_WYVILL) != 0;
+            const bool wyvill = is_wyvill(kForm, c);
             V vx, vy, vz;
             const V d2 = offset(kForm, c, x, y, z, jo, vx, vy, vz);
             const V t2 = d2 * c.iR2;
             const auto in = t2 < one;
-            V f, gs;                         // gs: df/dr / r, the gradient's scale
-            if (kF || !(c.form & RADIAL)) {  // f >= 0 on [0, 1), 0 beyond
+            V f, gs;                     // gs: df/dr / r, the gradient's scale
+            if (!is_radial(kForm, c)) {  // f >= 0 on [0, 1), 0 beyond
                 f = polynomial(wyvill, t2);
                 if constexpr (kNormals) {
                     const V u = one - t2;
