@@ -472,8 +472,8 @@ def test_sixteen_small_constraints_agree_bitwise(rng, dtype):
 @pytest.mark.parametrize("n", [4099, 30_000])  # not a multiple of a vector, a sub-block or a block
 def test_radial_profiles_gathered_where_few_points_reach_agree_bitwise(rng, order, n):
     """Small radial constraints (a Bezier potential, linear, Nishimura, a plateau) beside polynomial
-    ones and a curve: blocks whose constraints cover little of them gather the points in reach for
-    the square roots and profiles; the same bits as the per-point loop (with weights, as
+    ones and a curve: blocks whose constraints cover little of them take the square roots and
+    profiles at the points in reach only; the same bits as the per-point loop (with weights, as
     displacements, from Fortran-order and float32 points, with NaN points), and the reference's."""
     cs = [
         md.Point(center=c, radius=0.08, offset=[0.002, 0.001, 0.003], potential=p)
