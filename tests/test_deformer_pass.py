@@ -468,13 +468,9 @@ def test_sixteen_small_constraints_agree_bitwise(rng, dtype):
     assert (d(pts) != pts).any(axis=1).mean() > 0.001
 
 
-@pytest.mark.parametrize("order", ["random", "scan"])
-@pytest.mark.parametrize("n", [4099, 30_000])  # not a multiple of a vector, a sub-block or a block
-def test_radial_profiles_gathered_where_few_points_reach_agree_bitwise(rng, order, n):
-    """Small radial constraints (a Bezier potential, linear, Nishimura, a plateau) beside polynomial
-    ones and a curve: blocks whose constraints cover little of them take the square roots and
-    profiles at the points in reach only; the same bits as the per-point loop (with weights, as
-    displacements, from Fortran-order and float32 points, with NaN points), and the reference's."""
+def _small_mixed(rng):
+    """Small constraints of every fast form: radial profiles (a Bezier potential, linear,
+    Nishimura, a plateau), polynomial ones, a segment and a curve."""
     cs = [
         md.Point(center=c, radius=0.08, offset=[0.002, 0.001, 0.003], potential=p)
         for c, p in zip(
@@ -488,6 +484,17 @@ def test_radial_profiles_gathered_where_few_points_reach_agree_bitwise(rng, orde
     ]
     cs += [md.Bezier(control_points=[[0.6, 0.2, 0.2], [0.7, 0.4, 0.3], [0.8, 0.2, 0.4]], radius=0.05,
                      offset=[0.003, 0, 0], potential={"bezier": [1, 1, 0, 0]})]  # fmt: skip
+    return cs
+
+
+@pytest.mark.parametrize("order", ["random", "scan"])
+@pytest.mark.parametrize("n", [4099, 30_000])  # not a multiple of a vector, a sub-block or a block
+def test_radial_profiles_gathered_where_few_points_reach_agree_bitwise(rng, order, n):
+    """Small radial constraints (a Bezier potential, linear, Nishimura, a plateau) beside polynomial
+    ones and a curve: blocks whose constraints cover little of them take the square roots and
+    profiles at the points in reach only; the same bits as the per-point loop (with weights, as
+    displacements, from Fortran-order and float32 points, with NaN points), and the reference's."""
+    cs = _small_mixed(rng)
     pts = rng.random((n, 3))
     if order == "scan":
         pts = np.ascontiguousarray(pts[np.lexsort((pts[:, 0], np.floor(pts[:, 1] * 50)))])
@@ -514,3 +521,37 @@ def test_radial_profiles_gathered_where_few_points_reach_agree_bitwise(rng, orde
     np.testing.assert_allclose(d(pts)[ok], ref[ok], atol=1e-12)
     assert np.isnan(d(pts)[11]).all()
     assert ((want != pts).any(axis=1) & ok).mean() > 0.01
+
+
+@pytest.mark.parametrize("order", ["random", "scan"])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_normals_through_the_points_in_reach_agree(rng, dtype, order):
+    """With normals, blocks whose constraints cover little of them take every constraint at its
+    in-reach points only (J - I summed there, the bent normals transformed a vector at a time):
+    the positions bit for bit those of the call without normals, the normals those of the
+    per-point pass (with weights too), bit-identical where J = I, and J^-T n of the Jacobian."""
+    cs = _small_mixed(rng)
+    n = 30_011
+    pts = rng.random((n, 3)).astype(dtype)
+    if order == "scan":
+        pts = np.ascontiguousarray(pts[np.lexsort((pts[:, 0], np.floor(pts[:, 1] * 50)))])
+    pts[5] = np.nan
+    nrm = rng.normal(size=pts.shape).astype(dtype)
+    nrm[7] = 0  # a zero normal stays zero
+    d = md.Deformer(cs)
+    far = md.Deformer([*cs, md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")])
+    w = rng.random(n)
+    w[::5] = 0
+    tol = 1e-12 if dtype == np.float64 else 1e-6
+    for kw in ({}, {"weights": w}):
+        moved, normals = d.deform_with_normals(pts, nrm, **kw)
+        assert np.array_equal(moved, d(pts, **kw), equal_nan=True)
+        far_moved, far_normals = far.deform_with_normals(pts, nrm, **kw)
+        # (an ulp apart where a segment's offset is, see above, and a weight keeps it)
+        np.testing.assert_allclose(moved, far_moved, rtol=0, atol=1e-15 if dtype == np.float64 else 0)
+        np.testing.assert_allclose(normals, far_normals, rtol=0, atol=tol)
+        np.testing.assert_allclose(normals, d.transform_normals(pts, nrm, **kw), rtol=0, atol=tol)
+        still = (far.jacobian(pts, **kw) == np.eye(3)).all(axis=(1, 2))
+        assert still.mean() > 0.3 and (~still).mean() > 0.01
+        assert normals[still].tobytes() == nrm[still].tobytes()
+        assert not normals[7].any() and normals[5].tobytes() == nrm[5].tobytes()

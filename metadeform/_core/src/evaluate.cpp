@@ -43,6 +43,9 @@ constexpr double kBlockFixedNormals = 172, kBlockCyclesNormals = 40, kPointCycle
 // AVX2, 8 constraints on points in random order: the pass is 1.6x faster with 7 % of the points
 // in reach of each, 1.45x with 16 %, 1.2x with 41 %, 1.1x slower with 77 %, 1.25x with all).
 constexpr double kRadialShare = 0.7;
+// With normals, every constraint goes so below this share (measured likewise, outputs given: the
+// pass 1.5x faster with 3 % of the points in reach of each, 1.1x with 11 %, 1.3-1.9x slower with 27 %).
+constexpr double kRadialShareNormals = 0.25;
 // Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
 // serially for small n or threads == 1.
 template <class Fn>
@@ -715,6 +718,30 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         }
         simd::interleave_xyz<A>(x, y, z, o);
     };
+    // n' = cof(J) n / det J up to a positive scale (as in run_range), the length of n kept, into
+    // t (J: J - I by rows)
+    auto carried = [&](const V(&J)[9], V nx, V ny, V nz, V& tx, V& ty, V& tz) MD_LAMBDA_INLINE {
+        const V cax = one + J[0], cay = J[3], caz = J[6];
+        const V cbx = J[1], cby = one + J[4], cbz = J[7];
+        const V ccx = J[2], ccy = J[5], ccz = J[8] + one;
+        const V bcx = cby * ccz - cbz * ccy, bcy = cbz * ccx - cbx * ccz, bcz = cbx * ccy - cby * ccx;
+        const V cax_ = ccy * caz - ccz * cay, cay_ = ccz * cax - ccx * caz, caz_ = ccx * cay - ccy * cax;
+        const V abx = cay * cbz - caz * cby, aby = caz * cbx - cax * cbz, abz = cax * cby - cay * cbx;
+        tx = nx * bcx + ny * cax_ + nz * abx;
+        ty = nx * bcy + ny * cay_ + nz * aby;
+        tz = nx * bcz + ny * caz_ + nz * abz;
+        const V det = cax * bcx + cay * bcy + caz * bcz;
+        const V sgn = det > zero ? one : (det < zero ? -one : zero);
+        tx *= sgn;
+        ty *= sgn;
+        tz *= sgn;
+        const V tl = simd::sqrt<A>(tx * tx + ty * ty + tz * tz);
+        const V nl = simd::sqrt<A>(nx * nx + ny * ny + nz * nz);
+        const V scale = tl > zero ? nl / (tl > zero ? tl : one) : zero;
+        tx *= scale;
+        ty *= scale;
+        tz *= scale;
+    };
     // A radial profile costs a square root per constraint and vector of points, wherever they lie;
     // with few points in reach of each constraint (the usual case), it is cheaper to take the roots
     // and the profile over the in-reach points only, a full vector at a time. A block with such a
@@ -727,16 +754,23 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // sum that is never -0, so it is left out); (3) the points moved by their sums, one sub-block
     // behind (1) and (2): sums written lane by lane and read a vector at a time right after would
     // wait for the stores to leave the store queue, so (3) reads the other of two buffers (and
-    // zeroes it). In the arithmetic of the pass (float32 too), without normals, four lanes or more.
-    constexpr bool kRadialPass = !kNormals && N >= 4;
-    constexpr int kSub = 64;  // the bits of a uint64_t; simd::lowest_bit(0) = kSub
-    alignas(64) A fb[kRadialPass ? kBlockMax : 1][kSub + 16];
-    alignas(64) A sums[2][4][kRadialPass ? kSub + 16 : 1];  // x, y, z, |f|
+    // zeroes it). In the arithmetic of the pass (float32 too), four lanes or more.
+    // With normals, where J - I and its transform cost the kernel far more than the positions, every
+    // constraint (polynomial too) goes through its in-reach points: (1) sets their bits only; (2)
+    // reads their coordinates, takes their offsets again, f and its gradient, and adds to the sums
+    // of J - I and of the bend (the kernel's `bt`) beside those of the displacement; (3) copies the
+    // sub-block's normals and transforms those of its bent points (bend not 0), kLanes at a time
+    // through their bits, the spare lanes repeating the first.
+    constexpr bool kRadialPass = N >= 4;
+    constexpr int kSub = 64;                  // the bits of a uint64_t; simd::lowest_bit(0) = kSub
+    constexpr int kRows = kNormals ? 14 : 4;  // x, y, z, |f|; with normals J - I by rows (4 ..), the bend (13)
+    alignas(64) A fb[kRadialPass && !kNormals ? kBlockMax : 1][kSub + 16];
+    alignas(64) A sums[2][kRows][kRadialPass ? kSub + 16 : 1];
     bool zeroed = false;  // by the first block that takes the pass (not on every call)
-    // the n points at P (of the block from s on) through act[0 .. na) into O (non-temporal with nt;
-    // the next block prefetched with pf)
-    auto radial_block = [&](auto kForm, const A* P, A* O, int64_t s, int64_t n, const uint32_t* act, int na, bool nt,
-                            bool pf) {
+    // the n points at P (of the block from s on; their normals at NP) through act[0 .. na) into O
+    // (non-temporal with nt; the next block's points prefetched with pf, its normals with npf) and NO
+    auto radial_block = [&](auto kForm, const A* P, A* O, const A* NP, A* NO, int64_t s, int64_t n, const uint32_t* act,
+                            int na, bool nt, bool pf, bool npf) {
         if constexpr (kRadialPass) {
             if (!zeroed) {
                 std::memset(fb, 0, sizeof fb);
@@ -750,18 +784,29 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 std::memcpy(tin, P + 3 * full, size_t(3 * (n - full)) * sizeof(A));
                 if (ps.weights) std::memcpy(tw, ps.weights + s + full, size_t(n - full) * sizeof(double));
             }
+            bool jrow[3] = {false, false, false};  // rows of J - I some constraint adds to
+            for (int q = 0; q < na; ++q)
+                for (int a = 0; a < 3; ++a) jrow[a] = jrow[a] || cf[act[q]].row[a];
             // (3) of the sub-block from j0 on (its sums at S, zeroed after)
             auto move = [&](int64_t j0, A(*S)[kSub + 16]) {
                 const int64_t j1 = std::min(n, j0 + kSub);
+                uint64_t bent = 0;  // bit j: the normal of point j0 + j is transformed
                 for (int64_t j = j0; j < j1; j += N) {
                     const bool whole = j < full;
+                    const double* w = ps.weights ? (whole ? ps.weights + s + j : tw) : nullptr;
                     V x, y, z, d[4], o[3];
                     simd::load_xyz<A>(whole ? P + 3 * j : tin, x, y, z);
                     for (int a = 0; a < 4; ++a) {
                         d[a] = simd::load(S[a] + (j - j0));
                         simd::store(S[a] + (j - j0), zero);
                     }
-                    place(x, y, z, d[0], d[1], d[2], d[3], ps.weights ? (whole ? ps.weights + s + j : tw) : nullptr, o);
+                    if constexpr (kNormals) {
+                        V bt = simd::load(S[13] + (j - j0));
+                        simd::store(S[13] + (j - j0), zero);
+                        if (w) bt *= simd::load_from_double<A>(w);
+                        bent |= uint64_t(simd::bits(bt != zero)) << (j - j0);
+                    }
+                    place(x, y, z, d[0], d[1], d[2], d[3], w, o);
                     if (whole) {
                         for (int v = 0; v < 3; ++v) {
                             if (nt) simd::stream(O + 3 * j + v * N, o[v]);
@@ -772,14 +817,53 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         std::memcpy(O + 3 * j, tout, size_t(3 * (n - j)) * sizeof(A));
                     }
                 }
+                if constexpr (kNormals) {
+                    std::memcpy(NO + 3 * j0, NP + 3 * j0, size_t(3 * (j1 - j0)) * sizeof(A));
+                    for (uint64_t m = bent; m;) {
+                        int at[N];
+                        for (int l = 0; l < int(N); ++l) {
+                            const int b = simd::lowest_bit(m);
+                            m &= m - 1;
+                            at[l] = b < kSub ? b : at[0];
+                        }
+                        V J[9], nx, ny, nz, tx, ty, tz;
+                        for (int r = 0; r < 9; ++r) {
+                            J[r] = zero;
+                            if (jrow[r / 3])
+                                for (int l = 0; l < int(N); ++l) J[r][l] = S[4 + r][at[l]];
+                        }
+                        for (int l = 0; l < int(N); ++l) {
+                            const A* q = NP + 3 * (j0 + at[l]);
+                            nx[l] = q[0];
+                            ny[l] = q[1];
+                            nz[l] = q[2];
+                        }
+                        if (ps.weights) {
+                            V w;
+                            for (int l = 0; l < int(N); ++l) w[l] = A(ps.weights[s + j0 + at[l]]);
+                            for (V& v : J) v *= w;
+                        }
+                        carried(J, nx, ny, nz, tx, ty, tz);
+                        for (int l = 0; l < int(N); ++l) {
+                            A* q = NO + 3 * (j0 + at[l]);
+                            q[0] = tx[l];
+                            q[1] = ty[l];
+                            q[2] = tz[l];
+                        }
+                    }
+                    for (int r = 0; r < 9; ++r)
+                        if (jrow[r / 3])
+                            for (int64_t j = 0; j < j1 - j0; j += N) simd::store(S[4 + r] + j, zero);
+                }
             };
             for (int64_t j0 = 0; j0 < n; j0 += kSub) {
                 const int64_t j1 = std::min(n, j0 + kSub);
                 A(*S)[kSub + 16] = sums[(j0 / kSub) & 1];
-                uint64_t reach_bits[kBlockMax] = {};    // of a radial constraint: bit j of point j0 + j
+                uint64_t reach_bits[kBlockMax] = {};    // of a constraint taken so: bit j of point j0 + j
                 for (int64_t j = j0; j < j1; j += N) {  // (1)
                     const A* in = j < full ? P + 3 * j : tin;
                     if (pf && j < full) prefetch_next(in);
+                    if (kNormals && npf && j < full) prefetch_next(NP + 3 * j);
                     const uint32_t lanes = j < full ? (1u << N) - 1 : (1u << (n - j)) - 1;
                     V x, y, z;
                     simd::load_xyz<A>(in, x, y, z);
@@ -789,47 +873,98 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         const V d2 = offset(kForm, c, x, y, z, j, vx, vy, vz);
                         const V t2 = d2 * c.iR2;
                         const auto reach = t2 < one;
-                        A* f = fb[q] + (j - j0);
-                        if (is_radial(kForm, c)) {
+                        if (kNormals || is_radial(kForm, c))
                             reach_bits[q] |= uint64_t(simd::bits(reach) & lanes) << (j - j0);
-                            simd::store(f, d2);
-                        } else {
-                            simd::store(f, reach ? polynomial(is_wyvill(kForm, c), t2) : zero);
+                        if constexpr (!kNormals) {
+                            A* f = fb[q] + (j - j0);
+                            if (is_radial(kForm, c)) simd::store(f, d2);
+                            else simd::store(f, reach ? polynomial(is_wyvill(kForm, c), t2) : zero);
                         }
                     }
                 }
                 for (int q = 0; q < na; ++q) {  // (2)
                     const Coeffs& c = cf[act[q]];
-                    if (!is_radial(kForm, c)) {
-                        for (int64_t j = 0; j < j1 - j0; j += N) {
-                            const V f = simd::load(fb[q] + j);
-                            for (int a = 0; a < 3; ++a)
-                                if (c.row[a]) simd::store(S[a] + j, simd::load(S[a] + j) + f * c.o[a]);
-                            simd::store(S[3] + j, simd::load(S[3] + j) + f);  // f >= 0
+                    if constexpr (!kNormals) {
+                        if (!is_radial(kForm, c)) {
+                            for (int64_t j = 0; j < j1 - j0; j += N) {
+                                const V f = simd::load(fb[q] + j);
+                                for (int a = 0; a < 3; ++a)
+                                    if (c.row[a]) simd::store(S[a] + j, simd::load(S[a] + j) + f * c.o[a]);
+                                simd::store(S[3] + j, simd::load(S[3] + j) + f);  // f >= 0
+                            }
+                            continue;
                         }
-                        continue;
                     }
+                    if (!reach_bits[q]) continue;
                     const HotProfile& hp = *c.hp;
-                    const A o[3] = {c.o[0][0], c.o[1][0], c.o[2][0]};
-                    auto profiles = [&](auto kPot) MD_LAMBDA_INLINE {
+                    const A o[3] = {c.o[0][0], c.o[1][0], c.o[2][0]}, ho = c.ho[0];
+                    // kPot: a potential (radial_as), or -1: c's polynomial of t^2 (with normals)
+                    auto gathered = [&](auto kPot) MD_LAMBDA_INLINE {
+                        constexpr int kP = decltype(kPot)::value;
                         for (uint64_t m = reach_bits[q]; m;) {  // kLanes of them at a time
-                            int ix[N];
-                            V d2;
+                            int ix[N];                          // their rows in the sums
+                            V d2, vx, vy, vz, f, gs;
                             for (int l = 0; l < int(N); ++l) {
                                 ix[l] = simd::lowest_bit(m);  // kSub once m is spent
                                 m &= m - 1;
-                                d2[l] = fb[q][ix[l]];
                             }
-                            const V f = radial_as<decltype(kPot)::value, V>(hp, simd::sqrt<A>(d2), nullptr);
+                            if constexpr (kNormals) {  // the offsets again, from the points (the spare lanes': the
+                                                       // first's)
+                                int at[N];
+                                V x, y, z;
+                                for (int l = 0; l < int(N); ++l) {
+                                    at[l] = ix[l] < kSub ? ix[l] : ix[0];
+                                    const A* p = P + 3 * (j0 + at[l]);
+                                    x[l] = p[0];
+                                    y[l] = p[1];
+                                    z[l] = p[2];
+                                }
+                                if (!(decltype(kForm)::value & POINT) && (c.form & CURVE)) {
+                                    for (int l = 0; l < int(N); ++l) {
+                                        const A* cq = cv[c.slot] + j0 + at[l];
+                                        vx[l] = cq[0];
+                                        vy[l] = cq[kCurveChunk];
+                                        vz[l] = cq[2 * kCurveChunk];
+                                    }
+                                    d2 = vx * vx + vy * vy + vz * vz;
+                                } else {
+                                    d2 = offset(kForm, c, x, y, z, 0, vx, vy, vz);
+                                }
+                            } else {
+                                for (int l = 0; l < int(N); ++l) d2[l] = fb[q][ix[l]];
+                            }
+                            if constexpr (kP < 0) {
+                                const bool wyvill = is_wyvill(kForm, c);
+                                const V t2 = d2 * c.iR2, u = one - t2;
+                                f = polynomial(wyvill, t2);
+                                const V dft2 = wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2)
+                                                      : simd::lit<V>(-2) * u;
+                                gs = simd::lit<V>(2) * dft2 * c.iR2;
+                            } else if constexpr (kNormals) {
+                                const V r = simd::sqrt<A>(d2);
+                                V dfdr;
+                                f = radial_as<kP, V>(hp, r, &dfdr);
+                                gs = r > zero ? dfdr / r : zero;
+                            } else {
+                                f = radial_as<kP, V>(hp, simd::sqrt<A>(d2), nullptr);
+                            }
                             for (int l = 0; l < int(N); ++l) {
                                 const A fl = f[l];
                                 for (int a = 0; a < 3; ++a)
                                     if (c.row[a]) S[a][ix[l]] += fl * o[a];
                                 S[3][ix[l]] += fl < 0 ? -fl : fl;
+                                if constexpr (kNormals) {  // as the kernel's J and bt
+                                    const A gl = gs[l], g[3] = {gl * vx[l], gl * vy[l], gl * vz[l]};
+                                    for (int a = 0; a < 3; ++a)
+                                        if (c.row[a])
+                                            for (int k = 0; k < 3; ++k) S[4 + 3 * a + k][ix[l]] += o[a] * g[k];
+                                    S[13][ix[l]] += ho * (gl < 0 ? -gl : gl) * d2[l];
+                                }
                             }
                         }
                     };
-                    if (reach_bits[q]) with_potential(hp, profiles);
+                    if (kNormals && !is_radial(kForm, c)) gathered(std::integral_constant<int, -1>{});
+                    else with_potential(hp, gathered);
                 }
                 // (3) for the sub-block before this one
                 if (j0 > 0) move(j0 - kSub, sums[(j0 / kSub - 1) & 1]);
@@ -893,29 +1028,12 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             }
         place(x, y, z, dx, dy, dz, mv, w, o);
         if constexpr (kNormals) {
-            // n' = cof(J) n / det J up to a positive scale (as in run_range), the length of n kept;
             // where J = I, n bit-identical
-            V nx, ny, nz;
+            V nx, ny, nz, tx, ty, tz;
             simd::load_xyz<A>(nin, nx, ny, nz);
-            const V cax = one + J[0], cay = J[3], caz = J[6];
-            const V cbx = J[1], cby = one + J[4], cbz = J[7];
-            const V ccx = J[2], ccy = J[5], ccz = J[8] + one;
-            const V bcx = cby * ccz - cbz * ccy, bcy = cbz * ccx - cbx * ccz, bcz = cbx * ccy - cby * ccx;
-            const V cax_ = ccy * caz - ccz * cay, cay_ = ccz * cax - ccx * caz, caz_ = ccx * cay - ccy * cax;
-            const V abx = cay * cbz - caz * cby, aby = caz * cbx - cax * cbz, abz = cax * cby - cay * cbx;
-            V tx = nx * bcx + ny * cax_ + nz * abx;
-            V ty = nx * bcy + ny * cay_ + nz * aby;
-            V tz = nx * bcz + ny * caz_ + nz * abz;
-            const V det = cax * bcx + cay * bcy + caz * bcz;
-            const V sgn = det > zero ? one : (det < zero ? -one : zero);
-            tx *= sgn;
-            ty *= sgn;
-            tz *= sgn;
-            const V tl = simd::sqrt<A>(tx * tx + ty * ty + tz * tz);
-            const V nl = simd::sqrt<A>(nx * nx + ny * ny + nz * nz);
-            const V scale = tl > zero ? nl / (tl > zero ? tl : one) : zero;
+            carried(J, nx, ny, nz, tx, ty, tz);
             const auto bent = bt != zero;
-            simd::interleave_xyz<A>(bent ? tx * scale : nx, bent ? ty * scale : ny, bent ? tz * scale : nz, no);
+            simd::interleave_xyz<A>(bent ? tx : nx, bent ? ty : ny, bent ? tz : nz, no);
         }
     };
     const PointsView<T>& pts = ps.pts;
@@ -976,7 +1094,26 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                           double(lo[1]) > box.hi.y || double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
             if (!misses) act[na++] = uint32_t(k);
         }
-        if (kernel_cycles(na) > per_point_cycles) {  // cheaper point by point
+        bool radial = false;
+        if constexpr (kRadialPass) {  // where the radial constraints' boxes (with normals: all) cover little of the
+                                      // block's
+            double share = 0;
+            int nr = 0;
+            for (int a = 0; a < na; ++a)
+                if (kNormals || (cf[act[a]].form & RADIAL)) {
+                    const AABB& box = cs_[act[a]].box;
+                    double f = 1;
+                    for (int ax = 0; ax < 3; ++ax) {
+                        const double l = double(lo[ax]), h = double(hi[ax]);
+                        const double over = std::min(h, box.hi[ax]) - std::max(l, box.lo[ax]);
+                        f *= h > l ? std::clamp(over / (h - l), 0.0, 1.0) : 1.0;
+                    }
+                    share += f;
+                    ++nr;
+                }
+            radial = nr > 0 && valid && share < (kNormals ? kRadialShareNormals : kRadialShare) * nr;
+        }
+        if (!(kNormals && radial) && kernel_cycles(na) > per_point_cycles) {  // cheaper point by point
             run_range<T, kNormals>(ps, s, s + n, nullptr);
             return;
         }
@@ -995,30 +1132,16 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         // every point comes out as it went in (and its normal)
         const bool copy = na == 0 && deformed && !ps.weights;
         V o[3], no[3];
-        bool radial = false;
-        if constexpr (kRadialPass) {  // where the radial constraints' boxes cover little of the block's
-            double share = 0;
-            int nr = 0;
-            for (int a = 0; a < na; ++a)
-                if (cf[act[a]].form & RADIAL) {
-                    const AABB& box = cs_[act[a]].box;
-                    double f = 1;
-                    for (int ax = 0; ax < 3; ++ax) {
-                        const double l = double(lo[ax]), h = double(hi[ax]);
-                        const double over = std::min(h, box.hi[ax]) - std::max(l, box.lo[ax]);
-                        f *= h > l ? std::clamp(over / (h - l), 0.0, 1.0) : 1.0;
-                    }
-                    share += f;
-                    ++nr;
-                }
-            radial = nr > 0 && valid && share < kRadialShare * nr;
-        }
         uint8_t all = 0xff;  // the form bits every constraint has
         for (int a = 0; a < na; ++a) all &= cf[act[a]].form;
         using Any = std::integral_constant<int, 0>;
         if (radial && all == (POINT | RADIAL))
-            radial_block(std::integral_constant<int, POINT | RADIAL>{}, P, O, s, n, act, na, nt, direct);
-        else if (radial) radial_block(Any{}, P, O, s, n, act, na, nt, direct);
+            radial_block(std::integral_constant<int, POINT | RADIAL>{}, P, O, NP, NO, s, n, act, na, nt, direct,
+                         ndirect);
+        else if (kNormals && radial && all == (POINT | POLY_WYVILL))
+            radial_block(std::integral_constant<int, POINT | POLY_WYVILL>{}, P, O, NP, NO, s, n, act, na, nt, direct,
+                         ndirect);
+        else if (radial) radial_block(Any{}, P, O, NP, NO, s, n, act, na, nt, direct, ndirect);
         int64_t j = radial ? n : 0;  // the vector loop and the tail below: nothing left after the pass
         auto vectors = [&](auto kForm) MD_LAMBDA_INLINE {
             for (; j + N <= n; j += N) {
