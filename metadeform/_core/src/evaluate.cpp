@@ -43,9 +43,13 @@ constexpr double kBlockFixedNormals = 172, kBlockCyclesNormals = 40, kPointCycle
 // AVX2, 8 constraints on points in random order: the pass is 1.6x faster with 7 % of the points
 // in reach of each, 1.45x with 16 %, 1.2x with 41 %, 1.1x slower with 77 %, 1.25x with all).
 constexpr double kRadialShare = 0.7;
-// With normals, every constraint goes so below this share (measured likewise, outputs given: the
-// pass 1.5x faster with 3 % of the points in reach of each, 1.1x with 11 %, 1.3-1.9x slower with 27 %).
-constexpr double kRadialShareNormals = 0.25;
+// Every constraint (polynomial ones too) goes so below these shares of all the constraints' boxes,
+// without normals from 4 constraints on (measured likewise, outputs given; Wyvill's potential, R =
+// 0.02 to 0.3, the pass against the kernel: 1.1x faster with 4 constraints, 1.3x with 8 and 16,
+// with 0.003 % to 0.3 % of the points in reach of each; 2 constraints 1.1x slower; with 3.4 % the
+// same; with 11 %, 1.2x slower) and with normals (1.5x faster with 3 %, 1.1x with 11 %, 1.3-1.9x
+// slower with 27 %).
+constexpr double kGatherShare = 0.1, kGatherShareNormals = 0.25;
 // Runs fn(begin, end) over [0, n) in chunks of about `grain`, on `threads` TBB workers (0: all),
 // serially for small n or threads == 1.
 template <class Fn>
@@ -755,12 +759,14 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // behind (1) and (2): sums written lane by lane and read a vector at a time right after would
     // wait for the stores to leave the store queue, so (3) reads the other of two buffers (and
     // zeroes it). In the arithmetic of the pass (float32 too), four lanes or more.
-    // With normals, where J - I and its transform cost the kernel far more than the positions, every
-    // constraint (polynomial too) goes through its in-reach points: (1) sets their bits only; (2)
-    // reads their coordinates, takes their offsets again, f and its gradient, and adds to the sums
-    // of J - I and of the bend (the kernel's `bt`) beside those of the displacement; (3) copies the
-    // sub-block's normals and transforms those of its bent points (bend not 0), kLanes at a time
-    // through their bits, the spare lanes repeating the first.
+    // Where the boxes of all the block's constraints cover little of it (gather_all; always so with
+    // normals), the polynomial ones go through their in-reach points too (their t^2 from fb in
+    // (2)): the kernel's time goes to vectors and constraints where no point is in reach. With
+    // normals, where J - I and its transform cost the kernel far more than the positions, (1) sets
+    // the bits only; (2) reads the in-reach points' coordinates, takes their offsets again, f and
+    // its gradient, and adds to the sums of J - I and of the bend (the kernel's `bt`) beside those
+    // of the displacement; (3) copies the sub-block's normals and transforms those of its bent
+    // points (bend not 0), kLanes at a time through their bits, the spare lanes repeating the first.
     constexpr bool kRadialPass = N >= 4;
     constexpr int kSub = 64;                  // the bits of a uint64_t; simd::lowest_bit(0) = kSub
     constexpr int kRows = kNormals ? 14 : 4;  // x, y, z, |f|; with normals J - I by rows (4 ..), the bend (13)
@@ -770,7 +776,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // the n points at P (of the block from s on; their normals at NP) through act[0 .. na) into O
     // (non-temporal with nt; the next block's points prefetched with pf, its normals with npf) and NO
     auto radial_block = [&](auto kForm, const A* P, A* O, const A* NP, A* NO, int64_t s, int64_t n, const uint32_t* act,
-                            int na, bool nt, bool pf, bool npf) {
+                            int na, bool gather_all, bool nt, bool pf, bool npf) {
         if constexpr (kRadialPass) {
             if (!zeroed) {
                 std::memset(fb, 0, sizeof fb);
@@ -873,11 +879,11 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         const V d2 = offset(kForm, c, x, y, z, j, vx, vy, vz);
                         const V t2 = d2 * c.iR2;
                         const auto reach = t2 < one;
-                        if (kNormals || is_radial(kForm, c))
+                        if (gather_all || is_radial(kForm, c))
                             reach_bits[q] |= uint64_t(simd::bits(reach) & lanes) << (j - j0);
                         if constexpr (!kNormals) {
                             A* f = fb[q] + (j - j0);
-                            if (is_radial(kForm, c)) simd::store(f, d2);
+                            if (gather_all || is_radial(kForm, c)) simd::store(f, d2);
                             else simd::store(f, reach ? polynomial(is_wyvill(kForm, c), t2) : zero);
                         }
                     }
@@ -885,7 +891,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 for (int q = 0; q < na; ++q) {  // (2)
                     const Coeffs& c = cf[act[q]];
                     if constexpr (!kNormals) {
-                        if (!is_radial(kForm, c)) {
+                        if (!gather_all && !is_radial(kForm, c)) {
                             for (int64_t j = 0; j < j1 - j0; j += N) {
                                 const V f = simd::load(fb[q] + j);
                                 for (int a = 0; a < 3; ++a)
@@ -935,11 +941,14 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                             }
                             if constexpr (kP < 0) {
                                 const bool wyvill = is_wyvill(kForm, c);
-                                const V t2 = d2 * c.iR2, u = one - t2;
+                                const V t2 = d2 * c.iR2;
                                 f = polynomial(wyvill, t2);
-                                const V dft2 = wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2)
-                                                      : simd::lit<V>(-2) * u;
-                                gs = simd::lit<V>(2) * dft2 * c.iR2;
+                                if constexpr (kNormals) {
+                                    const V u = one - t2;
+                                    const V dft2 = wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2)
+                                                          : simd::lit<V>(-2) * u;
+                                    gs = simd::lit<V>(2) * dft2 * c.iR2;
+                                }
                             } else if constexpr (kNormals) {
                                 const V r = simd::sqrt<A>(d2);
                                 V dfdr;
@@ -963,7 +972,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                             }
                         }
                     };
-                    if (kNormals && !is_radial(kForm, c)) gathered(std::integral_constant<int, -1>{});
+                    if (!is_radial(kForm, c)) gathered(std::integral_constant<int, -1>{});
                     else with_potential(hp, gathered);
                 }
                 // (3) for the sub-block before this one
@@ -1094,26 +1103,29 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                           double(lo[1]) > box.hi.y || double(hi[2]) < box.lo.z || double(lo[2]) > box.hi.z);
             if (!misses) act[na++] = uint32_t(k);
         }
-        bool radial = false;
-        if constexpr (kRadialPass) {  // where the radial constraints' boxes (with normals: all) cover little of the
-                                      // block's
-            double share = 0;
+        // The radial pass where the boxes cover little of the block's: those of its radial
+        // constraints, or (gather_all: every constraint at its in-reach points) those of all of them.
+        bool radial = false, gather_all = false;
+        if constexpr (kRadialPass) {
+            double share = 0, share_r = 0;
             int nr = 0;
-            for (int a = 0; a < na; ++a)
-                if (kNormals || (cf[act[a]].form & RADIAL)) {
-                    const AABB& box = cs_[act[a]].box;
-                    double f = 1;
-                    for (int ax = 0; ax < 3; ++ax) {
-                        const double l = double(lo[ax]), h = double(hi[ax]);
-                        const double over = std::min(h, box.hi[ax]) - std::max(l, box.lo[ax]);
-                        f *= h > l ? std::clamp(over / (h - l), 0.0, 1.0) : 1.0;
-                    }
-                    share += f;
-                    ++nr;
+            for (int a = 0; a < na; ++a) {
+                const AABB& box = cs_[act[a]].box;
+                double f = 1;
+                for (int ax = 0; ax < 3; ++ax) {
+                    const double l = double(lo[ax]), h = double(hi[ax]);
+                    const double over = std::min(h, box.hi[ax]) - std::max(l, box.lo[ax]);
+                    f *= h > l ? std::clamp(over / (h - l), 0.0, 1.0) : 1.0;
                 }
-            radial = nr > 0 && valid && share < (kNormals ? kRadialShareNormals : kRadialShare) * nr;
+                share += f;
+                if (cf[act[a]].form & RADIAL) share_r += f, ++nr;
+            }
+            if (valid && na > 0) {
+                gather_all = share < (kNormals ? kGatherShareNormals : kGatherShare) * na && (kNormals || na >= 4);
+                radial = gather_all || (!kNormals && nr > 0 && share_r < kRadialShare * nr);
+            }
         }
-        if (!(kNormals && radial) && kernel_cycles(na) > per_point_cycles) {  // cheaper point by point
+        if (!gather_all && kernel_cycles(na) > per_point_cycles) {  // cheaper point by point
             run_range<T, kNormals>(ps, s, s + n, nullptr);
             return;
         }
@@ -1136,12 +1148,12 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         for (int a = 0; a < na; ++a) all &= cf[act[a]].form;
         using Any = std::integral_constant<int, 0>;
         if (radial && all == (POINT | RADIAL))
-            radial_block(std::integral_constant<int, POINT | RADIAL>{}, P, O, NP, NO, s, n, act, na, nt, direct,
-                         ndirect);
-        else if (kNormals && radial && all == (POINT | POLY_WYVILL))
-            radial_block(std::integral_constant<int, POINT | POLY_WYVILL>{}, P, O, NP, NO, s, n, act, na, nt, direct,
-                         ndirect);
-        else if (radial) radial_block(Any{}, P, O, NP, NO, s, n, act, na, nt, direct, ndirect);
+            radial_block(std::integral_constant<int, POINT | RADIAL>{}, P, O, NP, NO, s, n, act, na, gather_all, nt,
+                         direct, ndirect);
+        else if (radial && all == (POINT | POLY_WYVILL))
+            radial_block(std::integral_constant<int, POINT | POLY_WYVILL>{}, P, O, NP, NO, s, n, act, na, gather_all,
+                         nt, direct, ndirect);
+        else if (radial) radial_block(Any{}, P, O, NP, NO, s, n, act, na, gather_all, nt, direct, ndirect);
         int64_t j = radial ? n : 0;  // the vector loop and the tail below: nothing left after the pass
         auto vectors = [&](auto kForm) MD_LAMBDA_INLINE {
             for (; j + N <= n; j += N) {
