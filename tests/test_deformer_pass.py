@@ -555,3 +555,6 @@ def test_normals_through_the_points_in_reach_agree(rng, dtype, order):
         assert still.mean() > 0.3 and (~still).mean() > 0.01
         assert normals[still].tobytes() == nrm[still].tobytes()
         assert not normals[7].any() and normals[5].tobytes() == nrm[5].tobytes()
+        p2, n2 = pts.copy(), nrm.copy()  # in place: the same bits
+        d.deform_with_normals(p2, n2, out=p2, out_normals=n2, **kw)
+        assert np.array_equal(p2, moved, equal_nan=True) and np.array_equal(n2, normals, equal_nan=True)

@@ -5,7 +5,8 @@ Cases (N points each, sizes from ``--sizes``, default 2e6 and 2e7):
 
 * binary PLY (float32 x y z, uchar red green blue): metadeform against a plain numpy memmap copy of
   the vertex records; the same with float32 normals (nx ny nz, carried by J^-T in the same pass),
-  also against the file without normals (``x without normals``);
+  also against the file without normals (``x without normals``, that file's runs interleaved with
+  these);
 * LAS 1.4 point format 7 and the same as LAZ (``laspy[lazrs]``): metadeform against laspy's chunked
   read and write;
 * ASCII PLY at the largest size divided by 2 (default 1e7): metadeform against a plain read of the
@@ -197,14 +198,23 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 3, work_dir: str | No
                 _make_las(src, n)
             else:
                 _make_ply(src, n, ascii=name.startswith("ASCII"), normals=name.endswith("normals"))
-            ours, base = [], []
+            ours, base, without = [], [], []
+            # the file with normals against the same points without them (kept from the case
+            # before), timed round robin with the others
+            plain_src = os.path.join(tmp, "plain.ply") if name == "binary PLY + normals" else None
+            if plain_src is not None and not os.path.exists(plain_src):
+                plain_src = None
             # one untimed run of each first: on this machine's thin-provisioned disk the first
             # write of an output's blocks costs 3-5x the later ones, for either method
             _child(floor, spec, src, os.path.join(tmp, f"floor{ext}"))
             _child(_OURS, spec, src, os.path.join(tmp, f"out{ext}"))
+            if plain_src is not None:
+                _child(_OURS, spec, plain_src, os.path.join(tmp, "out-plain.ply"))
             for _ in range(repeat):  # interleaved
                 base.append(_child(floor, spec, src, os.path.join(tmp, f"floor{ext}")))
                 ours.append(_child(_OURS, spec, src, os.path.join(tmp, f"out{ext}")))
+                if plain_src is not None:
+                    without.append(_child(_OURS, spec, plain_src, os.path.join(tmp, "out-plain.ply")))
             t_ours = float(np.median([r["seconds"] for r in ours]))
             t_base = float(np.median([r["seconds"] for r in base]))
             rss = max(r["rss_mib"] for r in ours)
@@ -220,12 +230,14 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 3, work_dir: str | No
                     "floor_rss_mib": round(max(r["rss_mib"] for r in base), 1),
                 }
             )
-            os.remove(src)
-    # normals carried in the pass: the same positions without them
-    plain = {r["N"]: r["metadeform_s"] for r in out if r["case"] == "binary PLY"}
-    for r in out:
-        if r["case"] == "binary PLY + normals" and r["N"] in plain:
-            r["x without normals"] = round(r["metadeform_s"] / plain[r["N"]], 2)
+            if without:  # normals carried in the pass: the same positions without them
+                out[-1]["x without normals"] = round(t_ours / float(np.median([r["seconds"] for r in without])), 2)
+            if name == "binary PLY":
+                os.replace(src, os.path.join(tmp, "plain.ply"))
+            else:
+                os.remove(src)
+                if plain_src is not None:
+                    os.remove(plain_src)
     # RSS growth with N: the same case at the largest size against the smallest
     by = {(r["case"], r["N"]): r["metadeform_rss_mib"] for r in out}
     lo, hi = min(sizes), max(sizes)

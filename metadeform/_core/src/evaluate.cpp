@@ -824,7 +824,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                     }
                 }
                 if constexpr (kNormals) {
-                    std::memcpy(NO + 3 * j0, NP + 3 * j0, size_t(3 * (j1 - j0)) * sizeof(A));
+                    if (NO != NP) std::memcpy(NO + 3 * j0, NP + 3 * j0, size_t(3 * (j1 - j0)) * sizeof(A));
                     for (uint64_t m = bent; m;) {
                         int at[N];
                         for (int l = 0; l < int(N); ++l) {

@@ -83,45 +83,49 @@ bool same_bits(const T* a, const T* b) {
     return ((x[0] ^ y[0]) | (x[1] ^ y[1]) | (x[2] ^ y[2])) == 0;
 }
 
-// Three fields (at byte offsets off[3] of each record, scaled by scale[a] and shifted by
-// offset[a]) of records [b, b + n) into P (3 n values), the field type fixed at compile time
-// (the gather is the one loop over every record; a switch per value kept it from vectorizing).
-template <class T, char kType>
-void gather_fields(const RecordLayout& rl, const int64_t* off, const double* scale, const double* offset, int64_t b,
-                   int64_t n, T* P) {
+// The positions (fields of kType at rl.pos, scaled and shifted) of records [b, b + n) into P and,
+// unless kNType is 0, their normals (fields of kNType at rl.nrm) into N: 3 n values each, in one
+// loop over the records, the types fixed at compile time (a switch per value kept the loop from
+// vectorizing; one loop over the records is 1.15x faster than one per field on 27-byte records).
+template <class T, char kType, char kNType>
+void gather(const RecordLayout& rl, int64_t b, int64_t n, T* P, T* N) {
     const int64_t is = rl.itemsize;
     const uint8_t* base = rl.data + b * is;
-    for (int a = 0; a < 3; ++a) {
-        const uint8_t* f = base + off[a];
-        const double sc = scale[a], of = offset[a];
-        for (int64_t i = 0; i < n; ++i) P[3 * i + a] = read_field<T>(f + i * is, kType, sc, of);
+    for (int64_t i = 0; i < n; ++i) {
+        const uint8_t* r = base + i * is;
+        for (int a = 0; a < 3; ++a) P[3 * i + a] = read_field<T>(r + rl.pos[a], kType, rl.scale[a], rl.offset[a]);
+        if constexpr (kNType != 0)
+            for (int a = 0; a < 3; ++a) N[3 * i + a] = read_field<T>(r + rl.nrm[a], kNType, 1.0, 0.0);
     }
 }
 
+template <class T, char kType>
+void gather(const RecordLayout& rl, int64_t b, int64_t n, T* P, T* N) {
+    if (!rl.has_normals) gather<T, kType, 0>(rl, b, n, P, N);
+    else if (rl.nrm_type == 'f') gather<T, kType, 'f'>(rl, b, n, P, N);
+    else gather<T, kType, 'd'>(rl, b, n, P, N);
+}
+
 template <class T>
-void gather_fields(const RecordLayout& rl, char type, const int64_t* off, const double* scale, const double* offset,
-                   int64_t b, int64_t n, T* P) {
-    switch (type) {
-        case 'f': return gather_fields<T, 'f'>(rl, off, scale, offset, b, n, P);
-        case 'i': return gather_fields<T, 'i'>(rl, off, scale, offset, b, n, P);
-        default: return gather_fields<T, 'd'>(rl, off, scale, offset, b, n, P);
+void gather(const RecordLayout& rl, int64_t b, int64_t n, T* P, T* N) {
+    switch (rl.pos_type) {
+        case 'f': return gather<T, 'f'>(rl, b, n, P, N);
+        case 'i': return gather<T, 'i'>(rl, b, n, P, N);
+        default: return gather<T, 'd'>(rl, b, n, P, N);
     }
 }
 
 // A task's arrays, kept by its thread from block to block (grown, never zeroed).
 template <class T>
 struct Scratch {
-    std::vector<T> P, O, N, NO;
+    std::vector<T> P, O, N;  // points, moved points, normals (carried in place)
     void fit(int64_t n, bool normals) {
         const size_t m = size_t(3 * n);
         if (P.size() < m) {
             P.resize(m);
             O.resize(m);
         }
-        if (normals && N.size() < m) {
-            N.resize(m);
-            NO.resize(m);
-        }
+        if (normals && N.size() < m) N.resize(m);
     }
 };
 
@@ -134,20 +138,18 @@ RecordResult run(const Evaluator& ev, const RecordLayout& rl, const double* weig
         const int64_t b = r.begin(), n = r.end() - r.begin();
         Scratch<T>& sc = scratch.local();
         sc.fit(n, rl.has_normals);
-        std::vector<T>&P = sc.P, &O = sc.O, &N = sc.N, &NO = sc.NO;
+        std::vector<T>&P = sc.P, &O = sc.O, &N = sc.N;
         const int64_t is = rl.itemsize;
-        gather_fields<T>(rl, rl.pos_type, rl.pos, rl.scale, rl.offset, b, n, P.data());
+        gather<T>(rl, b, n, P.data(), N.data());
         Pass<T> pass{PointsView<T>{P.data(), n, 3, 1}};
         pass.out = O.data();
         pass.weights = weights ? weights + b : nullptr;
         pass.f32 = f32;
         PointsView<T> nv{nullptr, n, 3, 1};
         if (rl.has_normals) {
-            const double unit[3] = {1, 1, 1}, none[3] = {0, 0, 0};
-            gather_fields<T>(rl, rl.nrm_type, rl.nrm, unit, none, b, n, N.data());
             nv.data = N.data();
             pass.normals = &nv;
-            pass.normals_out = NO.data();
+            pass.normals_out = N.data();  // in place: the old values are in the records
         }
         ev.run(pass, 1);
         RecordResult res;
@@ -181,17 +183,22 @@ RecordResult run(const Evaluator& ev, const RecordLayout& rl, const double* weig
                         break;
                     }
             }
-            if (rl.has_normals && res.bad < 0 && !same_bits(&N[3 * i], &NO[3 * i]))
-                for (int a = 0; a < 3; ++a)
-                    if (std::memcmp(&N[3 * i + a], &NO[3 * i + a], sizeof(T)) != 0 &&
-                        !write_field<T>(rec + rl.nrm[a], rl.nrm_type, 1.0, 0.0, NO[3 * i + a],
-                                        std::isfinite(double(N[3 * i + a])))) {
-                        res.bad = b + i;
-                        res.bad_axis = a;
-                        res.bad_normal = true;
-                        res.bad_value = double(NO[3 * i + a]);
-                        break;
-                    }
+            if (rl.has_normals && res.bad < 0) {
+                T old[3];
+                for (int a = 0; a < 3; ++a) old[a] = read_field<T>(rec + rl.nrm[a], rl.nrm_type, 1.0, 0.0);
+                const T* nn = &N[3 * i];
+                if (!same_bits(old, nn))
+                    for (int a = 0; a < 3; ++a)
+                        if (std::memcmp(&old[a], &nn[a], sizeof(T)) != 0 &&
+                            !write_field<T>(rec + rl.nrm[a], rl.nrm_type, 1.0, 0.0, nn[a],
+                                            std::isfinite(double(old[a])))) {
+                            res.bad = b + i;
+                            res.bad_axis = a;
+                            res.bad_normal = true;
+                            res.bad_value = double(nn[a]);
+                            break;
+                        }
+            }
         }
         std::lock_guard<std::mutex> lock(mu);
         total.moved += res.moved;
