@@ -699,8 +699,10 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         return with_potential(
             hp, [&](auto kPot) MD_LAMBDA_INLINE { return radial_as<decltype(kPot)::value, V>(hp, r, dp); });
     };
-    // The points x, y, z moved by d (weighted by w, unless null) where mv != 0, into o, interleaved.
-    auto place = [&](V x, V y, V z, V dx, V dy, V dz, V mv, const double* w, V(&o)[3]) MD_LAMBDA_INLINE {
+    // The points x, y, z moved by d (weighted by w, unless null) where mv != 0, into o, interleaved
+    // (the moved points with dfm, else the displacements: `deformed`, passed down so that the
+    // loops keep it in a register, where a vector store could alias the captured one).
+    auto place = [&](V x, V y, V z, V dx, V dy, V dz, V mv, const double* w, bool dfm, V(&o)[3]) MD_LAMBDA_INLINE {
         if (w) {
             const V wv = simd::load_from_double<A>(w);
             dx *= wv;
@@ -711,7 +713,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         // unmoved points come out bit-identical (-0.0 stays -0.0) and with a zero displacement
         // (+0 where w = 0 made w d a -0)
         const auto m = mv != zero;
-        if (deformed) {
+        if (dfm) {
             x = m ? x + dx : x;
             y = m ? y + dy : y;
             z = m ? z + dz : z;
@@ -812,7 +814,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         if (w) bt *= simd::load_from_double<A>(w);
                         bent |= uint64_t(simd::bits(bt != zero)) << (j - j0);
                     }
-                    place(x, y, z, d[0], d[1], d[2], d[3], w, o);
+                    place(x, y, z, d[0], d[1], d[2], d[3], w, deformed, o);
                     if (whole) {
                         for (int v = 0; v < 3; ++v) {
                             if (nt) simd::stream(O + 3 * j + v * N, o[v]);
@@ -985,8 +987,8 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // constraints act[0 .. na) into o (and the normals into no), interleaved
     // (kForm: 0, or POINT | POLY_WYVILL or POINT | POLY_MURAKAMI, the form of every one of them,
     // tested at compile time)
-    auto kernel = [&](auto kForm, const A* in, int64_t jo, const double* w, const uint32_t* act, int na, V(&o)[3],
-                      const A* nin, V(&no)[3]) MD_LAMBDA_INLINE {
+    auto kernel = [&](auto kForm, const A* in, int64_t jo, const double* w, bool dfm, const uint32_t* act, int na,
+                      V(&o)[3], const A* nin, V(&no)[3]) MD_LAMBDA_INLINE {
         V x, y, z;
         simd::load_xyz<A>(in, x, y, z);
         V dx = zero, dy = zero, dz = zero, mv = zero;
@@ -1035,7 +1037,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 bt *= wv;
                 for (V& v : J) v *= wv;
             }
-        place(x, y, z, dx, dy, dz, mv, w, o);
+        place(x, y, z, dx, dy, dz, mv, w, dfm, o);
         if constexpr (kNormals) {
             // where J = I, n bit-identical
             V nx, ny, nz, tx, ty, tz;
@@ -1156,19 +1158,22 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         else if (radial) radial_block(Any{}, P, O, NP, NO, s, n, act, na, gather_all, nt, direct, ndirect);
         int64_t j = radial ? n : 0;  // the vector loop and the tail below: nothing left after the pass
         auto vectors = [&](auto kForm) MD_LAMBDA_INLINE {
+            // (the flags and pointers as locals: held in registers across the loop's vector stores)
+            const bool pf = direct, npf = ndirect, cp = copy, dfm = deformed, ntl = nt;
+            const double* W = ps.weights ? ps.weights + s : nullptr;
             for (; j + N <= n; j += N) {
                 const A* in = P + 3 * j;
-                if (direct) prefetch_next(in);
-                if (kNormals && ndirect) prefetch_next(NP + 3 * j);
-                if (copy) {
+                if (pf) prefetch_next(in);
+                if (kNormals && npf) prefetch_next(NP + 3 * j);
+                if (cp) {
                     for (int v = 0; v < 3; ++v) o[v] = simd::load(in + v * N);
                     if constexpr (kNormals)
                         for (int v = 0; v < 3; ++v) no[v] = simd::load(NP + 3 * j + v * N);
                 } else {
-                    kernel(kForm, in, j, ps.weights ? ps.weights + s + j : nullptr, act, na, o, NP + 3 * j, no);
+                    kernel(kForm, in, j, W ? W + j : nullptr, dfm, act, na, o, NP + 3 * j, no);
                 }
                 for (int v = 0; v < 3; ++v) {
-                    if (nt) simd::stream(O + 3 * j + v * N, o[v]);
+                    if (ntl) simd::stream(O + 3 * j + v * N, o[v]);
                     else simd::store(O + 3 * j + v * N, o[v]);
                     if constexpr (kNormals) simd::store(NO + 3 * j + v * N, no[v]);
                 }
@@ -1184,7 +1189,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             std::memcpy(in, P + 3 * j, bytes);
             if constexpr (kNormals) std::memcpy(nin, NP + 3 * j, bytes);
             if (ps.weights) std::memcpy(w, ps.weights + s + j, size_t(n - j) * sizeof(double));
-            kernel(Any{}, in, j, ps.weights ? w : nullptr, act, na, o, nin, no);
+            kernel(Any{}, in, j, ps.weights ? w : nullptr, deformed, act, na, o, nin, no);
             for (int v = 0; v < 3; ++v) {
                 simd::store(ob + v * N, o[v]);
                 if constexpr (kNormals) simd::store(nob + v * N, no[v]);
