@@ -598,7 +598,9 @@ void curve_chunk(const BezierKind& bk, const PointsView<T>& pts, int64_t s, int6
 // points with precision="float32" (twice the lanes; not with normals). Points, normals and outputs
 // of another type or layout go through a copy of the block in A. With kNormals
 // (Deformer.deform_with_normals), J - I is accumulated per point beside the displacement (the
-// positions are the same bits) and the normals come out as J^-T n. With `stream` (large outputs
+// positions are the same bits) and the normals come out as J^-T n. Blocks whose constraints cover
+// little of them take the radial pass instead (radial_block: the constraints at their in-reach
+// points only; with normals, J - I summed there too). With `stream` (large outputs
 // of type A), the positions are written in whole cache lines by non-temporal stores (neither read
 // first nor kept in the caches), each block's lines aligned by a short first block.
 template <class T, class A, bool kNormals>
