@@ -908,7 +908,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                     if (!reach_bits[q]) continue;
                     const HotProfile& hp = *c.hp;
                     const A o[3] = {c.o[0][0], c.o[1][0], c.o[2][0]}, ho = c.ho[0];
-                    // kPot: a potential (radial_as), or -1: c's polynomial of t^2 (with normals)
+                    // kPot: a potential (radial_as), or -1: c's polynomial of t^2 (gather_all)
                     auto gathered = [&](auto kPot) MD_LAMBDA_INLINE {
                         constexpr int kP = decltype(kPot)::value;
                         for (uint64_t m = reach_bits[q]; m;) {  // kLanes of them at a time
@@ -918,8 +918,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                                 ix[l] = simd::lowest_bit(m);  // kSub once m is spent
                                 m &= m - 1;
                             }
-                            if constexpr (kNormals) {  // the offsets again, from the points (the spare lanes': the
-                                                       // first's)
+                            if constexpr (kNormals) {  // the offsets again, from the points (spare lanes: the first)
                                 int at[N];
                                 V x, y, z;
                                 for (int l = 0; l < int(N); ++l) {
