@@ -558,3 +558,30 @@ def test_normals_through_the_points_in_reach_agree(rng, dtype, order):
         p2, n2 = pts.copy(), nrm.copy()  # in place: the same bits
         d.deform_with_normals(p2, n2, out=p2, out_normals=n2, **kw)
         assert np.array_equal(p2, moved, equal_nan=True) and np.array_equal(n2, normals, equal_nan=True)
+
+
+@pytest.mark.parametrize("radius", [0.3, 0.7, 1 / 3, 1e-3])
+@pytest.mark.parametrize("potential", ["wyvill", {"bezier": [1, 1, 0, 0]}])
+def test_reach_decided_as_the_per_point_pass_at_the_radius(radius, potential):
+    """Points a few ulps either side of the radius, every other one far in a wide box: the
+    vectorized passes (the kernel, the radial pass, every constraint at its in-reach points)
+    decide who is in reach as the per-point pass does (t^2 < 1): the displacements bit for bit,
+    some of them non-zero and some zero."""
+    k = np.arange(-3000, 3001)
+    edge = np.zeros((len(k), 3))
+    edge[:, 0] = radius + k * np.spacing(radius)
+    edge = np.concatenate([edge, edge[:, [1, 0, 2]], -edge])
+    pts = np.empty((2 * len(edge), 3))
+    pts[0::2] = edge
+    pts[1::2] = np.random.default_rng(7).uniform(-10, 10, edge.shape)
+    cs = [md.Point(center=[0, 0, 0], radius=radius, offset=[0, 0, 0.1 * radius], potential=potential)]
+    cs += [
+        md.Point(center=[3 * c - 4.5, 5, 5], radius=radius, offset=[0.1 * radius, 0, 0], potential=potential)
+        for c in range(4)
+    ]
+    far = md.Point(center=[9, 9, 9], radius=0.1, offset=[0.01, 0, 0], metric="manhattan")
+    for group in (cs[:1], cs):
+        got = md.Deformer(group).displacement(pts)
+        want = md.Deformer([*group, far]).displacement(pts)
+        assert got.tobytes() == want.tobytes()
+        assert (got[:, 2] != 0).any() and (got[:, 2] == 0).any()

@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <type_traits>
 
 namespace md {
@@ -69,6 +70,19 @@ void parallel_ranges(int64_t n, int64_t grain, int threads, Fn&& fn) {
     } else {
         run();
     }
+}
+
+// The least d2 of type A with d2 * inv_R2 >= 1 in A's arithmetic: since rounding is monotonic,
+// d2 < it exactly where t^2 = d2 * inv_R2 < 1 (a compare in place of a multiply and a compare,
+// the same bits); 0 where t^2 is NaN at d2 = 0 (inv_R2 infinite: nothing is in reach).
+template <class A>
+A reach_bound(A inv_R2) {
+    const A inf = std::numeric_limits<A>::infinity(), one = A(1);
+    if (!(A(0) * inv_R2 < one)) return A(0);
+    A t = inv_R2 > A(0) ? one / inv_R2 : inf;
+    while (t > A(0) && t * inv_R2 >= one) t = std::nextafter(t, A(0));
+    while (t < inf && !(t * inv_R2 >= one)) t = std::nextafter(t, inf);
+    return t;
 }
 
 }  // namespace
@@ -608,7 +622,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     using V = simd::Vec<A>;
     constexpr int64_t N = simd::kLanes<A>;
     struct Coeffs {
-        V ax, ay, az, iR2, o[3], sx, sy, sz, il2, ho;
+        V ax, ay, az, iR2, r2, o[3], sx, sy, sz, il2, ho;  // r2: reach_bound(inv R^2)
         const HotProfile* hp;
         const BezierKind* curve;  // CURVE, its offsets in cv[slot]
         int slot;
@@ -626,6 +640,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                  simd::lit<V>(h.a.y),
                  simd::lit<V>(h.a.z),
                  simd::lit<V>(h.inv_R2),
+                 simd::lit<V>(double(reach_bound(A(h.inv_R2)))),
                  {simd::lit<V>(h.offset.x), simd::lit<V>(h.offset.y), simd::lit<V>(h.offset.z)},
                  simd::lit<V>(g.d.x),
                  simd::lit<V>(g.d.y),
@@ -881,14 +896,14 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                         const Coeffs& c = cf[act[q]];
                         V vx, vy, vz;
                         const V d2 = offset(kForm, c, x, y, z, j, vx, vy, vz);
-                        const V t2 = d2 * c.iR2;
-                        const auto reach = t2 < one;
-                        if (gather_all || is_radial(kForm, c))
-                            reach_bits[q] |= uint64_t(simd::bits(reach) & lanes) << (j - j0);
-                        if constexpr (!kNormals) {
-                            A* f = fb[q] + (j - j0);
-                            if (gather_all || is_radial(kForm, c)) simd::store(f, d2);
-                            else simd::store(f, reach ? polynomial(is_wyvill(kForm, c), t2) : zero);
+                        if (gather_all || is_radial(kForm, c)) {  // d2 < r2: t^2 < 1
+                            reach_bits[q] |= uint64_t(simd::bits(d2 < c.r2) & lanes) << (j - j0);
+                            if constexpr (!kNormals) simd::store(fb[q] + (j - j0), d2);
+                        } else if constexpr (!kNormals) {
+                            // (t2 compared as the kernel does: used only once, the compiler would
+                            // fuse it into the polynomial's first subtraction, another rounding)
+                            const V t2 = d2 * c.iR2;
+                            simd::store(fb[q] + (j - j0), t2 < one ? polynomial(is_wyvill(kForm, c), t2) : zero);
                         }
                     }
                 }
