@@ -711,6 +711,12 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
         const V u = one - t2;
         return wyvill ? u * u * (one - c49 * t2) : u * u;
     };
+    // the gradient's scale (df/dr) / r of that polynomial: 2 (df/d(t^2)) / R^2
+    auto polynomial_gs = [&](bool wyvill, V t2, V iR2) MD_LAMBDA_INLINE {
+        const V u = one - t2;
+        const V dft2 = wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2) : simd::lit<V>(-2) * u;
+        return simd::lit<V>(2) * dft2 * iR2;
+    };
     // f of a radial profile at the distances r (and df/dr at dp, unless null); any sign for a Bezier potential
     auto profile = [](const HotProfile& hp, V r, V* dp) MD_LAMBDA_INLINE {
         return with_potential(
@@ -961,12 +967,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                                 const bool wyvill = is_wyvill(kForm, c);
                                 const V t2 = d2 * c.iR2;
                                 f = polynomial(wyvill, t2);
-                                if constexpr (kNormals) {
-                                    const V u = one - t2;
-                                    const V dft2 = wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2)
-                                                          : simd::lit<V>(-2) * u;
-                                    gs = simd::lit<V>(2) * dft2 * c.iR2;
-                                }
+                                if constexpr (kNormals) gs = polynomial_gs(wyvill, t2, c.iR2);
                             } else if constexpr (kNormals) {
                                 const V r = simd::sqrt<A>(d2);
                                 V dfdr;
@@ -1021,12 +1022,7 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             V f, gs;                     // gs: df/dr / r, the gradient's scale
             if (!is_radial(kForm, c)) {  // f >= 0 on [0, 1), 0 beyond
                 f = polynomial(wyvill, t2);
-                if constexpr (kNormals) {
-                    const V u = one - t2;
-                    const V dft2 =
-                        wyvill ? u * (simd::lit<V>(-22.0 / 9) + simd::lit<V>(12.0 / 9) * t2) : simd::lit<V>(-2) * u;
-                    gs = in ? simd::lit<V>(2) * dft2 * c.iR2 : zero;
-                }
+                if constexpr (kNormals) gs = in ? polynomial_gs(wyvill, t2, c.iR2) : zero;
             } else {  // any sign for a Bezier potential
                 const V r = simd::sqrt<A>(d2);
                 V dfdr;
