@@ -775,7 +775,10 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     // with few points in reach of each constraint (the usual case), it is cheaper to take the roots
     // and the profile over the in-reach points only, a full vector at a time. A block with such a
     // constraint goes in sub-blocks of kSub points: (1) f of every polynomial constraint, and the
-    // squared distance of every radial one (with a bit per in-reach point), into fb; (2) in
+    // squared distance of every radial one (with a bit per in-reach point), into fb, a constraint
+    // at a time over the sub-block's coordinates stored by axis (its coefficients loaded once, its
+    // bits gathered in a register: by vector and constraint in turn, this pass cost as much as
+    // Wyvill's whole kernel); (2) in
     // constraint order, each radial constraint's profile at its in-reach points, read kLanes at a
     // time through its bits (lanes past the last read and write row [kSub]), added point by point
     // to the sums of the displacement and of |f| (those of a polynomial constraint a vector at a
@@ -797,7 +800,8 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
     constexpr int kRows = kNormals ? 14 : 4;  // x, y, z, |f|; with normals J - I by rows (4 ..), the bend (13)
     alignas(64) A fb[kRadialPass && !kNormals ? kBlockMax : 1][kSub + 16];
     alignas(64) A sums[2][kRows][kRadialPass ? kSub + 16 : 1];
-    bool zeroed = false;  // by the first block that takes the pass (not on every call)
+    alignas(64) A ax[3][kRadialPass ? kSub : 1];  // a sub-block's coordinates, by axis
+    bool zeroed = false;                          // by the first block that takes the pass (not on every call)
     // the n points at P (of the block from s on; their normals at NP) through act[0 .. na) into O
     // (non-temporal with nt; the next block's points prefetched with pf, its normals with npf) and NO
     auto radial_block = [&](auto kForm, const A* P, A* O, const A* NP, A* NO, int64_t s, int64_t n, const uint32_t* act,
@@ -890,26 +894,47 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
             for (int64_t j0 = 0; j0 < n; j0 += kSub) {
                 const int64_t j1 = std::min(n, j0 + kSub);
                 A(*S)[kSub + 16] = sums[(j0 / kSub) & 1];
-                uint64_t reach_bits[kBlockMax] = {};    // of a constraint taken so: bit j of point j0 + j
-                for (int64_t j = j0; j < j1; j += N) {  // (1)
-                    const A* in = j < full ? P + 3 * j : tin;
-                    if (pf && j < full) prefetch_next(in);
-                    if (kNormals && npf && j < full) prefetch_next(NP + 3 * j);
-                    const uint32_t lanes = j < full ? (1u << N) - 1 : (1u << (n - j)) - 1;
+                uint64_t reach_bits[kBlockMax];  // of a constraint taken so: bit j of point j0 + j
+                const int64_t m = j1 - j0;
+                for (int64_t j = 0; j < m; j += N) {  // (1) the coordinates by axis, then constraint by constraint
+                    const int64_t jb = j0 + j;
+                    const A* in = jb < full ? P + 3 * jb : tin;
+                    if (pf && jb < full) prefetch_next(in);
+                    if (kNormals && npf && jb < full) prefetch_next(NP + 3 * jb);
                     V x, y, z;
                     simd::load_xyz<A>(in, x, y, z);
-                    for (int q = 0; q < na; ++q) {
-                        const Coeffs& c = cf[act[q]];
-                        V vx, vy, vz;
-                        const V d2 = offset(kForm, c, x, y, z, j, vx, vy, vz);
-                        if (gather_all || is_radial(kForm, c)) {  // d2 < r2: t^2 < 1
-                            reach_bits[q] |= uint64_t(simd::bits(d2 < c.r2) & lanes) << (j - j0);
-                            if constexpr (!kNormals) simd::store(fb[q] + (j - j0), d2);
-                        } else if constexpr (!kNormals) {
-                            // (t2 compared as the kernel does: used only once, the compiler would
-                            // fuse it into the polynomial's first subtraction, another rounding)
-                            const V t2 = d2 * c.iR2;
-                            simd::store(fb[q] + (j - j0), t2 < one ? polynomial(is_wyvill(kForm, c), t2) : zero);
+                    simd::store(ax[0] + j, x);
+                    simd::store(ax[1] + j, y);
+                    simd::store(ax[2] + j, z);
+                }
+                const uint64_t valid = m == kSub ? ~uint64_t(0) : (uint64_t(1) << m) - 1;
+                for (int q = 0; q < na; ++q) {
+                    const Coeffs& c = cf[act[q]];
+                    A* fq = fb[kNormals ? 0 : q];
+                    auto each = [&](auto fn) MD_LAMBDA_INLINE {
+                        for (int64_t j = 0; j < m; j += N) {
+                            V vx, vy, vz;
+                            fn(j, offset(kForm, c, simd::load(ax[0] + j), simd::load(ax[1] + j), simd::load(ax[2] + j),
+                                         j0 + j, vx, vy, vz));
+                        }
+                    };
+                    if (gather_all || is_radial(kForm, c)) {  // d2 < r2: t^2 < 1
+                        uint64_t bits = 0;
+                        each([&](int64_t j, V d2) MD_LAMBDA_INLINE {
+                            bits |= uint64_t(simd::bits(d2 < c.r2)) << j;
+                            if constexpr (!kNormals) simd::store(fq + j, d2);
+                        });
+                        reach_bits[q] = bits & valid;
+                    } else {
+                        reach_bits[q] = 0;
+                        if constexpr (!kNormals) {
+                            const bool wyvill = is_wyvill(kForm, c);
+                            each([&](int64_t j, V d2) MD_LAMBDA_INLINE {
+                                // (t2 compared as the kernel does: used only once, the compiler would
+                                // fuse it into the polynomial's first subtraction, another rounding)
+                                const V t2 = d2 * c.iR2;
+                                simd::store(fq + j, t2 < one ? polynomial(wyvill, t2) : zero);
+                            });
                         }
                     }
                 }
