@@ -28,7 +28,7 @@ from typing import TextIO
 
 import numpy as np
 
-from ._timing import time_median
+from ._timing import SHORT_ROUNDS, SHORT_S, time_median
 from .core import numpy_point_deform
 
 __all__ = ["run_bench", "numpy_point_deform", "time_median", "SECTIONS"]
@@ -109,7 +109,8 @@ def run_bench(
         raise InputError(f"repeat: must be >= 1, got {repeat}")
     machine = (
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, numpy {np.__version__}; "
-        f"medians of up to {repeat} runs"
+        f"medians of up to {repeat} runs ({SHORT_ROUNDS * repeat} of a core, Open3D or Blender run under "
+        f"{SHORT_S * 1e3:g} ms)"
     )
     files = None
     if any(s in _FILE_SECTIONS for s in want):

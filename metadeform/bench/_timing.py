@@ -8,7 +8,13 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["time_median", "interleaved"]
+__all__ = ["time_median", "interleaved", "SHORT_S", "SHORT_ROUNDS"]
+
+#: Runs shorter than this (seconds, the median of a method's first rounds) are sampled
+#: ``SHORT_ROUNDS`` times as often by the sections that ask for it (``short_s=SHORT_S``): a run of a
+#: few milliseconds is one sample of the machine's noise, so its median needs more of them.
+SHORT_S = 0.05
+SHORT_ROUNDS = 5
 
 
 def time_median(fn: Callable[[], object], repeat: int = 5, budget_s: float = 20.0) -> float:
@@ -22,6 +28,7 @@ def interleaved(
     repeat: int = 5,
     budget_s: float = 60.0,
     prepare: Mapping[str, Callable[[], object]] | None = None,
+    short_s: float = 0.0,
 ) -> dict[str, float]:
     """Median wall time in seconds of each method, the methods run round robin.
 
@@ -40,6 +47,10 @@ def interleaved(
     prepare : mapping of str to callable, optional
         Set-up called, untimed, before every run of the method of the same name (say, a fresh
         input that the method changes in place).
+    short_s : float
+        Once every method has its ``repeat`` rounds, the methods whose median run is shorter than
+        this (seconds) go on round robin among themselves, to ``SHORT_ROUNDS * repeat`` rounds in
+        all (within ``budget_s``); 0 (default): no extra rounds.
 
     Returns
     -------
@@ -49,6 +60,7 @@ def interleaved(
     times: dict[str, list[float]] = {k: [] for k in fns}
     ready = dict(prepare or {})
     spent = 0.0
+    short: list[str] | None = None  # the methods of the extra rounds, chosen once
     for k, fn in fns.items():
         if k in ready:
             ready[k]()
@@ -60,6 +72,10 @@ def interleaved(
             times[k].append(dt)
     while True:
         need = [k for k in fns if len(times[k]) < repeat]
+        if not need and short_s > 0:
+            if short is None:
+                short = [k for k in fns if np.median(times[k]) < short_s]
+            need = [k for k in short if len(times[k]) < SHORT_ROUNDS * repeat]
         if not need or (spent >= budget_s and all(times[k] for k in fns)):
             break
         for k in need:

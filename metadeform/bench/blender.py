@@ -31,7 +31,7 @@ from typing import IO, Any, cast
 import numpy as np
 
 from ..errors import MissingDependencyError, ResourceError
-from ._timing import interleaved
+from ._timing import SHORT_S, interleaved
 
 __all__ = [
     "rows",
@@ -288,7 +288,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
                 "Blender Hook modifiers (depsgraph update + read back)": hook.run,
                 "Blender Warp modifiers (depsgraph update + read back)": warp.run,
             }
-            t = interleaved(names, repeat)
+            t = interleaved(names, repeat, short_s=SHORT_S)
             results = [buf, buf32, hook.positions(), warp.positions()]
         own = t["metadeform Deformer(points, out=)"]
         own32 = t['metadeform, precision="float32"']

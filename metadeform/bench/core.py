@@ -30,7 +30,7 @@ from typing import TextIO
 
 import numpy as np
 
-from ._timing import interleaved
+from ._timing import SHORT_S, interleaved
 
 __all__ = ["rows", "print_rows", "numpy_point_deform", "culled_numpy", "DEFAULT_SIZES", "CASES"]
 
@@ -116,7 +116,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
             }
             if n <= 10**6 or k <= 1000:
                 fns["numpy"] = culled_numpy(pts, centers, radius, offsets)
-            t = interleaved(fns, repeat)
+            t = interleaved(fns, repeat, short_s=SHORT_S)
             # same results (checked on the run's own data)
             np.testing.assert_allclose(ours, plain, rtol=0, atol=1e-13)
             np.testing.assert_allclose(
@@ -165,6 +165,7 @@ def _extra_rows(n: int, pts: np.ndarray, repeat: int, Deformer, Point, Segment, 
             "with normals": lambda: wyv.deform_with_normals(pts, nrm, out=res, out_normals=nres),
         },
         repeat,
+        short_s=SHORT_S,
     )
     return [
         dict(section="potential", N=n, case="Bezier [1, 1, 0, 0] vs Wyvill (K=8, R=0.25)",
@@ -189,7 +190,7 @@ def _fixed_cost_rows(repeat: int, Deformer, Point) -> list[dict]:
             for _ in range(1000):
                 d(p, out=o)
 
-        t = interleaved({"call": many}, repeat)["call"] / 1000
+        t = interleaved({"call": many}, repeat, short_s=SHORT_S)["call"] / 1000
         rows.append(dict(section="fixed cost", N=n, case=f"one call on {n} point{'s' if n > 1 else ''}", seconds=t))
     return rows
 

@@ -13,7 +13,7 @@ from ..constraints import Point
 from ..deformer import Deformer
 from ..errors import require
 from ..open3d import deform
-from ._timing import interleaved
+from ._timing import SHORT_S, interleaved
 
 __all__ = ["rows"]
 
@@ -53,6 +53,6 @@ def _rows(o3d: Any, n_points: int, repeat: int) -> list[dict]:
         "tensor PointCloud, float32, positions + normals": lambda: deform(tpc, d),
         "legacy PointCloud, positions + normals (float64 Vector3dVector copies)": lambda: deform(lpc, d),
     }
-    t = interleaved(cases, repeat)
+    t = interleaved(cases, repeat, short_s=SHORT_S)
     rows = [{"case": name, "N": n_points, "seconds": t[name], "x bare": t[name] / t[bare]} for name in cases]
     return rows

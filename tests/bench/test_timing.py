@@ -1,6 +1,8 @@
 """The shared timing helper: round robin, medians, an untimed set-up before every run."""
 
-from metadeform.bench._timing import interleaved, time_median
+import time
+
+from metadeform.bench._timing import SHORT_ROUNDS, interleaved, time_median
 
 
 def test_interleaved_runs_round_robin_with_a_fresh_setup_each_time():
@@ -32,3 +34,18 @@ def test_a_method_without_setup_runs_as_before():
         {"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}, 2, prepare={"b": lambda: None}
     )
     assert calls[4:] == ["a", "b"] * 3 and set(seconds) == {"a", "b"}
+
+
+def test_short_methods_get_more_rounds_among_themselves():
+    calls = []
+
+    def slow():
+        calls.append("slow")
+        time.sleep(0.02)
+
+    seconds = interleaved({"fast": lambda: calls.append("fast"), "slow": slow}, repeat=2, short_s=0.01)
+    # a warm-up each, two rounds of both, then the fast one alone to SHORT_ROUNDS * 2 runs
+    assert calls.count("slow") == 3
+    assert calls.count("fast") == 1 + SHORT_ROUNDS * 2
+    assert calls[:6] == ["fast", "slow"] * 3 and set(calls[6:]) == {"fast"}
+    assert seconds["slow"] >= 0.02 > seconds["fast"]

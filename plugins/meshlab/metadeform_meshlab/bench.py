@@ -19,22 +19,29 @@ __all__ = ["bench_rows"]
 
 @contextlib.contextmanager
 def _quiet() -> Iterator[None]:
-    """Silence MeshLab's C++ chatter on stdout (``Reading filter with name ...``)."""
+    """Silence MeshLab's chatter: its C++ prints on stdout, and on stderr the names of a filter
+    script's filters as pymeshlab reads them (``FilterScript``, ``Reading filter with name ...``)."""
+    streams = (sys.stdout, sys.stderr)
     try:
-        fd = sys.stdout.fileno()
+        fds = [s.fileno() for s in streams]
     except (AttributeError, OSError, ValueError):  # pragma: no cover - redirected streams
         yield
         return
-    sys.stdout.flush()
-    saved = os.dup(fd)
+    for s in streams:
+        s.flush()
+    saved = [os.dup(fd) for fd in fds]
     try:
         with open(os.devnull, "w") as devnull:
-            os.dup2(devnull.fileno(), fd)
+            for fd in fds:
+                os.dup2(devnull.fileno(), fd)
         yield
     finally:
+        for s in streams:
+            s.flush()  # what Python buffered meanwhile goes to /dev/null too
         _flush_c_stdio()  # MeshLab writes through C stdio; flush it into /dev/null
-        os.dup2(saved, fd)
-        os.close(saved)
+        for fd, old in zip(fds, saved):
+            os.dup2(old, fd)
+            os.close(old)
 
 
 def _flush_c_stdio() -> None:
