@@ -895,8 +895,8 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                 const int64_t j1 = std::min(n, j0 + kSub);
                 A(*S)[kSub + 16] = sums[(j0 / kSub) & 1];
                 uint64_t reach_bits[kBlockMax];  // of a constraint taken so: bit j of point j0 + j
-                const int64_t m = j1 - j0;
-                for (int64_t j = 0; j < m; j += N) {  // (1) the coordinates by axis, then constraint by constraint
+                const int64_t len = j1 - j0;
+                for (int64_t j = 0; j < len; j += N) {  // (1) the coordinates by axis, then constraint by constraint
                     const int64_t jb = j0 + j;
                     const A* in = jb < full ? P + 3 * jb : tin;
                     if (pf && jb < full) prefetch_next(in);
@@ -907,12 +907,12 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
                     simd::store(ax[1] + j, y);
                     simd::store(ax[2] + j, z);
                 }
-                const uint64_t valid = m == kSub ? ~uint64_t(0) : (uint64_t(1) << m) - 1;
+                const uint64_t valid = len == kSub ? ~uint64_t(0) : (uint64_t(1) << len) - 1;
                 for (int q = 0; q < na; ++q) {
                     const Coeffs& c = cf[act[q]];
                     A* fq = fb[kNormals ? 0 : q];
                     auto each = [&](auto fn) MD_LAMBDA_INLINE {
-                        for (int64_t j = 0; j < m; j += N) {
+                        for (int64_t j = 0; j < len; j += N) {
                             V vx, vy, vz;
                             fn(j, offset(kForm, c, simd::load(ax[0] + j), simd::load(ax[1] + j), simd::load(ax[2] + j),
                                          j0 + j, vx, vy, vz));
