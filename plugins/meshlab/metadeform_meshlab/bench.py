@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -123,6 +124,79 @@ def _bench_spec() -> dict:
     }
 
 
+#: The environment of the adapter's route in a child process: glibc's transparent huge pages for
+#: malloc, a setting of the whole process that only its start can make (glibc reads its tunables
+#: then).
+HUGE_PAGES = "glibc.malloc.hugetlb=1"
+
+
+class _Child:
+    """The adapter on the bench's mesh in a Python process of its own started with ``env``, driven
+    line by line over its stdin (``prepare``: a fresh MeshSet; ``run``: :func:`deform_meshset` on
+    it; ``save PATH``: its positions and normals to an ``.npz``), each answered by a line, so that
+    the parent times the child's runs round robin with its own routes."""
+
+    def __init__(self, n_side: int, env: dict[str, str]):
+        code = "from metadeform_meshlab.bench import _child_main; _child_main()"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", code, str(n_side)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env={**os.environ, **env},
+        )
+        self.ask("ready")
+
+    def ask(self, line: str) -> None:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        answer = self.proc.stdout.readline().strip()
+        if answer != "ok":
+            raise RuntimeError(f"meshlab bench: the adapter's child process answered {answer!r} to {line!r}")
+
+    def prepare(self) -> None:
+        self.ask("prepare")
+
+    def run(self) -> None:
+        self.ask("run")
+
+    def close(self) -> None:
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+        self.proc.wait(timeout=60)
+
+
+def _child_main() -> None:
+    """The child of :class:`_Child`: MeshLab's chatter silenced, one line answered per command."""
+    import metadeform
+
+    pymeshlab = _pymeshlab()
+    V, F = _grid_mesh(int(sys.argv[1]))
+    d = metadeform.Deformer.from_spec(_bench_spec())
+    out = sys.stdout
+    ms = None
+    for line in sys.stdin:
+        cmd, _, arg = line.strip().partition(" ")
+        if cmd == "prepare":
+            ms = pymeshlab.MeshSet()
+            with _quiet():
+                ms.add_mesh(pymeshlab.Mesh(V, F))
+        elif cmd == "run" and ms is not None:
+            with _quiet():
+                deform_meshset(ms, d)
+        elif cmd == "save" and ms is not None:
+            m = ms.current_mesh()
+            np.savez(arg, positions=m.vertex_matrix(), normals=m.vertex_normal_matrix())
+        elif cmd != "ready":
+            out.write(f"unknown command {line.strip()!r}\n")
+            out.flush()
+            continue
+        out.write("ok\n")
+        out.flush()
+
+
 def bench_rows(n_vertices: int = 1_000_000, repeat: int = 3) -> list[dict]:
     """Time the MeshSet adapter and the ``.mlx`` filter-script route against the bare deformer,
     every route round robin on a fresh mesh (set-up untimed).
@@ -133,6 +207,8 @@ def bench_rows(n_vertices: int = 1_000_000, repeat: int = 3) -> list[dict]:
 
     * ``Deformer.deform_with_normals``: positions and normals ``J^-T n`` (the arrays only);
     * :func:`deform_meshset`: the same positions and unit normals, written into the MeshSet;
+    * the same in a Python process of its own started with glibc's huge pages for malloc
+      (``GLIBC_TUNABLES=glibc.malloc.hugetlb=1``, :data:`HUGE_PAGES`; driven by :class:`_Child`);
     * ``Deformer(points)``: positions only;
     * ``deform_meshset(normals=False)``: the same positions, MeshLab's angle-weighted normals;
     * the ``.mlx`` script of :func:`metadeform.mlx.write_mlx`: positions by muparser (agreeing to
@@ -193,14 +269,17 @@ def bench_rows(n_vertices: int = 1_000_000, repeat: int = 3) -> list[dict]:
         nrm /= np.sqrt(np.einsum("ij,ij->i", nrm, nrm))[:, None]
         got[DWN] = (p, nrm)
 
-    DWN, BARE, ADAPT, POS, MLX = (
+    DWN, BARE, ADAPT, HUGE, POS, MLX = (
         "Deformer.deform_with_normals (arrays)",
         "Deformer(points) (array)",
         "deform_meshset (adapter)",
+        f"deform_meshset, GLIBC_TUNABLES={HUGE_PAGES} (its own process)",
         "deform_meshset(normals=False)",
         ".mlx filter script",
     )
-    with tempfile.TemporaryDirectory() as tmp:
+    tunables = os.environ.get("GLIBC_TUNABLES")
+    child = _Child(side, {"GLIBC_TUNABLES": f"{tunables}:{HUGE_PAGES}" if tunables else HUGE_PAGES})
+    with tempfile.TemporaryDirectory() as tmp, contextlib.closing(child):
         path = os.path.join(tmp, "bench.mlx")
         write_mlx(d, path)
         n_filters = len(mlx_passes(d)[0]) + 1
@@ -216,6 +295,7 @@ def bench_rows(n_vertices: int = 1_000_000, repeat: int = 3) -> list[dict]:
         routes = {
             DWN: ("positions + J^-T n (arrays)", DWN, bare_normals, None),
             ADAPT: ("positions + unit J^-T n, in the MeshSet", DWN, adapter(ADAPT, True), fresh(ADAPT)),
+            HUGE: ("positions + unit J^-T n, in the MeshSet", DWN, child.run, child.prepare),
             BARE: ("positions (array)", BARE, lambda: got.__setitem__(BARE, (d(V), None)), None),
             POS: ("positions, MeshLab's angle-weighted normals", BARE, adapter(POS, False), fresh(POS)),
             MLX: ("positions by muparser, MeshLab's area-weighted normals", BARE, script, fresh(MLX)),
@@ -225,6 +305,10 @@ def bench_rows(n_vertices: int = 1_000_000, repeat: int = 3) -> list[dict]:
             repeat,
             prepare={k: r[3] for k, r in routes.items() if r[3] is not None},
         )
+        saved = os.path.join(tmp, "child.npz")
+        child.ask(f"save {saved}")
+        with np.load(saved) as z:
+            got[HUGE] = (z["positions"], z["normals"])
 
     ref, unit = got[BARE][0], got[DWN][1]
     rows: list[dict] = []

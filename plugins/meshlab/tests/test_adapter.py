@@ -640,6 +640,7 @@ def test_bench_rows_small():
     assert [r["method"] for r in rows] == [
         "Deformer.deform_with_normals (arrays)",
         "deform_meshset (adapter)",
+        "deform_meshset, GLIBC_TUNABLES=glibc.malloc.hugetlb=1 (its own process)",
         "Deformer(points) (array)",
         "deform_meshset(normals=False)",
         ".mlx filter script",
@@ -652,6 +653,10 @@ def test_bench_rows_small():
     assert by["deform_meshset (adapter)"]["max_abs_diff"] <= 4e-16
     assert by["deform_meshset(normals=False)"]["max_abs_diff"] == 0.0
     assert by["deform_meshset (adapter)"]["normals_max_diff"] < 1e-12
+    # the adapter in a process of its own (glibc's huge pages): the same differences from the deformer's
+    huge = by["deform_meshset, GLIBC_TUNABLES=glibc.malloc.hugetlb=1 (its own process)"]
+    for key in ("max_abs_diff", "normals_max_diff", "output"):
+        assert huge[key] == by["deform_meshset (adapter)"][key]
     assert by[".mlx filter script"]["max_abs_diff"] < 1e-12 and by[".mlx filter script"]["normals_max_diff"] is None
     assert by["Deformer(points) (array)"]["x bare"] == 1.0 and by[".mlx filter script"]["n_filters"] > 8
 
