@@ -124,6 +124,15 @@ def _bench_spec() -> dict:
     }
 
 
+def _meshset(V: np.ndarray, F: np.ndarray) -> Any:
+    """A fresh MeshSet holding the mesh (V, F), MeshLab's chatter silenced."""
+    pymeshlab = _pymeshlab()
+    ms = pymeshlab.MeshSet()
+    with _quiet():
+        ms.add_mesh(pymeshlab.Mesh(V, F))
+    return ms
+
+
 #: The environment of the adapter's route in a child process: glibc's transparent huge pages for
 #: malloc, a setting of the whole process that only its start can make (glibc reads its tunables
 #: then).
@@ -138,15 +147,21 @@ class _Child:
 
     def __init__(self, n_side: int, env: dict[str, str]):
         code = "from metadeform_meshlab.bench import _child_main; _child_main()"
+        # the child's stderr, for the error if it fails; open as long as the child (closed by close)
+        self.err = tempfile.TemporaryFile("w+")  # noqa: SIM115
         self.proc = subprocess.Popen(
             [sys.executable, "-c", code, str(n_side)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
+            stderr=self.err,
             text=True,
             env={**os.environ, **env},
         )
-        self.ask("ready")
+        try:
+            self.ask("ready")
+        except BaseException:
+            self.close()
+            raise
 
     def ask(self, line: str) -> None:
         assert self.proc.stdin is not None and self.proc.stdout is not None
@@ -154,7 +169,11 @@ class _Child:
         self.proc.stdin.flush()
         answer = self.proc.stdout.readline().strip()
         if answer != "ok":
-            raise RuntimeError(f"meshlab bench: the adapter's child process answered {answer!r} to {line!r}")
+            said = answer or "nothing (it ended)"
+            self.err.seek(0)
+            last = [t for t in self.err.read().splitlines() if t.strip()][-1:]
+            why = f": {last[0].strip()}" if last else ""
+            raise RuntimeError(f"meshlab bench: the adapter's child process answered {said} to {line!r}{why}")
 
     def prepare(self) -> None:
         self.ask("prepare")
@@ -163,16 +182,20 @@ class _Child:
         self.ask("run")
 
     def close(self) -> None:
-        if self.proc.stdin is not None:
+        if self.proc.stdin is not None and not self.proc.stdin.closed:
             self.proc.stdin.close()
-        self.proc.wait(timeout=60)
+        try:
+            self.proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.err.close()
 
 
 def _child_main() -> None:
     """The child of :class:`_Child`: MeshLab's chatter silenced, one line answered per command."""
     import metadeform
 
-    pymeshlab = _pymeshlab()
     V, F = _grid_mesh(int(sys.argv[1]))
     d = metadeform.Deformer.from_spec(_bench_spec())
     out = sys.stdout
@@ -180,9 +203,7 @@ def _child_main() -> None:
     for line in sys.stdin:
         cmd, _, arg = line.strip().partition(" ")
         if cmd == "prepare":
-            ms = pymeshlab.MeshSet()
-            with _quiet():
-                ms.add_mesh(pymeshlab.Mesh(V, F))
+            ms = _meshset(V, F)
         elif cmd == "run" and ms is not None:
             with _quiet():
                 deform_meshset(ms, d)
@@ -234,7 +255,7 @@ def bench_rows(n_vertices: int = 1_000_000, repeat: int = 3) -> list[dict]:
     from metadeform.bench._timing import interleaved
     from metadeform.mlx import mlx_passes, write_mlx
 
-    pymeshlab = _pymeshlab()
+    _pymeshlab()  # without pymeshlab, the error with the command that installs it, before any work
     side = max(2, int(round(np.sqrt(n_vertices))))
     V, F = _grid_mesh(side)
     spec = _bench_spec()
@@ -242,17 +263,12 @@ def bench_rows(n_vertices: int = 1_000_000, repeat: int = 3) -> list[dict]:
     n = len(V)
     sets: dict[str, Any] = {}  # route -> the fresh MeshSet its next run deforms
     got: dict[str, tuple[np.ndarray, np.ndarray | None]] = {}  # route -> (positions, normals)
-    start = pymeshlab.MeshSet()
-    with _quiet():
-        start.add_mesh(pymeshlab.Mesh(V, F))
+    start = _meshset(V, F)
     normals0 = start.current_mesh().vertex_normal_matrix()
 
     def fresh(route):
         def make():
-            ms = pymeshlab.MeshSet()
-            with _quiet():
-                ms.add_mesh(pymeshlab.Mesh(V, F))
-            sets[route] = ms
+            sets[route] = _meshset(V, F)
 
         return make
 

@@ -670,3 +670,20 @@ def test_core_shim_reexports_and_reports_missing_plugin(monkeypatch):
     with pytest.raises(MissingDependencyError, match=r"pip install \./plugins/meshlab"):
         importlib.import_module("metadeform.meshlab")
     monkeypatch.delitem(sys.modules, "metadeform.meshlab", raising=False)
+
+
+def test_bench_child_answers_each_command_and_names_what_went_wrong(tmp_path):
+    from metadeform_meshlab.bench import _Child
+
+    child = _Child(3, {})
+    try:
+        child.prepare()
+        child.run()
+        with pytest.raises(RuntimeError, match="answered unknown command 'bogus'"):
+            child.ask("bogus")
+        # a child that fails ends; the error says so, with the last line of its stderr
+        with pytest.raises(RuntimeError, match=r"answered nothing \(it ended\).*No such file"):
+            child.ask(f"save {tmp_path / 'missing' / 'x.npz'}")
+    finally:
+        child.close()
+    assert child.proc.returncode not in (None, 0)
