@@ -216,7 +216,10 @@ struct BezierKind {
             if (f == 0) return s;
             br.move(s, f, (f > 0) == rising);
             double next = s - f / df;
-            const bool newton_step = br.inside(next);
+            // a step below half an ulp of s rounds to s, which is then an end of the bracket (br.move
+            // just put it there): s is the root to machine precision, not a point outside to bisect
+            // from (which took up to 50 more iterations to shrink the bracket onto s)
+            const bool newton_step = br.inside(next) || next == s;
             if (!newton_step) {
                 next = br.false_position();
                 if (!br.inside(next)) next = 0.5 * (br.lo + br.hi);

@@ -120,7 +120,8 @@ inline void newton(const V (&c)[kGroups][BezierKind::kNewtonMax + 1], int m, con
             moved_hi[g] = moved ? up : moved_hi[g];
             moved_lo[g] = moved ? down : moved_lo[g];
             V next = s - f / df;
-            const M newton_step = next > lo[g] && next < hi[g];
+            // a step below half an ulp of s leaves s where it is: s is the root (BezierKind::newton)
+            const M newton_step = (next > lo[g] && next < hi[g]) || next == s;
             const V falsi = (lo[g] * fhi[g] - hi[g] * flo[g]) / (fhi[g] - flo[g]);
             const V other = falsi > lo[g] && falsi < hi[g] ? falsi : half * (lo[g] + hi[g]);
             next = newton_step ? next : other;
