@@ -1,7 +1,8 @@
 // The exact nearest point of a Bezier curve (paper section 1) for many points at once, a vector of
 // points at a time (simd.h; the block kernel's points near a curve, evaluate.cpp): BezierKind's
 // method, its work regrouped so that every lane is busy. The best point starts as the nearest piece
-// end; then, piece by piece, the points whose box distance is below their best are gathered, h's
+// end (in the same pass, each piece's list of the points whose box is nearer); then, piece by piece,
+// the listed points whose box distance is still below their best are gathered, h's
 // Bernstein coefficients over the piece computed, and the points sorted by sign changes (Descartes'
 // rule): none, nothing to do; one (no zero coefficient), a Newton task; any other (two or more, a
 // zero coefficient, or a curve whose h is beyond BezierKind::kNewtonMax), BezierKind::roots for
@@ -141,7 +142,7 @@ struct Scratch {
         const size_t want = size_t(n) + kGroups * kLanes;
         if (want <= stride) return;
         stride = want;
-        sel.assign(want, 0);
+        sel.assign(want * BezierKind::kPieces, 0);
         task.assign(want, 0);
         coef.assign(want * (BezierKind::kNewtonMax + 1), 0.0);
     }
@@ -153,8 +154,10 @@ struct Scratch {
 
 // The nearest points of the curve to n points (x, y, z; the arrays have room for kLanes more):
 // best[i] = |p_i - B(u*)|^2 and v_i = p_i - B(u*), or best[i] >= cutoff^2 where the curve is beyond
-// the radius. Piece by piece: the points whose box distance is below their best so far are
-// gathered a vector at a time, h's coefficients computed and the lanes sorted by sign changes;
+// the radius. One pass over the points finds each one's nearest piece end and lists, per piece,
+// the points whose box is nearer than that end and the radius; then piece by piece the listed
+// points whose box is still nearer than their best so far (which the earlier pieces may have
+// lowered) are gathered a vector at a time, h's coefficients computed and the lanes sorted by sign changes;
 // those with one go to a list of Newton tasks, run a full vector at a time (every lane busy,
 // whatever the pieces and the sign changes of the other points).
 inline void nearest(const BezierKind& k, int n, const double* x, const double* y, const double* z, double* best,
@@ -165,11 +168,13 @@ inline void nearest(const BezierKind& k, int n, const double* x, const double* y
     const V cut2 = simd::lit<V>(k.cutoff * k.cutoff);
     Scratch& sc = Scratch::local();
     sc.reserve(n);
-    int32_t* sel = sc.sel.data();
+    int32_t* const lists = sc.sel.data();  // each piece's candidates, stride apart
     int32_t* task = sc.task.data();
     double* coef = sc.coef.data();
     const size_t stride = sc.stride;
-    // every piece end
+    // one pass: the nearest piece end, and each piece's candidates, the points whose box distance is
+    // below both that end's and the radius (a list per piece)
+    int ns[BezierKind::kPieces] = {};
     for (int g = 0; g < n; g += kLanes) {
         const V px = simd::load(x + g), py = simd::load(y + g), pz = simd::load(z + g);
         V b = inf, bx = zero, by = zero, bz = zero;
@@ -187,6 +192,12 @@ inline void nearest(const BezierKind& k, int n, const double* x, const double* y
         simd::store(vx + g, bx);
         simd::store(vy + g, by);
         simd::store(vz + g, bz);
+        const uint32_t live = n - g >= kLanes ? (1u << kLanes) - 1 : (1u << (n - g)) - 1;
+        const V reach = b < cut2 ? b : cut2;
+        for (int s = 0; s < BezierKind::kPieces; ++s) {
+            const uint32_t near = simd::bits(box_d2(k, s, px, py, pz) < reach) & live;
+            ns[s] += simd::compress_index(near, g, lists + size_t(s) * stride + ns[s]);
+        }
     }
     auto keep = [&](const int32_t* idx, uint32_t mask, V wx, V wy, V wz) {  // where nearer
         const V r2 = wx * wx + wy * wy + wz * wz;
@@ -198,19 +209,16 @@ inline void nearest(const BezierKind& k, int n, const double* x, const double* y
     };
     for (int s = 0; s < BezierKind::kPieces; ++s) {
         const BezierKind::Piece& pc = k.pieces[size_t(s)];
-        int ns = 0;  // the points this piece may be nearer for
-        for (int g = 0; g < n; g += kLanes) {
-            const V px = simd::load(x + g), py = simd::load(y + g), pz = simd::load(z + g);
-            const V lb = box_d2(k, s, px, py, pz);
-            const uint32_t live = n - g >= kLanes ? (1u << kLanes) - 1 : (1u << (n - g)) - 1;
-            ns += simd::compress_index(simd::bits(lb < simd::load(best + g) && lb < cut2) & live, g, sel + ns);
-        }
+        int32_t* const sel = lists + size_t(s) * stride;
         int nt = 0;  // the Newton tasks among them
-        for (int g = 0; g < ns; g += kLanes) {
-            const int cnt = std::min(kLanes, ns - g);
+        for (int g = 0; g < ns[s]; g += kLanes) {
+            const int cnt = std::min(kLanes, ns[s] - g);
             for (int l = cnt; l < kLanes; ++l) sel[g + l] = sel[g + cnt - 1];
-            const uint32_t live = (1u << cnt) - 1;
             const V px = simd::gather(x, sel + g), py = simd::gather(y, sel + g), pz = simd::gather(z, sel + g);
+            // still below the best, which the earlier pieces may have lowered
+            const uint32_t live =
+                simd::bits(box_d2(k, s, px, py, pz) < simd::gather(best, sel + g)) & ((1u << cnt) - 1);
+            if (!live) continue;
             V c[2 * BezierKind::kMaxDegree];
             M zeros{};  // a zero coefficient
             for (int i = 0; i <= m; ++i) {
