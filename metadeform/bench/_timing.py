@@ -12,8 +12,10 @@ __all__ = ["time_median", "interleaved", "SHORT_S", "SHORT_ROUNDS"]
 
 #: Runs shorter than this (seconds, the median of a method's first rounds) are sampled
 #: ``SHORT_ROUNDS`` times as often by the sections that ask for it (``short_s=SHORT_S``): a run of a
-#: few milliseconds is one sample of the machine's noise, so its median needs more of them.
-SHORT_S = 0.05
+#: few milliseconds is one sample of the machine's noise, and a busy neighbour's burst of a second
+#: or two covers several rounds of runs of a tenth of a second, so their medians need more of them
+#: (runs under half a second: the core's 1e7-point rows too, not culled numpy's).
+SHORT_S = 0.5
 SHORT_ROUNDS = 5
 
 
