@@ -109,8 +109,8 @@ def run_bench(
         raise InputError(f"repeat: must be >= 1, got {repeat}")
     machine = (
         f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, numpy {np.__version__}; "
-        f"medians of up to {repeat} runs ({SHORT_ROUNDS * repeat} of a core, Open3D or Blender run under "
-        f"{SHORT_S * 1e3:g} ms)"
+        f"medians of up to {repeat} runs ({SHORT_ROUNDS * repeat} of a core, Open3D, Blender or OpenVDB sampling "
+        f"run under {SHORT_S * 1e3:g} ms)"
     )
     files = None
     if any(s in _FILE_SECTIONS for s in want):

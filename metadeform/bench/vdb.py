@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import require
 from ..io.shapes import load_mesh
 from ..vdb.bake import bake_mesh, estimate_mesh_memory, extent
-from ._timing import interleaved
+from ._timing import SHORT_S, interleaved
 
 __all__ = ["rows"]
 
@@ -139,6 +139,7 @@ def _sample_rows(o3d, V: np.ndarray, F: np.ndarray, sizes: Sequence[int], repeat
                 "raycasting": lambda: scene.compute_distance(Pf),
             },
             repeat,
+            short_s=SHORT_S,
         )
         r_grid = g.sample(P)
         r_exact = scene.compute_distance(Pf).numpy().astype(np.float64)
