@@ -213,7 +213,7 @@ def _differing(got: np.ndarray, want: np.ndarray) -> np.ndarray:
     """The rows of ``got`` that are not ``want`` bit for bit (:func:`_same`), as a mask."""
     if _same(got, want):
         return np.zeros(len(want), dtype=bool)
-    return _mismatch(got, want).any(axis=1)
+    return np.asarray(_mismatch(got, want).any(axis=1))
 
 
 def _transfer(ms: Any, helper: int, mesh_id: int, positions: bool = False, normals: bool = True) -> None:
@@ -446,6 +446,7 @@ def deform_meshset(
     moving = points if mask is None else points[mask]
     nrm = None
     if normals:
+        assert old is not None  # read above whenever normals are carried
         moved, carried = d.deform_with_normals(moving, old if mask is None else old[mask])
         _unit(carried)  # MeshLab's vertex normals are area-weighted sums; the adapter hands back unit normals
         if mask is None:
