@@ -135,14 +135,15 @@ inline void newton(const V (&c)[kGroups][BezierKind::kNewtonMax + 1], int m, con
 
 // Working memory of nearest for up to n points (per thread, kept between calls).
 struct Scratch {
-    std::vector<int32_t> sel, task;
-    std::vector<double> coef;  // the tasks' coefficients, (kNewtonMax + 1) rows of n + kLanes
+    std::vector<int32_t> lists;  // each piece's candidates, kPieces rows of stride
+    std::vector<int32_t> task;   // a piece's Newton tasks
+    std::vector<double> coef;    // the tasks' coefficients, (kNewtonMax + 1) rows of stride
     size_t stride = 0;
     void reserve(int n) {
         const size_t want = size_t(n) + kGroups * kLanes;
         if (want <= stride) return;
         stride = want;
-        sel.assign(want * BezierKind::kPieces, 0);
+        lists.assign(want * BezierKind::kPieces, 0);
         task.assign(want, 0);
         coef.assign(want * (BezierKind::kNewtonMax + 1), 0.0);
     }
@@ -168,7 +169,7 @@ inline void nearest(const BezierKind& k, int n, const double* x, const double* y
     const V cut2 = simd::lit<V>(k.cutoff * k.cutoff);
     Scratch& sc = Scratch::local();
     sc.reserve(n);
-    int32_t* const lists = sc.sel.data();  // each piece's candidates, stride apart
+    int32_t* const lists = sc.lists.data();
     int32_t* task = sc.task.data();
     double* coef = sc.coef.data();
     const size_t stride = sc.stride;
