@@ -21,11 +21,17 @@ def test_bad_vdb_files(tmp_path):
     g.name = "ball"
     good = tmp_path / "ball.vdb"
     vdb.write_grids(good, [g])
-    # truncated file
+    # A truncated file is refused before OpenVDB reads a grid from it (whose reads past the end
+    # would leave counts unset and allocate gigabytes), whether it ends in the header, in the
+    # grid descriptors or one byte before the grid's end.
+    data = good.read_bytes()
     trunc = tmp_path / "trunc.vdb"
-    trunc.write_bytes(good.read_bytes()[:200])
-    with pytest.raises(FormatError):
-        vdb.read_grid(trunc, "ball")
+    for cut in (0, 8, 100, 150, 200, 400, 5000, len(data) // 2, len(data) - 1):
+        trunc.write_bytes(data[:cut])
+        with pytest.raises(FormatError, match=rf"trunc\.vdb: truncated \.vdb file \(.*{cut} bytes\)$"):
+            vdb.read_grid(trunc, "ball")
+        with pytest.raises(FormatError, match="truncated"):
+            vdb.list_grids(trunc)
     with pytest.raises(InputError, match=r"no grid named 'cow' in .*ball.vdb \(grids: 'ball'\)"):
         vdb.read_grid(good, "cow")
     vec = tmp_path / "vec.vdb"

@@ -3,12 +3,15 @@
 #include "vdb_files.h"
 
 #include <openvdb/io/File.h>
+#include <openvdb/io/GridDescriptor.h>
 #include <openvdb/tools/LevelSetRebuild.h>
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <exception>
 #include <filesystem>
+#include <fstream>
 #include <system_error>
 
 #include "vdb_init.h"
@@ -19,12 +22,51 @@ namespace {
 
 std::string class_name(const openvdb::GridBase& g) { return openvdb::GridBase::gridClassToString(g.getGridClass()); }
 
+// The file's layout checked before OpenVDB reads it: the header, the file's metadata and every
+// grid descriptor read through a stream that throws at the end of the file, and every grid's end
+// inside the file. OpenVDB's own reads do not throw there: on a truncated file a failed read
+// leaves a count unset, and reading the grid then allocates gigabytes before it fails.
+class LayoutCheck : public openvdb::io::Archive {
+public:
+    static void check(const std::string& path, std::uintmax_t size) {
+        std::ifstream is(path, std::ios::binary);
+        is.exceptions(std::ios::failbit | std::ios::badbit);
+        LayoutCheck a;
+        const bool offsets = a.readHeader(is);
+        openvdb::io::setVersion(is, a.libraryVersion(), a.fileVersion());
+        openvdb::MetaMap meta;
+        meta.readMeta(is);
+        if (!offsets) return;  // files before format 212 hold no grid offsets to check
+        const int32_t n = readGridCount(is);
+        for (int32_t i = 0; i < n; ++i) {
+            openvdb::io::GridDescriptor gd;
+            gd.read(is);
+            if (gd.getEndPos() < 0 || std::uintmax_t(gd.getEndPos()) > size)
+                throw FormatError(path + ": truncated .vdb file (grid '" + gd.gridName() + "' ends at byte " +
+                                  std::to_string(gd.getEndPos()) + ", the file has " + std::to_string(size) +
+                                  " bytes)");
+            gd.seekToEnd(is);
+        }
+    }
+};
+
 struct OpenFile {
     openvdb::io::File file;
     explicit OpenFile(const std::string& path) : file(path) {
         vdb_init();
         std::error_code ec;
         if (!std::filesystem::is_regular_file(path, ec)) throw FormatError(path + ": no such file");
+        const std::uintmax_t size = std::filesystem::file_size(path, ec);
+        try {
+            LayoutCheck::check(path, size);
+        } catch (const FormatError&) {
+            throw;
+        } catch (const std::ios_base::failure&) {
+            throw FormatError(path + ": truncated .vdb file (its header runs past the file's " + std::to_string(size) +
+                              " bytes)");
+        } catch (const std::exception& e) {
+            throw FormatError(path + ": not a readable .vdb file (" + e.what() + ")");
+        }
         try {
             file.open(false);
         } catch (const std::exception& e) {
