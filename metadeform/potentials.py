@@ -46,12 +46,29 @@ class Potential:
     ----------
     name : str
         One of ``"wyvill"``, ``"murakami"``, ``"nishimura"``, ``"linear"`` or ``"bezier"``.
-    control_values : tuple of float, optional
-        Bezier control values g_0 = 1, ..., g_n = 0 (only for ``"bezier"``).
+    control_values : sequence of float, optional
+        Bezier control values g_0 = 1, ..., g_n = 0, 2 to 64 of them (only for ``"bezier"``;
+        kept as a tuple).
+
+    Raises
+    ------
+    SpecError
+        An unknown name, or control values that are missing, misplaced or out of range.
     """
 
     name: str = "wyvill"
     control_values: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        # the one check of a potential, for the constructor and the spec (parse_potential) alike
+        if self.name == "bezier":
+            object.__setattr__(self, "control_values", _bezier_values(self.control_values, "potential.control_values"))
+        elif self.name not in NAMED_POTENTIALS:
+            raise SpecError(
+                f"potential: unknown potential {self.name!r}; expected one of {', '.join(NAMED_POTENTIALS)} or 'bezier'"
+            )
+        elif self.control_values is not None:
+            raise SpecError(f"potential.control_values: only for 'bezier', not {self.name!r}")
 
     def to_spec(self) -> Any:
         """The spec value: the name, or ``{"bezier": [g0, ..., gn]}``."""
@@ -172,20 +189,21 @@ def parse_potential(value: Any, path: str) -> Potential:
     if isinstance(value, dict):
         if set(value) != {"bezier"}:
             raise SpecError(f'{path}: expected {{"bezier": [g0, ..., gn]}}, got keys {sorted(value)}')
-        g = value["bezier"]
-        if not isinstance(g, (list, tuple, np.ndarray)):
-            raise SpecError(f"{path}.bezier: expected a list of control values, got {fmt(g)}")
-        if not 2 <= len(g) <= MAX_BEZIER_DEGREE + 1:
-            raise SpecError(f"{path}.bezier: needs 2 to {MAX_BEZIER_DEGREE + 1} control values, got {len(g)}")
-        vals = tuple(as_scalar(v, f"{path}.bezier[{i}]") for i, v in enumerate(g))
-        if vals[0] != 1.0:
-            raise SpecError(
-                f"{path}.bezier[0]: the first control value must be 1 (f = 1 on the constraint), got {fmt(vals[0])}"
-            )
-        if vals[-1] != 0.0:
-            raise SpecError(
-                f"{path}.bezier[{len(vals) - 1}]: the last control value must be 0 (f = 0 at the radius), "
-                f"got {fmt(vals[-1])}"
-            )
-        return Potential("bezier", vals)
+        return Potential("bezier", _bezier_values(value["bezier"], f"{path}.bezier"))
     raise SpecError(f'{path}: expected a potential name or {{"bezier": [...]}}, got {fmt(value)}')
+
+
+def _bezier_values(g: Any, path: str) -> tuple[float, ...]:
+    """Bezier control values checked (2 to 64 finite numbers, g_0 = 1, g_n = 0), as a tuple."""
+    if not isinstance(g, (list, tuple, np.ndarray)):
+        raise SpecError(f"{path}: expected a list of control values, got {fmt(g)}")
+    if not 2 <= len(g) <= MAX_BEZIER_DEGREE + 1:
+        raise SpecError(f"{path}: needs 2 to {MAX_BEZIER_DEGREE + 1} control values, got {len(g)}")
+    vals = tuple(as_scalar(v, f"{path}[{i}]") for i, v in enumerate(g))
+    if vals[0] != 1.0:
+        raise SpecError(f"{path}[0]: the first control value must be 1 (f = 1 on the constraint), got {fmt(vals[0])}")
+    if vals[-1] != 0.0:
+        raise SpecError(
+            f"{path}[{len(vals) - 1}]: the last control value must be 0 (f = 0 at the radius), got {fmt(vals[-1])}"
+        )
+    return vals

@@ -92,3 +92,19 @@ def test_profile_applies_the_plateau():
     f, dfdr = p.profile(r, 1.0, 0.3, derivative=True)
     np.testing.assert_allclose(f, [1, 1, 0.5, 0, 0], atol=1e-15)
     np.testing.assert_allclose(dfdr, p.derivative((r - 0.3) / 0.7) / 0.7)
+
+
+def test_constructor_checks_like_the_spec():
+    # A potential built in Python is checked as a spec's is; its control values become a tuple
+    # (a list is accepted, and the potential stays hashable for the fold warning's cache).
+    p = md.Potential("bezier", [1, 1, 0.3, 0])
+    assert p.control_values == (1.0, 1.0, 0.3, 0.0) and hash(p) == hash(md.Potential("bezier", (1, 1, 0.3, 0)))
+    assert p.max_slope() > 0
+    with pytest.raises(md.SpecError, match=r"^potential: unknown potential 'bogus'; expected one of wyvill"):
+        md.Potential("bogus")
+    with pytest.raises(md.SpecError, match=r"^potential\.control_values: expected a list of control values, got"):
+        md.Potential("bezier")
+    with pytest.raises(md.SpecError, match=r"^potential\.control_values\[1\]: the last control value must be 0"):
+        md.Potential("bezier", [1, 0.5])
+    with pytest.raises(md.SpecError, match=r"^potential\.control_values: only for 'bezier', not 'wyvill'"):
+        md.Potential("wyvill", [1, 0])
