@@ -51,6 +51,11 @@ class CheckReport:
         return self.folded.size == 0
 
 
+def _report(det: np.ndarray) -> CheckReport:
+    """The fold check of det J at each point, an ``(N,) float64 ndarray``."""
+    return CheckReport(float(det.min()) if det.size else 1.0, np.flatnonzero(det <= 0))
+
+
 def _threads(value: Any) -> int:
     if value is None:
         return 0
@@ -477,9 +482,13 @@ class Deformer:
         -------
         CheckReport
         """
-        det = np.linalg.det(self.jacobian(points, weights=weights)) if len(as_points(points)) else np.ones(0)
-        folded = np.flatnonzero(det <= 0)
-        return CheckReport(float(det.min()) if det.size else 1.0, folded)
+        pts = as_points(points)
+        w = None if weights is None else as_weights(weights, len(pts))
+        if self._external:  # the transform constraints' Jacobians are added in numpy
+            return _report(np.linalg.det(self._jacobian(pts, w)) if len(pts) else np.ones(0))
+        det = np.empty(len(pts), dtype=np.float64)
+        self._ev.det(pts, det, w, self._threads)  # one pass, no (N, 3, 3) array
+        return _report(det)
 
 
 def as_constraints(obj: Any, name: str = "deformer") -> tuple[Constraint, ...]:

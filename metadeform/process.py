@@ -77,13 +77,15 @@ class Tally:
             self.r.min_det, self.r.folded = 1.0, 0
 
     def count(self, points: int, moved: int, nonfinite: int) -> None:
-        """Counts of a chunk deformed in place (no fold check: :func:`deform_chunk` does not use it
-        when checking)."""
+        """Counts of a chunk deformed in place (its fold check is :meth:`fold`, before)."""
         self.r.points += points
         self.r.moved += moved
         self.r.nonfinite += nonfinite
 
-    def add(self, start: int, old: np.ndarray, new: np.ndarray, weights: np.ndarray | None = None) -> None:
+    def add(
+        self, start: int, old: np.ndarray, new: np.ndarray, weights: np.ndarray | None = None, fold: bool = True
+    ) -> None:
+        """Counts of a chunk deformed into ``new``, and its fold check (unless ``fold`` is false)."""
         self.r.points += len(old)
         if new.dtype == old.dtype and np.isfinite(old.sum()):
             # every point finite (the usual case): moved rows are those whose bits differ; column by
@@ -97,8 +99,14 @@ class Tally:
             ne = new != old
             self.r.nonfinite += len(old) - int(np.count_nonzero(finite))
             self.r.moved += int(np.count_nonzero((ne[:, 0] | ne[:, 1] | ne[:, 2]) & finite))
-        if self.check and len(old):
-            rep = self.d.check(old, weights=weights)
+        if fold:
+            self.fold(start, old, weights)
+
+    def fold(self, start: int, points: np.ndarray, weights: np.ndarray | None = None) -> None:
+        """The fold check of a chunk's points (when checking): min det J and the folded points
+        added to the report; with ``fail_on_fold``, an InputError naming the first folded point."""
+        if self.check and len(points):
+            rep = self.d.check(points, weights=weights)
             self.r.min_det = min(float(self.r.min_det or 1.0), rep.min_det)
             self.r.folded = int(self.r.folded or 0) + int(rep.folded.size)
             if self.fail and rep.folded.size:
@@ -118,16 +126,18 @@ def deform_chunk(
     keep_normals: bool = False,
 ) -> None:
     """Deform one chunk of a streamed file and write it: its records in place where the reader
-    gives them (:class:`metadeform.io.Records`) and no fold check is asked, else through arrays.
+    gives them (:class:`metadeform.io.Records`), else through arrays.
     The normals are carried in the same pass (J^-T n) unless ``keep_normals``."""
-    if chunk.records is not None and not tally.check:
+    if chunk.records is not None:
+        if tally.check:  # before the records change in place (the points may be a view of them)
+            tally.fold(chunk.start, chunk.points, weights)
         done = d._deform_records(chunk.records, start=chunk.start, weights=weights, normals=not keep_normals)
         if done is not None:
             tally.count(len(chunk), *done)
             writer.write(chunk, None)
             return
     new, normals = _deform_arrays(d, chunk.points, chunk.normals, weights, keep_normals)
-    tally.add(chunk.start, chunk.points, new, weights)
+    tally.add(chunk.start, chunk.points, new, weights, fold=chunk.records is None)
     writer.write(chunk, new, normals)
 
 

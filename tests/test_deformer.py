@@ -187,6 +187,35 @@ def test_check_reports_folds():
     assert ok.check(np.linspace([-1, 0, 0], [1, 0, 0], 101)).ok
 
 
+@pytest.mark.seed(11)
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_check_is_the_det_of_the_jacobian(rng, dtype):
+    # det J from the core's pass (no (N, 3, 3) array) against numpy's det of the Jacobian, over
+    # kinds, a Bezier potential, a plateau and weights; 1 exactly for non-finite points.
+    cs = [
+        md.Point(
+            center=[0.5, 0.5, 0.5], radius=0.3, offset=[0.4, 0.1, 0], potential=md.Potential("bezier", [1, 1, 0.3, 0])
+        ),
+        md.Segment(start=[0.2, 0.2, 0.2], end=[0.8, 0.7, 0.5], radius=0.25, offset=[0, 0.3, 0.1], plateau=0.05),
+        md.Bezier(control_points=[[0.1, 0.2, 0.3], [0.5, 0.9, 0.1], [0.9, 0.2, 0.5]], radius=0.3, offset=[0.1, 0.2, 0]),
+        md.Polygon(vertices=[[0.2, 0.8, 0.2], [0.8, 0.8, 0.2], [0.5, 0.8, 0.9]], radius=0.2, offset=[0, -0.2, 0]),
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", md.FoldWarning)
+        d = md.Deformer(cs)
+    P = rng.random((20_000, 3)).astype(dtype)
+    P[5] = np.nan
+    P[6, 1] = np.inf
+    w = rng.random(len(P))
+    w[::7] = 0
+    for weights in (None, w):
+        det = np.linalg.det(d.jacobian(P, weights=weights))
+        rep = d.check(P, weights=weights)
+        assert rep.min_det == pytest.approx(det.min(), abs=1e-12) and rep.min_det < 0
+        np.testing.assert_array_equal(rep.folded, np.flatnonzero(det <= 0))
+    assert d.check(P[5:7]).min_det == 1.0 and d.check(P[5:7]).ok
+
+
 @pytest.mark.seed(1)
 def test_transform_normals_of_deformed_plane(rng):
     # a plane z = 0 pushed up by a point constraint becomes the graph z = h(x, y): normal (-hx, -hy, 1)

@@ -93,6 +93,28 @@ def test_fail_on_fold_writes_nothing_and_the_fold_warning_is_one_line(tmp_path, 
     assert "folded" in out and "min det J -" in out
 
 
+def test_fold_check_of_streamed_records_sees_the_points_before_they_move(tmp_path, rng):
+    # The records are deformed in place chunk by chunk: the fold check of each chunk reads its
+    # points first, and checking changes no byte of the output.
+    g = _ply(tmp_path / "in.ply", 5000, rng)
+    fold = {"constraints": [{"kind": "point", "center": [0.5, 0.5, 0.5], "radius": 0.15, "offset": [0.3, 0, 0]}]}
+    with pytest.warns(md.FoldWarning):
+        d = md.Deformer.from_spec(fold)
+    det = np.linalg.det(d.jacobian(g.points))
+    folded = np.flatnonzero(det <= 0)
+    assert 0 < folded.size < 5000
+    r = deform_file(d, tmp_path / "in.ply", tmp_path / "checked.ply", chunk=700, check=True)
+    assert r.streamed and r.folded == folded.size
+    assert r.min_det == pytest.approx(det.min(), abs=1e-12)
+    deform_file(d, tmp_path / "in.ply", tmp_path / "plain.ply", chunk=700)
+    assert (tmp_path / "checked.ply").read_bytes() == (tmp_path / "plain.ply").read_bytes()
+    with pytest.raises(
+        md.InputError, match=rf"in\.ply: the deformation folds space \(det J <= 0\) at points\[{folded[0]}\]"
+    ):
+        deform_file(d, tmp_path / "in.ply", tmp_path / "failed.ply", chunk=700, fail_on_fold=True)
+    assert not (tmp_path / "failed.ply").exists()
+
+
 def test_conversion_names_what_is_lost_or_drops_it(tmp_path, rng, capsys):
     _ply(tmp_path / "in.ply", 100, rng)
     spec = tmp_path / "s.json"

@@ -1,5 +1,5 @@
 // Python bindings of the deformer: the class metadeform._core._ext.Evaluator (constraints in, then
-// displacements and Jacobians of (N, 3) float32/float64 points, and grid resampling). Array work
+// displacements, normals, det J and Jacobians of (N, 3) float32/float64 points, and grid resampling). Array work
 // runs with the GIL released; errors are md:: exceptions, translated in module.cpp.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
@@ -23,6 +23,7 @@ template <class T>
 using Out = nb::ndarray<T, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using JacOut = nb::ndarray<double, nb::ndim<3>, nb::c_contig, nb::device::cpu>;
 using Weights = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using DetOut = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
 template <class T>
 md::PointsView<T> view(const Points<T>& a) {
@@ -65,6 +66,19 @@ void deform_normals(const md::Evaluator& ev, const Points<T>& pts, const Points<
     pass.normals = &nv;
     pass.normals_out = normals_out.data();
     pass.weights = weights_of(weights, n);
+    nb::gil_scoped_release release;
+    ev.run(pass, threads);
+}
+
+// det J at every point into det (of I + w (J - I) with weights), without the (N, 3, 3) Jacobian.
+template <class T>
+void det(const md::Evaluator& ev, const Points<T>& pts, DetOut out, const std::optional<Weights>& weights,
+         int threads) {
+    if (out.shape(0) != pts.shape(0)) throw md::InputError("out: shape must be (N,)");
+    ev.prepare();
+    md::Pass<T> pass{view(pts)};
+    pass.det = out.data();
+    pass.weights = weights_of(weights, pts.shape(0));
     nb::gil_scoped_release release;
     ev.run(pass, threads);
 }
@@ -118,9 +132,11 @@ void add_grid(md::Evaluator& ev, std::shared_ptr<md::GridShape> grid, double rad
 nb::tuple deform_grid(const md::Evaluator& ev, const md::GridShape& g, double tol, int max_iter, int threads) {
     ev.prepare();
     md::DeformFn fn = [&ev, threads](const double* pts, size_t n, double* disp, double* jac) {
-        md::PointsView<double> v{pts, int64_t(n), 3, 1};
-        ev.displace(v, disp, false, threads);
-        ev.jacobian(v, jac, threads);
+        md::Pass<double> pass{md::PointsView<double>{pts, int64_t(n), 3, 1}};  // both in one pass
+        pass.out = disp;
+        pass.deformed = false;
+        pass.jac = jac;
+        ev.run(pass, threads);
     };
     md::DeformGridResult r;
     {
@@ -148,6 +164,8 @@ void bind_evaluator(nb::module_& m) {
              "threads"_a)
         .def("deform_normals", &deform_normals<float>, "points"_a, "normals"_a, "out"_a, "out_normals"_a, "weights"_a,
              "threads"_a)
+        .def("det", &det<double>, "points"_a, "out"_a, "weights"_a, "threads"_a)
+        .def("det", &det<float>, "points"_a, "out"_a, "weights"_a, "threads"_a)
         .def("jacobian", &jacobian<double>, "points"_a, "out"_a, "threads"_a)
         .def("jacobian", &jacobian<float>, "points"_a, "out"_a, "threads"_a)
         .def(

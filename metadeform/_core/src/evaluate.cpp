@@ -490,6 +490,11 @@ void Evaluator::run_range(const Pass<T>& ps, int64_t b, int64_t e, const Ordered
                     for (int a = 0; a < 3; ++a)
                         for (int c = 0; c < 3; ++c) o[3 * a + c] = J[a][c] + (a == c ? 1.0 : 0.0);
                 }
+                if (ps.det) {  // the triple product of J's columns; exactly 1 where nothing bends
+                    const Vec3 ca{1 + J[0][0], J[1][0], J[2][0]}, cb{J[0][1], 1 + J[1][1], J[2][1]},
+                        cc{J[0][2], J[1][2], 1 + J[2][2]};
+                    ps.det[i] = bent ? dot(ca, cross(cb, cc)) : 1.0;
+                }
                 if (ps.normals_out) {
                     const PointsView<T>& nv = *ps.normals;
                     const T* ns = nv.data + i * nv.s0;
@@ -1256,9 +1261,9 @@ void Evaluator::run_blocks(const Pass<T>& ps, int64_t b, int64_t e, bool stream)
 template <class T>
 void Evaluator::run(const Pass<T>& pass, int threads) const {
     if (!index_ready_) throw std::logic_error("Evaluator::prepare() was not called");
-    const bool grad = pass.jac || pass.normals_out;
+    const bool grad = pass.jac || pass.normals_out || pass.det;
     const bool blocks = use_block_ && !grad && pass.out;
-    const bool block_normals = use_block_ && pass.normals_out && !pass.jac && pass.out && pass.deformed;
+    const bool block_normals = use_block_ && pass.normals_out && !pass.jac && !pass.det && pass.out && pass.deformed;
     if (use_order_ && pass.pts.n >= int64_t(2 * GridShape::kOrderChunkMin)) {
         // Grid constraints: each chunk in an order bucketed by the finest grid's leaf nodes, so
         // that its accessor keeps finding the leaf in its cache (order.h).

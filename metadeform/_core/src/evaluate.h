@@ -35,6 +35,7 @@ struct Pass {
     const PointsView<T>* normals = nullptr;  // (N, 3): carried as J^-T n, re-normalized
     T* normals_out = nullptr;                // (N, 3) C-contiguous
     double* jac = nullptr;                   // (N, 3, 3) C-contiguous float64
+    double* det = nullptr;                   // (N,) float64: det J (of I + w (J - I) with weights)
     bool f32 = false;                        // float32 points: float32 arithmetic where the block kernel applies
 };
 
