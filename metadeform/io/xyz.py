@@ -297,7 +297,9 @@ class XyzStreamReader:
         self._count: int | None = None
         self._yielded = 0
         self._exhausted = False
+        self._first: Geometry | None = None
         first = next((g for _, g in self._blocks()), None)  # the first block fixes the columns
+        self._first = first  # and is not parsed again by the next pass
         self.has_normals = bool(first is not None and first.normals is not None)
         self.attributes = {k: v.dtype for k, v in (first.attributes.items() if first else ())}
 
@@ -328,6 +330,9 @@ class XyzStreamReader:
                 line += block.count(b"\n")
 
     def _parse(self, block: bytes, line: int) -> Geometry:
+        if line == 0 and self._first is not None:
+            g, self._first = self._first, None
+            return g
         g = read(self.source, block, columns=self._columns, first_line=line)
         if line == 0 and self._columns is None and g._state.names is not None:
             self._columns = list(g._state.names)

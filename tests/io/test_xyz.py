@@ -100,3 +100,20 @@ def test_empty_xyz_is_zero_points(tmp_path):
     assert g.points.shape == (0, 3)
     mio.write(g, path)
     assert path.read_text() == "# nothing\n"
+
+
+def test_streamed_xyz_parses_each_block_once(tmp_path, monkeypatch, rng):
+    # The first block, parsed by the reader to fix the columns, is not parsed again by the pass
+    # over the chunks; the blocks together are the file's points.
+    from metadeform.io import xyz
+
+    pts = rng.random((3000, 3))
+    (tmp_path / "p.xyz").write_text("".join(f"{x!r} {y!r} {z!r} 7\n" for x, y, z in pts.tolist()))
+    parsed = []
+    real = xyz.read
+    monkeypatch.setattr(xyz, "read", lambda path, data, **kw: parsed.append(len(data)) or real(path, data, **kw))
+    reader = xyz.XyzStreamReader(str(tmp_path / "p.xyz"), block_bytes=20_000)
+    chunks = list(reader.chunks())
+    assert len(chunks) > 3 and len(parsed) == len(chunks)
+    np.testing.assert_array_equal(np.concatenate([c.points for c in chunks]), pts)
+    assert all(list(c.attributes) == ["column_4"] for c in chunks)
