@@ -224,7 +224,7 @@ class PlyStreamReader:
                         f"vertex {done + k} has {tok.per_line[k]} values, expected {self._ncol}"
                     )
                 try:
-                    values = _text.parse_numbers(block, tok.starts, tok.ends, whole=True).reshape(take, self._ncol)
+                    values = _text.parse_numbers(block, tok.starts, tok.ends).reshape(take, self._ncol)
                 except _text.BadToken as exc:
                     k = exc.index // self._ncol
                     raise FormatError(

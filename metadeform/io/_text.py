@@ -1,16 +1,15 @@
 """Vectorized helpers for whitespace-separated text formats (xyz, OBJ, ASCII PLY).
 
 A text file is handled as a ``uint8`` buffer. Tokens (runs of non-whitespace bytes) are located by
-the core in one pass (``_ext.text.tokens``); numbers are parsed with one :func:`numpy.fromstring`
-call over a copy of the buffer in which every byte that is not part of a wanted token is blanked;
-values are written back by *splicing* (by the core, ``_ext.text.splice_into``): only the tokens
-whose value changed are replaced, every other byte of the file (other columns, separators, comments,
-line endings) is kept exactly. No Python loop runs over points.
+the core in one pass (``_ext.text.tokens``) and the wanted ones parsed as numbers in another
+(``_ext.text.parse_numbers``, as strtod reads them); values are written back by *splicing* (by
+the core, ``_ext.text.splice_into``): only the tokens whose value changed are replaced, every
+other byte of the file (other columns, separators, comments, line endings) is kept exactly. No
+Python loop runs over points.
 """
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
@@ -84,46 +83,18 @@ def line_starts(buf: np.ndarray) -> np.ndarray:
     return starts.astype(np.int64)
 
 
-def _mask_spans(n: int, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
-    """Boolean mask of length ``n``, True inside the (disjoint, sorted) spans."""
-    k = len(starts)
-    if k == 0:
-        return np.zeros(n, dtype=bool)
-    seg = np.empty(2 * k + 1, dtype=np.int64)  # alternating gap / span lengths
-    seg[0] = starts[0]
-    seg[1::2] = ends - starts
-    seg[2:-1:2] = starts[1:] - ends[:-1]
-    seg[-1] = n - ends[-1]
-    inside = np.zeros(2 * k + 1, dtype=bool)
-    inside[1::2] = True
-    return np.repeat(inside, seg)
-
-
-def _fromstring(text: bytes, dtype=np.float64) -> np.ndarray | None:
-    # numpy >= 2 raises on unparsable text; older versions warn and return what they read
-    # (the caller's length check catches that).
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        try:
-            return np.fromstring(text, dtype=dtype, sep=" ")
-        except ValueError:
-            return None
-
-
-def parse_numbers(
-    buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, whole: bool = False, dtype=np.float64
-) -> np.ndarray:
-    """Parse the tokens ``buf[starts[i]:ends[i]]`` as numbers, in order.
+def parse_numbers(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, dtype: Any = np.float64) -> np.ndarray:
+    """Parse the tokens ``buf[starts[i]:ends[i]]`` as numbers, in order, as C's strtod (and numpy's
+    text parsing) reads them, in one pass of the core.
 
     Parameters
     ----------
     buf : (B,) uint8 ndarray
     starts, ends : (M,) int64 ndarray
-        Sorted, disjoint token spans.
-    whole : bool
-        True when the spans are *all* the tokens of ``buf`` (no blanking copy needed).
+        Token spans (byte offsets).
     dtype : numpy dtype
-        float64 (default) or int64 (faster; a token that is not a plain integer is an error).
+        float64 (default; ``inf``, ``nan`` and values beyond the range as strtod gives them), or
+        int64 / uint64 (a token that is not a plain integer in range is an error).
 
     Returns
     -------
@@ -134,30 +105,18 @@ def parse_numbers(
     BadToken
         With the index of the first token that is not a number.
     """
-    m = len(starts)
-    if m == 0:
-        return np.empty(0, dtype=dtype)
-    if whole:
-        text = buf
-    else:
-        text = buf.copy()
-        text[~_mask_spans(len(buf), starts, ends)] = 32
-    values = _fromstring(text[starts[0] : ends[-1]].tobytes(), dtype)
-    if values is not None and len(values) == m:
-        return values
+    from .._core import _ext
 
-    def ok(i: int, j: int) -> bool:
-        got = _fromstring(text[starts[i] : ends[j - 1]].tobytes(), dtype)
-        return got is not None and len(got) == j - i
-
-    lo, hi = 0, m  # [lo, hi) holds a bad token; bisect it down to one token
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if not ok(lo, mid):
-            hi = mid
-        else:
-            lo = mid
-    raise BadToken(lo)
+    out = np.empty(len(starts), dtype=dtype)
+    bad = _ext.text.parse_numbers(
+        np.ascontiguousarray(buf, dtype=np.uint8),
+        np.ascontiguousarray(starts, dtype=np.int64),
+        np.ascontiguousarray(ends, dtype=np.int64),
+        out,
+    )
+    if bad >= 0:
+        raise BadToken(int(bad))
+    return out
 
 
 def format_values(values: np.ndarray) -> np.ndarray:

@@ -411,7 +411,7 @@ def _read_off(path: str, data: bytes) -> Geometry:
     t0 = int(tok.first[vlines[0]]) if nv else 0
     vs, ve = (tok.starts[t0 : t0 + nv * k], tok.ends[t0 : t0 + nv * k])
     try:
-        values = _text.parse_numbers(clean, vs, ve, whole=False).reshape(nv, k)
+        values = _text.parse_numbers(clean, vs, ve).reshape(nv, k)
     except _text.BadToken as exc:
         i, c = divmod(exc.index, k)
         _fail(path, f"line {vlines[i] + 1}: vertex {i} value {c + 1} is not a number: {text(t0 + exc.index)!r}")

@@ -409,7 +409,7 @@ def _ascii_columns(path: str, data: bytes, header: _Header, moved: tuple) -> tup
         col_of[f.key] = j
         j += f.count
     try:
-        values = _text.parse_numbers(body, tok.starts, tok.ends, whole=True).reshape(n, ncol)
+        values = _text.parse_numbers(body, tok.starts, tok.ends).reshape(n, ncol)
     except _text.BadToken as exc:
         k, c = divmod(exc.index, ncol)
         name = next(f.name for f in reversed(header.fields) if col_of[f.key] <= c)

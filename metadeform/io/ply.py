@@ -389,7 +389,7 @@ def _read_ascii(path, data, header, vi, wanted):
             f"{ncol} (is the vertex count in the header right?)",
         )
     try:
-        values = _text.parse_numbers(block, tok.starts, tok.ends, whole=True).reshape(n, ncol)
+        values = _text.parse_numbers(block, tok.starts, tok.ends).reshape(n, ncol)
     except _text.BadToken as exc:
         k, c = divmod(exc.index, ncol)
         _fail(

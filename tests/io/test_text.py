@@ -91,3 +91,57 @@ def test_splice_refuses_spans_out_of_order_or_range():
         _text.splice(buf, np.array([2, 0]), np.array([3, 1]), np.array([b"x", b"y"]))
     with pytest.raises(InputError, match="sorted, disjoint and inside the buffer"):
         _text.splice(buf, np.array([4]), np.array([9]), np.array([b"x"]))
+
+
+# -- the core's number parsing against Python's float() and numpy's text parsing --------------------
+
+_GOOD = "+1.5 -.5 5. .5 1e5 1E-5 nan NaN -nan inf -Inf Infinity INFINITY +inf 00012 -0 1e400 -1e400 1e-400 -1e-400 "
+_GOOD += "4.9e-324 2.4e-324 nan(123) 0.1 1.7976931348623157e308 1.7976931348623159e308 2.2250738585072011e-308"
+_BAD = "0x1p3 1d5 +-1 --1 ++1 1e e5 . + - 1_0 1.5f infinit 1,5 \xd9\xa3"
+
+
+def _parse(tokens: list[str], dtype=np.float64):
+    text = " ".join(tokens).encode()
+    buf = np.frombuffer(text, np.uint8)
+    tok = _text.Tokens(buf)
+    return _text.parse_numbers(buf, tok.starts, tok.ends, dtype=dtype)
+
+
+def _same(a: float, b: float) -> bool:
+    return (np.isnan(a) and np.isnan(b)) or (a == b and np.signbit(a) == np.signbit(b))
+
+
+def test_parse_numbers_reads_what_strtod_and_numpy_read():
+    good = _GOOD.split()
+    got = _parse(good)
+    for t, v in zip(good, got):
+        assert _same(v, float(t.split("(")[0])) and _same(v, np.fromstring(t, sep=" ")[0]), t
+    for t in _BAD.split():
+        with pytest.raises(_text.BadToken) as info:
+            _parse(["1", "2", t, "3"])
+        assert info.value.index == 2, t
+        with pytest.raises(ValueError):
+            np.fromstring(t, sep=" ")  # numpy refuses them too
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_parse_numbers_round_trips_every_float(seed):
+    rng = np.random.default_rng(seed)
+    bits = rng.integers(0, 2**64, size=20_000, dtype=np.uint64)
+    values = bits.view(np.float64)
+    values = values[np.isfinite(values)]
+    texts = [repr(v) for v in values.tolist()] + [f"{v:.6e}" for v in values[:2000].tolist()]
+    got = _parse(texts)
+    want = np.array([float(t) for t in texts])
+    assert np.array_equal(got.view(np.uint64), want.view(np.uint64))
+
+
+def test_parse_numbers_integers_in_range_or_refused():
+    assert _parse(["+5", "-5", "00012", "9223372036854775807"], np.int64).tolist() == [5, -5, 12, 2**63 - 1]
+    assert _parse(["18446744073709551615", "+0"], np.uint64).tolist() == [2**64 - 1, 0]
+    for t, dt in [("9223372036854775808", np.int64), ("-1", np.uint64), ("1.0", np.int64), ("1e3", np.int64)]:
+        with pytest.raises(_text.BadToken):
+            _parse([t], dt)  # numpy clamps the first and wraps or refuses the others
+    for t in ("+", "-"):
+        with pytest.raises(_text.BadToken):
+            _parse([t], np.int64)  # numpy reads 0

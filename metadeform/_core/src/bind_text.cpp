@@ -1,6 +1,6 @@
-// The submodule _ext.text: tokenizing whitespace-separated text and splicing texts into it
-// (text.h), for the text readers and writers of metadeform.io (metadeform/io/_text.py). Not part
-// of the API.
+// The submodule _ext.text: tokenizing whitespace-separated text, parsing its tokens as numbers and
+// splicing texts into it (text.h), for the text readers and writers of metadeform.io
+// (metadeform/io/_text.py). Not part of the API.
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
@@ -42,6 +42,16 @@ void splice_into(OutBytes out, Bytes buf, Offsets starts, Offsets ends, Bytes da
     }
 }
 
+template <class T>
+int64_t parse_numbers(Bytes buf, Offsets starts, Offsets ends,
+                      nb::ndarray<T, nb::ndim<1>, nb::c_contig, nb::device::cpu> out) {
+    const int64_t k = int64_t(starts.shape(0));
+    if (int64_t(ends.shape(0)) != k || int64_t(out.shape(0)) != k)
+        throw md::InputError("parse_numbers: starts, ends and out must have the same length");
+    nb::gil_scoped_release release;
+    return md::parse_numbers(buf.data(), int64_t(buf.shape(0)), starts.data(), ends.data(), k, out.data());
+}
+
 }  // namespace
 
 void bind_text(nb::module_& m) {
@@ -49,6 +59,11 @@ void bind_text(nb::module_& m) {
     t.def("tokens", &tokens, "buf"_a,
           "(starts, ends, line, per_line, n_lines) of the tokens of a uint8 buffer: int64 arrays of byte offsets, "
           "0-based line indices and token counts per line.");
+    t.def("parse_numbers", &parse_numbers<double>, "buf"_a, "starts"_a, "ends"_a, "out"_a,
+          "Parse the tokens [starts, ends) of buf into out (float64, int64 or uint64), as strtod reads numbers; the "
+          "index of the first token that is not one, or -1.");
+    t.def("parse_numbers", &parse_numbers<int64_t>, "buf"_a, "starts"_a, "ends"_a, "out"_a);
+    t.def("parse_numbers", &parse_numbers<uint64_t>, "buf"_a, "starts"_a, "ends"_a, "out"_a);
     t.def("splice_into", &splice_into, "out"_a, "buf"_a, "starts"_a, "ends"_a, "data"_a, "lens"_a,
           "Fill out with buf, the sorted disjoint spans [starts, ends) replaced by consecutive pieces of data of "
           "lengths lens.");

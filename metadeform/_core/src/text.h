@@ -1,11 +1,16 @@
-// The two loops over every byte of a whitespace-separated text (xyz, OBJ, ASCII PLY and PCD, as
+// The loops over every byte of a whitespace-separated text (xyz, OBJ, ASCII PLY and PCD, as
 // metadeform.io._text handles them): locating the tokens (runs of bytes that are not ASCII
-// whitespace) and their lines, and splicing replacement texts over some tokens. Offsets are byte
-// offsets into the buffer.
+// whitespace) and their lines, parsing tokens as numbers, and splicing replacement texts over some
+// tokens. Offsets are byte offsets into the buffer.
 #pragma once
+#include <charconv>
 #include <cstdint>
+#include <cstdlib>
 #include <cstring>
 #include <stdexcept>
+#include <string>
+#include <system_error>
+#include <type_traits>
 #include <vector>
 
 namespace md {
@@ -45,6 +50,36 @@ inline TextTokens tokenize(const uint8_t* buf, int64_t n) {
         ++t.per_line[size_t(l)];
     }
     return t;
+}
+
+// Parses token i, buf[starts[i], ends[i]), as a number into out[i], for i < k, as C's strtod and
+// numpy's text parsing read one: an optional sign; decimal digits with an optional point and an
+// optional exponent, or inf, infinity, nan, nan(...) in any case; correctly rounded (std::from_chars),
+// beyond float64's range +-inf or +-0 (strtod's values). Integer types (int64, uint64): an optional
+// sign and decimal digits, in range. Returns the index of the first token that is not such a
+// number (out is then partly written), or -1.
+template <class T>
+int64_t parse_numbers(const uint8_t* buf, int64_t n, const int64_t* starts, const int64_t* ends, int64_t k, T* out) {
+    for (int64_t i = 0; i < k; ++i) {
+        if (starts[i] < 0 || ends[i] > n || starts[i] >= ends[i]) return i;
+        const char* p = reinterpret_cast<const char*>(buf) + starts[i];
+        const char* const e = reinterpret_cast<const char*>(buf) + ends[i];
+        if (*p == '+') {  // std::from_chars takes '-' only
+            ++p;
+            if (p == e || *p == '-' || *p == '+') return i;
+        }
+        T v{};
+        const auto r = std::from_chars(p, e, v);
+        if (r.ptr != e) return i;
+        if (r.ec == std::errc::result_out_of_range) {
+            if constexpr (!std::is_floating_point_v<T>) return i;
+            v = std::strtod(std::string(p, e).c_str(), nullptr);  // overflow to +-inf, underflow to +-0
+        } else if (r.ec != std::errc()) {
+            return i;
+        }
+        out[i] = v;
+    }
+    return -1;
 }
 
 // out = buf with buf[starts[i], ends[i]) replaced by data[offs[i], offs[i] + lens[i]) (offs: the
