@@ -126,9 +126,11 @@ def format_values(values: np.ndarray) -> np.ndarray:
     shortest that reads back to the same float64 (like ``repr``); integers their decimal text.
     """
     values = np.asarray(values)
-    if values.dtype.kind == "f" and values.dtype.itemsize == 8:
-        # Python's repr: shortest round-trip text, a little faster than numpy's own.
-        return np.array(list(map(float.__repr__, values.tolist())), dtype="S")
+    if values.dtype.kind == "f" and values.dtype.itemsize == 8:  # Python's repr, by the core
+        from .._core import _ext
+
+        raw = _ext.text.format_repr(np.ascontiguousarray(values, dtype=np.float64).ravel())
+        return np.frombuffer(raw, dtype="S24").reshape(values.shape)
     if values.dtype.kind == "f":
         values = values.astype(values.dtype.newbyteorder("="))
         texts = values.astype("S")

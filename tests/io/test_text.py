@@ -145,3 +145,37 @@ def test_parse_numbers_integers_in_range_or_refused():
     for t in ("+", "-"):
         with pytest.raises(_text.BadToken):
             _parse([t], np.int64)  # numpy reads 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_format_values_is_pythons_repr(seed):
+    # float64 texts from the core: Python's repr (shortest round trip, its positional and
+    # scientific layouts), over every bit pattern and over values near the layouts' edges.
+    rng = np.random.default_rng(seed)
+    scale = rng.random(20_000) * 10.0 ** rng.integers(-8, 20, 20_000)
+    values = np.concatenate(
+        [
+            rng.integers(0, 2**64, size=20_000, dtype=np.uint64).view(np.float64),
+            scale,
+            -np.round(scale, 3),
+            [
+                0.0,
+                -0.0,
+                1.0,
+                123.0,
+                1e15,
+                1e16,
+                9999999999999998.0,
+                1e-4,
+                1e-5,
+                1.5e-7,
+                5e-324,
+                np.nan,
+                np.inf,
+                -np.inf,
+            ],
+        ]
+    )
+    got = _text.format_values(values)
+    assert got.tolist() == [repr(v).encode() for v in values.tolist()]
+    assert _text.format_values(values.astype(np.float32)).dtype.kind == "S"

@@ -4,6 +4,7 @@
 // tokens. Offsets are byte offsets into the buffer.
 #pragma once
 #include <charconv>
+#include <cmath>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
@@ -80,6 +81,55 @@ int64_t parse_numbers(const uint8_t* buf, int64_t n, const int64_t* starts, cons
         out[i] = v;
     }
     return -1;
+}
+
+// The widest text format_repr writes: a sign, 17 digits, a point and "e-308".
+constexpr int kReprWidth = 24;
+
+// out[kReprWidth i, kReprWidth (i + 1)) = Python's repr of v[i], NUL-padded: the shortest digits
+// that read back to the same float64 (std::to_chars), laid out as repr does: positional for
+// decimal exponents -4 to 15 (with ".0" where there is no fraction), else d.ddde+XX; nan, inf.
+inline void format_repr(const double* v, int64_t n, char* out) {
+    for (int64_t i = 0; i < n; ++i) {
+        char* o = out + kReprWidth * i;
+        std::memset(o, 0, kReprWidth);
+        const double x = v[i];
+        if (std::isnan(x)) {
+            std::memcpy(o, "nan", 3);
+            continue;
+        }
+        if (std::isinf(x)) {
+            std::memcpy(o, x < 0 ? "-inf" : "inf", x < 0 ? 4 : 3);
+            continue;
+        }
+        char sci[32];
+        const auto r = std::to_chars(sci, sci + sizeof sci, x, std::chars_format::scientific);
+        // sci: [-]d[.ddd]e(+|-)XX
+        const char* p = sci;
+        char* w = o;
+        if (*p == '-') *w++ = *p++;
+        char digits[20];
+        int nd = 0;
+        for (; *p != 'e'; ++p)
+            if (*p != '.') digits[nd++] = *p;
+        int exp = 0;
+        std::from_chars(p + 1 + (p[1] == '+'), r.ptr, exp);
+        if (exp < -4 || exp >= 16) {  // to_chars' scientific text is repr's
+            std::memcpy(o, sci, size_t(r.ptr - sci));
+            continue;
+        }
+        if (exp < 0) {
+            *w++ = '0';
+            *w++ = '.';
+            for (int k = 0; k < -exp - 1; ++k) *w++ = '0';
+            std::memcpy(w, digits, size_t(nd));
+            continue;
+        }
+        for (int k = 0; k <= exp; ++k) *w++ = k < nd ? digits[k] : '0';
+        *w++ = '.';
+        if (nd > exp + 1) std::memcpy(w, digits + exp + 1, size_t(nd - exp - 1));
+        else *w = '0';
+    }
 }
 
 // out = buf with buf[starts[i], ends[i]) replaced by data[offs[i], offs[i] + lens[i]) (offs: the
