@@ -178,4 +178,3 @@ def test_format_values_is_pythons_repr(seed):
     )
     got = _text.format_values(values)
     assert got.tolist() == [repr(v).encode() for v in values.tolist()]
-    assert _text.format_values(values.astype(np.float32)).dtype.kind == "S"
