@@ -3,10 +3,11 @@
 // whitespace) and their lines, parsing tokens as numbers, and splicing replacement texts over some
 // tokens. Offsets are byte offsets into the buffer.
 #pragma once
+#include <locale.h>
+#include <stdlib.h>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
-#include <cstdlib>
 #include <cstring>
 #include <stdexcept>
 #include <string>
@@ -74,7 +75,10 @@ int64_t parse_numbers(const uint8_t* buf, int64_t n, const int64_t* starts, cons
         if (r.ptr != e) return i;
         if (r.ec == std::errc::result_out_of_range) {
             if constexpr (!std::is_floating_point_v<T>) return i;
-            v = std::strtod(std::string(p, e).c_str(), nullptr);  // overflow to +-inf, underflow to +-0
+            // overflow to +-inf, underflow to +-0, as strtod gives them (in the C locale, whatever
+            // the process's LC_NUMERIC: its decimal point is '.')
+            static const locale_t c_locale = newlocale(LC_ALL_MASK, "C", locale_t(0));
+            v = strtod_l(std::string(p, e).c_str(), nullptr, c_locale);
         } else if (r.ec != std::errc()) {
             return i;
         }
