@@ -199,6 +199,8 @@ class PlyStreamReader:
         yield from self._ascii_chunks(size)
 
     def _ascii_chunks(self, size: int) -> Iterator[Chunk]:
+        from .ply import _typed_columns
+
         start, done = 0, 0
         with builtins.open(self.source, "rb") as f:
             f.seek(self._vstart)
@@ -231,7 +233,16 @@ class PlyStreamReader:
                         f"{self.source}: line {self._first_line + self._skip_lines + done + k}: "
                         f"vertex {done + k} has a value that is not a number"
                     ) from None
-                cols = {name: values[:, j].astype(self._types[name]) for name, j in self._columns.items()}
+                cols = _typed_columns(
+                    self.source,
+                    block,
+                    tok,
+                    values,
+                    self._columns,
+                    {name: self._types[name] for name in self._columns},
+                    self._first_line + self._skip_lines + done,
+                    done,
+                )
                 yield self._chunk(start, cols, (block, tok, values))
                 done += take
                 start += take

@@ -113,6 +113,58 @@ def _fail(path: str, msg: str) -> NoReturn:
     raise FormatError(f"{path}: {msg}")
 
 
+def _typed_columns(
+    path: str,
+    block: np.ndarray,
+    tok: _text.Tokens,
+    values: np.ndarray,
+    cols: dict[str, int],
+    types: dict[str, np.dtype],
+    first_line: int,
+    first_vertex: int,
+) -> dict[str, np.ndarray]:
+    """The ASCII vertex lines' columns in their properties' types, every value checked: an integer
+    property's values whole and in range (8-byte ones parsed from their text: float64 is not exact
+    beyond 2**53), a float property's finite values finite in its type. ``values``: the lines'
+    numbers as float64 (row k is vertex ``first_vertex + k``, on line ``first_line + k``)."""
+    out = {}
+    for name, dt in types.items():
+        v = values[:, cols[name]]
+        if dt.kind != "f":
+            info = np.iinfo(dt)
+            bad = np.flatnonzero((v != np.round(v)) | (v < info.min) | (v > info.max))
+            if bad.size:
+                k = int(bad[0])
+                _fail(
+                    path,
+                    f"line {first_line + k}: vertex {first_vertex + k} property '{name}' = "
+                    f"{tok.text(block, k * values.shape[1] + cols[name])} is not a valid {dt.name}",
+                )
+        if dt.kind in "iu" and dt.itemsize == 8:
+            span = np.arange(len(v)) * values.shape[1] + cols[name]
+            try:
+                out[name] = _text.parse_numbers(block, tok.starts[span], tok.ends[span], dtype=dt)
+            except _text.BadToken as exc:
+                k = exc.index
+                _fail(
+                    path,
+                    f"line {first_line + k}: vertex {first_vertex + k} property '{name}' = "
+                    f"{tok.text(block, int(span[k]))} is not a valid {dt.name}",
+                )
+            continue
+        with np.errstate(over="ignore"):
+            out[name] = v.astype(dt)
+        over = np.flatnonzero(np.isfinite(v) & ~np.isfinite(out[name]))
+        if over.size:
+            k = int(over[0])
+            _fail(
+                path,
+                f"line {first_line + k}: vertex {first_vertex + k} property '{name}' = "
+                f"{float(v[k])!r} overflows {dt.name}",
+            )
+    return out
+
+
 def _parse_header(path: str, data: bytes) -> _Header:
     first = data.find(b"\n")
     if first < 0 or data[:first].strip() != b"ply":
@@ -399,40 +451,8 @@ def _read_ascii(path, data, header, vi, wanted):
         )
     cols = {p.name: j for j, p in enumerate(vertex.props)}
     props = {p.name: p for p in vertex.props}
-    original = {}
-    for name in wanted:
-        dt = np.dtype(props[name].type)
-        v = values[:, cols[name]]
-        if dt.kind != "f":
-            info = np.iinfo(dt)
-            bad = np.flatnonzero((v != np.round(v)) | (v < info.min) | (v > info.max))
-            if bad.size:
-                k = int(bad[0])
-                _fail(
-                    path,
-                    f"line {first_line + skip + k}: vertex {k} property '{name}' = {v[k]!r} is not a valid {dt.name}",
-                )
-        if dt.kind in "iu" and dt.itemsize == 8:  # beyond 2**53 float64 is not exact: parse the text as integers
-            j = cols[name]
-            span = np.arange(n) * ncol + j
-            try:
-                original[name] = _text.parse_numbers(block, tok.starts[span], tok.ends[span], dtype=np.int64).astype(dt)
-            except _text.BadToken as exc:
-                _fail(
-                    path,
-                    f"line {first_line + skip + exc.index}: vertex {exc.index} property '{name}' is not a "
-                    f"valid {dt.name} (or beyond int64)",
-                )
-            continue
-        with np.errstate(over="ignore"):
-            original[name] = v.astype(dt)
-        over = np.flatnonzero(np.isfinite(v) & ~np.isfinite(original[name]))
-        if over.size:
-            k = int(over[0])
-            _fail(
-                path,
-                f"line {first_line + skip + k}: vertex {k} property '{name}' = {float(v[k])!r} overflows {dt.name}",
-            )
+    types = {name: np.dtype(props[name].type) for name in wanted}
+    original = _typed_columns(path, block, tok, values, cols, types, first_line + skip, 0)
     del values, tok
     # The elements after the vertices: line counts, trailing data, triangles.
     line = skip + n

@@ -82,3 +82,37 @@ def test_ascii_int64_is_exact_and_float16_overflow_is_an_error(tmp_path):
     p.write_text(head + "property float16 h\nend_header\n0 0 0 70000\n")
     with pytest.raises(FormatError, match=r"vertex 0 property 'h' = 70000\.0 overflows float16"):
         mio.read(p)
+
+
+@pytest.mark.parametrize("bad_at", [0, 2500])
+def test_ascii_values_are_checked_alike_whole_and_streamed(tmp_path, bad_at):
+    # The streamed reader (a chunk at a time) checks each property's values as the whole-file
+    # reader does: an integer out of its type's range is refused on the same line, never wrapped;
+    # 8-byte integers are exact, uint64 to its maximum.
+    from metadeform import io as mio
+    from metadeform.errors import FormatError
+
+    n = 3000
+    head = (
+        f"ply\nformat ascii 1.0\nelement vertex {n}\nproperty float x\nproperty float y\nproperty float z\n"
+        "property uchar red\nproperty uint64 id\nend_header\n"
+    )
+    ids = [2**64 - 1 - i for i in range(n)]
+    lines = [f"0.{i} 0.5 0.5 {i % 256} {ids[i]}\n" for i in range(n)]
+    p = tmp_path / "p.ply"
+    p.write_text(head + "".join(lines))
+    whole = mio.read(p)
+    with mio.open(p) as reader:
+        streamed = list(reader.chunks(700))
+    assert len(streamed) > 4
+    for g in (whole.attributes, {k: np.concatenate([c.attributes[k] for c in streamed]) for k in ("red", "id")}):
+        assert g["id"].dtype == np.uint64 and g["id"].tolist() == ids
+        assert g["red"].tolist() == [i % 256 for i in range(n)]
+    lines[bad_at] = f"0.5 0.5 0.5 300 {ids[bad_at]}\n"
+    p.write_text(head + "".join(lines))
+    message = rf"p\.ply: line {10 + bad_at}: vertex {bad_at} property 'red' = 300 is not a valid uint8$"
+    with pytest.raises(FormatError, match=message):
+        mio.read(p)
+    with pytest.raises(FormatError, match=message):
+        with mio.open(p) as reader:
+            list(reader.chunks(700))
