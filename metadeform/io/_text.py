@@ -122,21 +122,17 @@ def parse_numbers(buf: np.ndarray, starts: np.ndarray, ends: np.ndarray, dtype: 
 def format_values(values: np.ndarray) -> np.ndarray:
     """Shortest round-trip text of every value, as an ``S`` array.
 
-    float32 values get the shortest text that reads back to the same float32, float64 the
-    shortest that reads back to the same float64 (like ``repr``); integers their decimal text.
+    float32 (and float16) values get the shortest text that reads back to the same float32,
+    float64 the shortest that reads back to the same float64, both laid out as ``repr`` lays out
+    a float (for float64: ``repr``); integers their decimal text.
     """
     values = np.asarray(values)
-    if values.dtype.kind == "f" and values.dtype.itemsize == 8:  # Python's repr, by the core
+    if values.dtype.kind == "f":  # by the core: repr's layout of the shortest float64 or float32 digits
         from .._core import _ext
 
-        raw = _ext.text.format_repr(np.ascontiguousarray(values, dtype=np.float64).ravel())
+        t = np.float32 if values.dtype.itemsize <= 4 else np.float64
+        raw = _ext.text.format_repr(np.ascontiguousarray(values, dtype=t).ravel())
         return np.frombuffer(raw, dtype="S24").reshape(values.shape)
-    if values.dtype.kind == "f":
-        values = values.astype(values.dtype.newbyteorder("="))
-        texts = values.astype("S")
-        if not np.array_equal(texts.astype(values.dtype), values, equal_nan=True):
-            texts = np.char.mod("%.9g", values).astype("S")  # numpy without shortest float32 text
-        return texts
     return values.astype(np.int64).astype("S")
 
 

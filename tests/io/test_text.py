@@ -178,3 +178,23 @@ def test_format_values_is_pythons_repr(seed):
     )
     got = _text.format_values(values)
     assert got.tolist() == [repr(v).encode() for v in values.tolist()]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_float32_texts_are_shortest_and_read_back_exactly(seed):
+    # float32 texts: the shortest digits that read back to the same float32 through the readers'
+    # route (parsed as float64, then rounded to float32), in repr's layout; no shorter text would.
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, 2**32, size=50_000, dtype=np.uint64).astype(np.uint32).view(np.float32)
+    values = np.concatenate([values, np.float32([0.1, 1e-5, 1e-4, 1e15, 1e16, 123456789.0, 16777216.0, -0.0])])
+    texts = _text.format_values(values)
+    finite = np.isfinite(values)
+    back = _parse([t.decode() for t in texts.tolist()]).astype(np.float32)
+    assert np.array_equal(back[finite].view(np.uint32), values[finite].view(np.uint32))
+    assert np.isnan(back[np.isnan(values)]).all() and np.array_equal(back[np.isinf(values)], values[np.isinf(values)])
+    assert texts[-8:].tolist() == [b"0.1", b"1e-05", b"0.0001", b"1000000000000000.0", b"1e+16", b"123456790.0",
+                                   b"16777216.0", b"-0.0"]  # fmt: skip
+    for t, v in list(zip(texts.tolist(), values.tolist()))[:2000]:  # one digit fewer does not read back
+        digits = len(t.split(b"e")[0].replace(b"-", b"").replace(b".", b"").strip(b"0"))
+        if np.isfinite(v) and v != 0 and digits > 1:
+            assert np.float32(float(f"{v:.{digits - 2}e}")) != np.float32(v)

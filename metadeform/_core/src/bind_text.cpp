@@ -54,7 +54,8 @@ int64_t parse_numbers(Bytes buf, Offsets starts, Offsets ends,
     return md::parse_numbers(buf.data(), int64_t(buf.shape(0)), starts.data(), ends.data(), k, out.data());
 }
 
-nb::bytes format_repr(nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu> values) {
+template <class T>
+nb::bytes format_repr(nb::ndarray<const T, nb::ndim<1>, nb::c_contig, nb::device::cpu> values) {
     const int64_t n = int64_t(values.shape(0));
     std::string out(size_t(n) * md::kReprWidth, '\0');
     {
@@ -76,9 +77,10 @@ void bind_text(nb::module_& m) {
           "index of the first token that is not one, or -1.");
     t.def("parse_numbers", &parse_numbers<int64_t>, "buf"_a, "starts"_a, "ends"_a, "out"_a);
     t.def("parse_numbers", &parse_numbers<uint64_t>, "buf"_a, "starts"_a, "ends"_a, "out"_a);
-    t.def("format_repr", &format_repr, "values"_a,
-          "Python's repr of every float64 value, as n fields of kReprWidth bytes, NUL-padded (an S24 array's "
-          "buffer).");
+    t.def("format_repr", &format_repr<double>, "values"_a,
+          "The shortest text of every value that reads back to it, laid out as Python's repr (for float64: repr), "
+          "as n fields of kReprWidth bytes, NUL-padded (an S24 array's buffer).");
+    t.def("format_repr", &format_repr<float>, "values"_a);
     t.def("splice_into", &splice_into, "out"_a, "buf"_a, "starts"_a, "ends"_a, "data"_a, "lens"_a,
           "Fill out with buf, the sorted disjoint spans [starts, ends) replaced by consecutive pieces of data of "
           "lengths lens.");

@@ -90,14 +90,16 @@ int64_t parse_numbers(const uint8_t* buf, int64_t n, const int64_t* starts, cons
 // The widest text format_repr writes: a sign, 17 digits, a point and "e-308".
 constexpr int kReprWidth = 24;
 
-// out[kReprWidth i, kReprWidth (i + 1)) = Python's repr of v[i], NUL-padded: the shortest digits
-// that read back to the same float64 (std::to_chars), laid out as repr does: positional for
-// decimal exponents -4 to 15 (with ".0" where there is no fraction), else d.ddde+XX; nan, inf.
-inline void format_repr(const double* v, int64_t n, char* out) {
+// out[kReprWidth i, kReprWidth (i + 1)) = the shortest digits that read back to the same value of
+// T (std::to_chars), NUL-padded, laid out as Python's repr lays out a float: positional for
+// decimal exponents -4 to 15 (with ".0" where there is no fraction), else d.ddde+XX; nan, inf. For
+// T = double this is repr itself.
+template <class T>
+void format_repr(const T* v, int64_t n, char* out) {
     for (int64_t i = 0; i < n; ++i) {
         char* o = out + kReprWidth * i;
         std::memset(o, 0, kReprWidth);
-        const double x = v[i];
+        const T x = v[i];
         if (std::isnan(x)) {
             std::memcpy(o, "nan", 3);
             continue;
