@@ -275,8 +275,9 @@ class Deformer:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Deform points and carry their normals (n' = J^-T n, re-normalized) in one pass.
 
-        The same as ``(self(points), self.transform_normals(points, normals))``, without building
-        the ``(N, 3, 3)`` Jacobian.
+        The same as ``(self(points), self.transform_normals(points, normals))`` without building
+        the ``(N, 3, 3)`` Jacobian: the points bit for bit, the normals to rounding (the cofactors
+        are summed in another order; about 1e-14 on unit normals).
 
         Parameters
         ----------
