@@ -62,7 +62,7 @@ def as_points(points: Any, name: str = "points", allow_nonfinite: bool = True) -
     else:
         try:
             arr = np.asarray(points)
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, OverflowError) as exc:
             raise InputError(f"{name}: cannot be read as an (N, 3) array of numbers ({exc})") from None
     if arr.dtype not in (np.float64, np.float32):
         if arr.dtype.kind not in "iuf" or arr.dtype == np.bool_:
@@ -102,7 +102,7 @@ def as_weights(weights: Any, n: int, name: str = "weights") -> np.ndarray:
     """
     try:
         w = np.asarray(weights, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{name}: expected {n} numbers in [0, 1], got {type(weights).__name__}") from None
     if w.shape != (n,):
         raise InputError(f"{name}: expected shape ({n},) (one weight per point), got {w.shape}")
@@ -127,7 +127,7 @@ def as_faces(faces: Any, name: str = "faces") -> np.ndarray:
     """An ``(F, 3)`` array of triangle vertex indices as a C-contiguous int64 ndarray."""
     try:
         arr = np.asarray(faces)
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, OverflowError) as exc:
         raise InputError(f"{name}: cannot be read as an (F, 3) array of vertex indices ({exc})") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise InputError(f"{name}: expected shape (F, 3), got {tuple(arr.shape)}")
@@ -140,7 +140,7 @@ def as_positive(value: Any, name: str) -> float:
     """A finite number > 0 (an argument, not a spec field: errors are :class:`InputError`)."""
     try:
         v = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{name}: must be a number > 0, got {fmt(value)}") from None
     if isinstance(value, bool) or not (math.isfinite(v) and v > 0):
         raise InputError(f"{name}: must be > 0, got {fmt(value)}")
@@ -150,8 +150,8 @@ def as_positive(value: Any, name: str) -> float:
 def _finite_array(value: Any, path: str, shape_text: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (ValueError, TypeError):
-        raise SpecError(f"{path}: expected {shape_text} of numbers, got {fmt(value)}") from None
+    except (ValueError, TypeError, OverflowError):
+        raise SpecError(f"{path}: expected {shape_text} (finite, within float64's range), got {fmt(value)}") from None
     return arr
 
 
@@ -208,7 +208,10 @@ def as_scalar(
     """A finite real number with optional bounds; ``path`` names it in errors."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise SpecError(f"{path}: expected a number, got {fmt(value)}")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # an integer beyond float64's range
+        raise SpecError(f"{path}: must be finite, got {fmt(value)}") from None
     if not math.isfinite(v):
         raise SpecError(f"{path}: must be finite, got {fmt(v)}")
     if gt is not None and not v > gt:

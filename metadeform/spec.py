@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import difflib
 import json
+import math
 import os
 import sys
 from importlib import resources
@@ -180,7 +181,7 @@ def _parse_one(item: Any, i: int) -> Constraint:
     kind = item.get("kind")
     if kind is None:
         raise SpecError(f"{path}.kind: is required; one of {', '.join(KINDS)}")
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:
         close = difflib.get_close_matches(str(kind), list(KINDS), n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
         raise SpecError(f"{path}.kind: unknown kind {kind!r}{hint}; one of {', '.join(KINDS)}")
@@ -242,14 +243,20 @@ class Keyed:
             if not (isinstance(key, list) and len(key) == 2):
                 raise SpecError(f"{where}: expected [time, value], got {key!r}")
             t, v = key
-            if isinstance(t, bool) or not isinstance(t, (int, float)) or not np.isfinite(t):
+            if not _finite(t):
                 raise SpecError(f"{where}: the time must be a finite number, got {t!r}")
             if not _numeric(v):
                 raise SpecError(
                     f"{where}: a keyed value must be a number or a (nested) list of numbers, got {v!r}; "
                     "only numeric fields can be keyed"
                 )
-            arr = np.asarray(v, dtype=np.float64)
+            try:
+                arr = np.asarray(v, dtype=np.float64)
+            except (ValueError, OverflowError):  # ragged lists, integers beyond float64
+                raise SpecError(
+                    f"{where}: the value must be a number or nested lists of numbers of one shape, "
+                    f"within float64's range, got {v!r}"
+                ) from None
             if shape is not None and arr.shape != shape:
                 raise SpecError(f"{where}: value of shape {list(arr.shape)}, but keys[0] has shape {list(shape)}")
             if not np.isfinite(arr).all():
@@ -287,6 +294,16 @@ class Keyed:
         ts, vs = self.times, self.values
         lo, hi = max(k - 1, 0), min(k + 1, len(ts) - 1)
         return (vs[hi] - vs[lo]) / (ts[hi] - ts[lo])
+
+
+def _finite(x: Any) -> bool:
+    """Whether x is a finite number (not a bool; an int beyond float64's range is not)."""
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(x))
+    except OverflowError:
+        return False
 
 
 def _numeric(v: Any) -> bool:

@@ -125,6 +125,15 @@ def test_a_transform_is_keyable_without_more_code():
             r"^constraints\[0\]\.offset\.keys\[1\]: value of shape \[2\]",
         ),
         ({"radius": {"keys": [[0, True]]}}, r"^constraints\[0\]\.radius\.keys\[0\]: a keyed value must be a number"),
+        ({"radius": {"keys": [[10**400, 1.0]]}}, r"^constraints\[0\]\.radius\.keys\[0\]: the time must be a finite"),
+        (
+            {"offset": {"keys": [[0, [0, [1], 0]]]}},
+            r"^constraints\[0\]\.offset\.keys\[0\]: the value must be a number or nested lists of numbers of one",
+        ),
+        (
+            {"radius": {"keys": [[0, 10**400]]}},
+            r"^constraints\[0\]\.radius\.keys\[0\]: the value must be a number or nested lists .* float64's range",
+        ),
         (
             {"radius": {"keys": [[0, 1.0], [1, -1.0]]}},
             r"^constraints\[0\]\.radius: must be > 0, got -1 \(in the spec at key time t = 1\)",
