@@ -622,7 +622,8 @@ def _show_warning(message: Any, category: Any, filename: str, lineno: int, file:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status (0 success, 2 user error, 128 + N on signal N)."""
+    """Run the command line; returns the exit status (0 success, 2 user error, 128 + N on signal N,
+    70 for an internal error: a bug, reported in one line unless METADEFORM_TRACEBACK is set)."""
     previous = {s: signal.signal(s, _on_signal) for s in _SIGNALS} if _main_thread() else {}
     try:
         with warnings.catch_warnings():
@@ -658,6 +659,19 @@ def _run(argv: list[str] | None) -> int:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"metadeform: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 2
+    except MemoryError:
+        print("metadeform: error: out of memory (the input, or what the command builds from it)", file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug in metadeform: one line all the same, unless asked for the traceback
+        if os.environ.get("METADEFORM_TRACEBACK"):
+            raise
+        msg = " ".join(str(exc).split())
+        print(
+            f"metadeform: internal error: {type(exc).__name__}: {msg} "
+            "(a bug in metadeform; METADEFORM_TRACEBACK=1 shows where)",
+            file=sys.stderr,
+        )
+        return 70
 
 
 if __name__ == "__main__":

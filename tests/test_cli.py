@@ -290,3 +290,32 @@ def test_bench_sizes_and_repeat_reach_every_section(capsys):
     assert {r["N"] for r in result["open3d"]} == {3000}
     with pytest.raises(md.InputError, match="unknown 'gpu'"):
         run_bench(sizes=[10], sections=["gpu"], out=buf)
+
+
+@pytest.mark.parametrize(
+    "exc, code, line",
+    [
+        (
+            TypeError("unhashable\ntype"),
+            70,
+            "metadeform: internal error: TypeError: unhashable type (a bug in metadeform;",
+        ),
+        (MemoryError(), 2, "metadeform: error: out of memory (the input, or what the command builds from it)"),
+    ],
+)
+def test_an_unexpected_exception_is_one_line_too(spec, monkeypatch, capsys, exc, code, line):
+    # A bug (or memory running out) inside a command: one line and an exit status, no traceback;
+    # METADEFORM_TRACEBACK=1 lets a bug's exception through.
+    import metadeform.cli as cli
+
+    def broken(args):
+        raise exc
+
+    monkeypatch.setattr(cli, "_cmd_validate", broken)
+    assert main(["validate", str(spec)]) == code
+    err = capsys.readouterr().err
+    assert err.startswith(line) and err.count("\n") == 1
+    if code == 70:
+        monkeypatch.setenv("METADEFORM_TRACEBACK", "1")
+        with pytest.raises(TypeError, match="unhashable"):
+            main(["validate", str(spec)])
