@@ -150,8 +150,10 @@ def as_positive(value: Any, name: str) -> float:
 def _finite_array(value: Any, path: str, shape_text: str) -> np.ndarray:
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (ValueError, TypeError, OverflowError):
-        raise SpecError(f"{path}: expected {shape_text} (finite, within float64's range), got {fmt(value)}") from None
+    except (ValueError, TypeError):
+        raise SpecError(f"{path}: expected {shape_text}, got {fmt(value)}") from None
+    except OverflowError:  # an integer beyond float64's range
+        raise SpecError(f"{path}: must be finite, got {fmt(value)}") from None
     return arr
 
 

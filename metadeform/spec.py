@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import difflib
 import json
-import math
 import os
 import sys
 from importlib import resources
 from typing import Any
 
+from ._arrays import as_scalar
 from .constraints import KINDS, Constraint, spec_base_dir
 from .errors import FormatError, SpecError
 from .mask import parse_mask
@@ -243,8 +243,10 @@ class Keyed:
             if not (isinstance(key, list) and len(key) == 2):
                 raise SpecError(f"{where}: expected [time, value], got {key!r}")
             t, v = key
-            if not _finite(t):
-                raise SpecError(f"{where}: the time must be a finite number, got {t!r}")
+            try:
+                as_scalar(t, f"{where}[0]")
+            except SpecError:
+                raise SpecError(f"{where}: the time must be a finite number, got {t!r}") from None
             if not _numeric(v):
                 raise SpecError(
                     f"{where}: a keyed value must be a number or a (nested) list of numbers, got {v!r}; "
@@ -294,16 +296,6 @@ class Keyed:
         ts, vs = self.times, self.values
         lo, hi = max(k - 1, 0), min(k + 1, len(ts) - 1)
         return (vs[hi] - vs[lo]) / (ts[hi] - ts[lo])
-
-
-def _finite(x: Any) -> bool:
-    """Whether x is a finite number (not a bool; an int beyond float64's range is not)."""
-    if isinstance(x, bool) or not isinstance(x, (int, float)):
-        return False
-    try:
-        return math.isfinite(float(x))
-    except OverflowError:
-        return False
 
 
 def _numeric(v: Any) -> bool:

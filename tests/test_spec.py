@@ -158,7 +158,7 @@ metric = { p = 4 }
         ({"constraints": [{"kind": {"point": 1}}]}, r"^constraints\[0\]\.kind: unknown kind \{'point': 1\}"),
         ({"constraints": [{"kind": ["point"]}]}, r"^constraints\[0\]\.kind: unknown kind \['point'\]"),
         (one(radius=10**400), r"^constraints\[0\]\.radius: must be finite, got 1000000"),
-        (one(center=[0, 0, 10**400]), r"^constraints\[0\]\.center: expected a list of 3 numbers \(finite, within"),
+        (one(center=[0, 0, 10**400]), r"^constraints\[0\]\.center: must be finite, got \[0, 0, 1000"),
         ({"constraints": [5]}, r"constraints\[0\]: expected an object with a 'kind', got int"),
         ({"constraints": {}}, r"constraints: expected a list, got dict"),
         ({}, r"spec\.constraints: is required"),

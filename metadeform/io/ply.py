@@ -130,17 +130,7 @@ def _typed_columns(
     out = {}
     for name, dt in types.items():
         v = values[:, cols[name]]
-        if dt.kind != "f":
-            info = np.iinfo(dt)
-            bad = np.flatnonzero((v != np.round(v)) | (v < info.min) | (v > info.max))
-            if bad.size:
-                k = int(bad[0])
-                _fail(
-                    path,
-                    f"line {first_line + k}: vertex {first_vertex + k} property '{name}' = "
-                    f"{tok.text(block, k * values.shape[1] + cols[name])} is not a valid {dt.name}",
-                )
-        if dt.kind in "iu" and dt.itemsize == 8:
+        if dt.kind != "f" and dt.itemsize == 8:  # the text is the check: an integer in range
             span = np.arange(len(v)) * values.shape[1] + cols[name]
             try:
                 out[name] = _text.parse_numbers(block, tok.starts[span], tok.ends[span], dtype=dt)
@@ -152,6 +142,16 @@ def _typed_columns(
                     f"{tok.text(block, int(span[k]))} is not a valid {dt.name}",
                 )
             continue
+        if dt.kind != "f":
+            info = np.iinfo(dt)
+            bad = np.flatnonzero((v != np.round(v)) | (v < info.min) | (v > info.max))
+            if bad.size:
+                k = int(bad[0])
+                _fail(
+                    path,
+                    f"line {first_line + k}: vertex {first_vertex + k} property '{name}' = "
+                    f"{tok.text(block, k * values.shape[1] + cols[name])} is not a valid {dt.name}",
+                )
         with np.errstate(over="ignore"):
             out[name] = v.astype(dt)
         over = np.flatnonzero(np.isfinite(v) & ~np.isfinite(out[name]))
