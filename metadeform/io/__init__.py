@@ -198,6 +198,7 @@ def write(
         geometry.faces,
         attributes=geometry.attributes,
         extras=geometry.extras,
+        metadata=geometry.metadata,
         loose_normals=geometry.loose_normals,
         format=geometry.format,
         source=geometry.source,

@@ -12,8 +12,10 @@ Every format module defines one :class:`Format` (module attribute ``FORMAT``) an
   with everything the file held; any other geometry is written fresh from its points, normals,
   faces and attributes.
 * ``lost(geometry) -> list[str]``: what a fresh write of ``geometry`` cannot hold, as names
-  (attribute names, ``"normals"``, ``"faces"``); the dispatcher refuses the conversion with these
-  names, or drops them with a warning when asked (``drop_attributes=True``).
+  (attribute names, ``"normals"``, ``"faces"``, and the keys of :attr:`Geometry.metadata` outside
+  the prefixes it holds: its own ``"<name>/"``, every key for npz; see :func:`lost_except`); the
+  dispatcher refuses the conversion with these names, or drops them with a warning when asked
+  (``drop_attributes=True``).
 * ``open(path) -> ChunkReader`` (optional): the streaming reader, for files larger than memory;
   formats without one are read whole.
 """
@@ -43,6 +45,7 @@ __all__ = [
     "bytes_format",
     "check_records",
     "lost_except",
+    "lost_metadata",
 ]
 
 #: Points per chunk of the streaming readers (bounds the memory of one chunk: ~100 MB for
@@ -264,19 +267,28 @@ class ChunkReader(Protocol):
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None: ...
 
 
+def lost_metadata(geometry: Geometry, holds: tuple[str, ...] = ()) -> list[str]:
+    """The keys of :attr:`Geometry.metadata` that a format holding the key prefixes ``holds``
+    (``("ply/",)``; ``("",)``: every key) cannot hold, in the geometry's order."""
+    return [k for k in geometry.metadata if not k.startswith(holds)]
+
+
 def lost_except(
     geometry: Geometry,
     *,
     normals: bool = False,
     faces: bool = False,
     attributes: Callable[[str, np.ndarray], bool] | None = None,
+    metadata: tuple[str, ...] = (),
 ) -> list[str]:
     """What a fresh write of ``geometry`` loses, for a format that holds normals and faces or not,
-    and the attributes for which ``attributes(name, values)`` is true (none by default)."""
+    the attributes for which ``attributes(name, values)`` is true (none by default) and the
+    metadata keys that start with one of the prefixes ``metadata`` (none by default; a format
+    holds its own, e.g. ``metadata=("ply/",)``; see :func:`lost_metadata`)."""
     out = [] if normals or geometry.normals is None else ["normals"]
     out += [] if faces or geometry.faces is None else ["faces"]
     keep = attributes or (lambda name, values: False)
-    return out + [k for k, v in geometry.attributes.items() if not keep(k, v)]
+    return out + [k for k, v in geometry.attributes.items() if not keep(k, v)] + lost_metadata(geometry, metadata)
 
 
 def bytes_format(

@@ -30,6 +30,8 @@ class Geometry:
         What else the file holds that has no per-point form (other PLY elements, LAS VLRs, OBJ
         texture coordinates, ...), by name: kept by a same-format write, listed as lost by a
         conversion.
+    metadata : dict of str to bytes, optional
+        File-level content that conversions carry (see :attr:`metadata`); None: none.
 
     Attributes
     ----------
@@ -49,6 +51,12 @@ class Geometry:
         types. Conversions to another format carry them where the target can hold them.
     extras : tuple of str
         Names of the file's content that has no per-point form (see Parameters).
+    metadata : dict of str to bytes
+        File-level content that a conversion carries to a format that holds it, keyed
+        ``"<format>/<item>"`` (``"las/header"``, ``"las/vlrs"``, ``"ply/header"``,
+        ``"pcd/header"``, ...): UTF-8 JSON for structured items, the file's raw bytes for binary
+        ones. A fresh writer of format X uses the ``X/...`` items; npz stores every item, so that
+        X -> npz -> X gives back X's header. A format that holds neither lists the keys as lost.
     loose_normals : ((M, 3) float64 ndarray, (M, 3) ndarray) or None
         Normals that are not one per point (OBJ ``vn`` shared by the face corners that use them):
         their sites (the mean position of the vertices whose corners use each one, world units)
@@ -68,7 +76,7 @@ class Geometry:
     or writing a hand-made geometry, writes only points, normals and faces.
     """
 
-    __slots__ = ("points", "normals", "faces", "attributes", "extras", "loose_normals", "format", "source", "_state")
+    __slots__ = ("points", "normals", "faces", "attributes", "extras", "metadata", "loose_normals", "format", "source", "_state")
 
     def __init__(
         self,
@@ -78,6 +86,7 @@ class Geometry:
         *,
         attributes: Any = None,
         extras: Any = (),
+        metadata: Any = None,
         loose_normals: Any = None,
         format: str | None = None,
         source: str | None = None,
@@ -107,6 +116,14 @@ class Geometry:
             attrs[str(name)] = arr
         self.attributes = attrs
         self.extras = tuple(str(e) for e in extras)
+        meta: dict[str, bytes] = {}
+        for key, value in (metadata or {}).items():
+            if not isinstance(key, str) or "/" not in key.strip("/"):
+                raise InputError(f"metadata: expected keys '<format>/<item>', got {key!r}")
+            if not isinstance(value, (bytes, bytearray, memoryview)):
+                raise InputError(f"metadata[{key!r}]: expected bytes, got {type(value).__name__}")
+            meta[key] = bytes(value)
+        self.metadata = meta
         if loose_normals is not None:
             sites, values = (as_points(a, f"loose_normals[{i}]") for i, a in enumerate(loose_normals))
             if sites.shape != values.shape:
@@ -183,6 +200,7 @@ class Geometry:
             self.faces,
             attributes=self.attributes,
             extras=self.extras,
+            metadata=self.metadata,
             loose_normals=loose,
             format=self.format,
             source=self.source,
@@ -190,8 +208,9 @@ class Geometry:
         )
 
     def without(self, names: Any) -> Geometry:
-        """A copy without the named parts (attribute names, ``"normals"``, ``"faces"``, extras), and
-        without the file state: what a conversion writes after dropping what the target cannot hold."""
+        """A copy without the named parts (attribute names, ``"normals"``, ``"faces"``, extras,
+        metadata keys), and without the file state: what a conversion writes after dropping what the
+        target cannot hold."""
         drop = set(names)
         return Geometry(
             self.points,
@@ -199,5 +218,6 @@ class Geometry:
             None if "faces" in drop else self.faces,
             attributes={k: v for k, v in self.attributes.items() if k not in drop},
             extras=[e for e in self.extras if e not in drop],
+            metadata={k: v for k, v in self.metadata.items() if k not in drop},
             source=self.source,
         )

@@ -52,7 +52,7 @@ import numpy as np
 
 from ..errors import FormatError, InputError, require
 from . import _text
-from ._format import bytes_format
+from ._format import bytes_format, lost_metadata
 from ._geometry import Geometry
 from ._store import store
 
@@ -297,7 +297,7 @@ def _lost_stl(geometry: Geometry) -> list[str]:
             out.append(name)
     if _unused(geometry):
         out.append("vertices in no face")
-    return out
+    return out + lost_metadata(geometry)
 
 
 # ------------------------------------------------------------------------------------------- OFF
@@ -567,7 +567,7 @@ def _write_fresh_off(geometry: Geometry, f: IO[bytes]) -> None:
 def _lost_off(geometry: Geometry) -> list[str]:
     _, used = _off_colors(geometry)
     out = [] if geometry.normals is None else ["normals"]
-    return out + [k for k in geometry.attributes if k not in used]
+    return out + [k for k in geometry.attributes if k not in used] + lost_metadata(geometry)
 
 
 STL = bytes_format(
