@@ -76,7 +76,18 @@ class Geometry:
     or writing a hand-made geometry, writes only points, normals and faces.
     """
 
-    __slots__ = ("points", "normals", "faces", "attributes", "extras", "metadata", "loose_normals", "format", "source", "_state")
+    __slots__ = (
+        "points",
+        "normals",
+        "faces",
+        "attributes",
+        "extras",
+        "metadata",
+        "loose_normals",
+        "format",
+        "source",
+        "_state",
+    )
 
     def __init__(
         self,
