@@ -7,10 +7,13 @@ An archive holds the arrays
 * ``faces``: ``(F, 3)`` integer vertex indices (optional),
 * ``attributes/<name>``: every per-point attribute, ``(N,)`` or ``(N, k)``, in its own dtype
   (:data:`ATTRIBUTE_PREFIX`),
+* ``metadata/<key>``: every item of :attr:`Geometry.metadata` (``metadata/las/header``, ...), its
+  bytes as a ``(n,)`` uint8 array (:data:`METADATA_PREFIX`),
 
 read with :func:`numpy.load` (``allow_pickle=False``). Any numpy dtype but Python objects is kept,
-byte order included, so a conversion to npz carries everything per-point; what has no per-point
-form (another format's ``extras``) cannot be stored.
+byte order included, so a conversion to npz carries everything per-point, and every metadata item,
+so that X -> npz -> X gives back what X's fresh writer reads from them (its header); what has
+neither form (another format's ``extras``) cannot be stored.
 
 Every other member of an archive (a user's own arrays, any other file) is listed in
 :attr:`Geometry.extras` by its name and kept by a same-format write, with its exact bytes, as are
@@ -37,10 +40,12 @@ from ._format import bytes_format
 from ._geometry import Geometry
 from ._store import store
 
-__all__ = ["FORMAT", "ATTRIBUTE_PREFIX", "read", "write"]
+__all__ = ["FORMAT", "ATTRIBUTE_PREFIX", "METADATA_PREFIX", "read", "write"]
 
 #: Prefix of the archive members holding attributes: ``attributes/<name>``.
 ATTRIBUTE_PREFIX = "attributes/"
+#: Prefix of the archive members holding :attr:`Geometry.metadata`: ``metadata/<format>/<item>``.
+METADATA_PREFIX = "metadata/"
 _SUFFIX = ".npy"
 
 
@@ -50,7 +55,7 @@ class _NpzState:
     compressed: bool
     n: int
     dtypes: dict  # key -> dtype as stored (points, normals, faces)
-    digests: dict  # key -> _digest of the array as read (points, normals, faces, attributes/<name>)
+    digests: dict  # key -> _digest of the array as read (points, normals, faces, attributes/..., metadata/...)
 
 
 def _fail(path: str, msg: str) -> NoReturn:
@@ -67,7 +72,9 @@ def _key(member: str) -> str | None:
 
 
 def _managed(key: str | None) -> bool:
-    return key in ("points", "normals", "faces") or (key is not None and key.startswith(ATTRIBUTE_PREFIX))
+    return key in ("points", "normals", "faces") or (
+        key is not None and key.startswith((ATTRIBUTE_PREFIX, METADATA_PREFIX))
+    )
 
 
 def _native(arr: np.ndarray) -> np.ndarray:
@@ -127,6 +134,18 @@ def read(path: str, data: bytes) -> Geometry:
         if arr.ndim not in (1, 2) or arr.shape[0] != n:
             _fail(path, f"{key!r} has shape {tuple(arr.shape)}, expected ({n},) or ({n}, k) (one row per point)")
         attributes[key[len(ATTRIBUTE_PREFIX) :]] = arr
+    metadata = {}
+    for key, arr in arrays.items():
+        if not key.startswith(METADATA_PREFIX):
+            continue
+        item = key[len(METADATA_PREFIX) :]
+        if arr.ndim != 1 or arr.dtype != np.uint8 or "/" not in item.strip("/"):
+            _fail(
+                path,
+                f"{key!r} has shape {tuple(arr.shape)} dtype {arr.dtype}, expected 'metadata/<format>/<item>' "
+                "holding (n,) uint8 bytes",
+            )
+        metadata[item] = arr.tobytes()
     extras = [name for key, name in zip(keys, names) if not _managed(key)]
     compressed = any(i.compress_type != zipfile.ZIP_STORED for i in infos)
     state = _NpzState(
@@ -142,6 +161,7 @@ def read(path: str, data: bytes) -> Geometry:
         None if faces is None else faces.astype(np.int64),
         attributes=attributes,
         extras=extras,
+        metadata=metadata,
         format="npz",
         source=path,
         _state=state,
@@ -167,7 +187,8 @@ def _digest(arr: np.ndarray) -> tuple:
 
 
 def _arrays(geometry: Geometry, dtypes: dict) -> dict[str, np.ndarray]:
-    """The managed arrays to write: points (and normals) in the archive's dtype, faces, attributes."""
+    """The managed arrays to write: points (and normals) in the archive's dtype, faces, attributes,
+    metadata."""
     out: dict[str, Any] = {"points": store(geometry.points, dtypes.get("points", geometry.points.dtype))}
     if geometry.normals is not None:
         out["normals"] = store(geometry.normals, dtypes.get("normals", geometry.normals.dtype), name="normals")
@@ -180,6 +201,8 @@ def _arrays(geometry: Geometry, dtypes: dict) -> dict[str, np.ndarray]:
         if values.dtype.hasobject:  # pragma: no cover - refused by _lost before writing
             raise InputError(f"attributes[{name!r}]: Python objects cannot be stored in a .npz archive")
         out[ATTRIBUTE_PREFIX + name] = values
+    for key, value in geometry.metadata.items():
+        out[METADATA_PREFIX + key] = np.frombuffer(value, np.uint8)
     return out
 
 
@@ -224,5 +247,5 @@ FORMAT = bytes_format(
     write,
     _lost,
     None,
-    "points, normals, faces and every attribute with its dtype; other arrays kept",
+    "points, normals, faces, every attribute with its dtype and every metadata item; other arrays kept",
 )

@@ -268,3 +268,76 @@ def test_arrays_changed_in_place_are_written(tmp_path, rng):
     mio.write(g, out)
     with np.load(out) as npz:
         assert np.array_equal(npz["points"][0], [7, 8, 9]) and npz["attributes/q"][3] == -1
+
+
+METADATA = {
+    "las/header": b'{"version": "1.2", "point_format": 3}',
+    "las/vlrs": bytes(range(256)) * 3,
+    "ply/element/camera": b"\x00\x01\x02",
+    "pcd/header": b"",
+}
+
+
+@pytest.mark.seed(58)
+def test_metadata_items_are_uint8_members_and_read_back(tmp_path, rng):
+    g = mio.Geometry(rng.standard_normal((12, 3)), attributes={"q": np.arange(12)}, metadata=METADATA)
+    out = tmp_path / "m.npz"
+    assert mio.write(g, out) == []
+    with np.load(out, allow_pickle=False) as npz:  # numpy as an independent client
+        assert sorted(npz.files) == sorted(["points", "attributes/q"] + [f"metadata/{k}" for k in METADATA])
+        for key, value in METADATA.items():
+            arr = npz[f"metadata/{key}"]
+            assert arr.dtype == np.uint8 and arr.shape == (len(value),) and arr.tobytes() == value, key
+    back = mio.read(out)
+    assert back.metadata == METADATA and list(back.metadata) == list(METADATA)
+    assert back.extras == () and list(back.attributes) == ["q"]  # metadata members are not extras
+    assert back.with_points(back.points + 1).metadata == METADATA
+
+
+@pytest.mark.seed(59)
+def test_npz_to_npz_keeps_metadata_bytes_and_drops_removed_items(tmp_path, rng):
+    src = tmp_path / "in.npz"
+    mio.write(mio.Geometry(rng.standard_normal((8, 3)), metadata=METADATA), src)
+    before = members(src)
+    g = mio.read(src)
+    mio.write(g.with_points(g.points * 3), tmp_path / "o.npz")
+    after = members(tmp_path / "o.npz")
+    assert list(after) == list(before)
+    for name in before:
+        if name != "points.npy":
+            assert after[name] == before[name], name  # metadata members: the same bytes
+    assert mio.read(tmp_path / "o.npz").metadata == METADATA
+    del g.metadata["las/vlrs"]  # the geometry's dict is the caller's to change
+    g.metadata["e57/root"] = b"{}"
+    mio.write(g, tmp_path / "p.npz")
+    assert mio.read(tmp_path / "p.npz").metadata == {
+        **{k: v for k, v in METADATA.items() if k != "las/vlrs"},
+        "e57/root": b"{}",
+    }
+    assert g.without(["las/header"]).metadata.keys() == {"ply/element/camera", "pcd/header", "e57/root"}
+
+
+@pytest.mark.seed(60)
+def test_metadata_a_format_cannot_hold_is_refused_by_name(tmp_path, rng):
+    g = mio.Geometry(rng.standard_normal((5, 3)), metadata={"las/header": b"{}", "las/vlrs": b"v"})
+    with pytest.raises(FormatError, match="the xyz format cannot hold las/header, las/vlrs"):
+        mio.write(g, tmp_path / "o.xyz")
+    assert not (tmp_path / "o.xyz").exists()
+    with pytest.warns(MetadeformWarning, match="dropped las/header, las/vlrs"):
+        assert mio.write(g, tmp_path / "o.xyz", drop_attributes=True) == ["las/header", "las/vlrs"]
+
+
+def test_broken_metadata_members_give_one_line(tmp_path):
+    for name, arr, pattern in [
+        ("shape", np.zeros((2, 2), np.uint8), r"'metadata/las/header' has shape \(2, 2\) dtype uint8"),
+        ("dtype", np.zeros(3, np.float32), r"'metadata/las/header' has shape \(3,\) dtype float32"),
+    ]:
+        path = tmp_path / f"{name}.npz"
+        np.savez(path, points=np.zeros((2, 3)), **{"metadata/las/header": arr})
+        with pytest.raises(FormatError, match=pattern) as exc_info:
+            mio.read(path)
+        assert "\n" not in str(exc_info.value)
+    path = tmp_path / "key.npz"
+    np.savez(path, points=np.zeros((2, 3)), **{"metadata/header": np.zeros(2, np.uint8)})
+    with pytest.raises(FormatError, match="expected 'metadata/<format>/<item>'"):
+        mio.read(path)
