@@ -10,7 +10,7 @@ APT_PACKAGES := g++ cmake ninja-build libopenvdb-dev libboost-iostreams-dev libt
                 libusb-1.0-0 libegl1 libgl1 libvulkan1 mesa-vulkan-drivers meshlab xvfb
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 PY_DEPS := setuptools wheel scikit-build-core nanobind numpy pytest hypothesis jsonschema open3d pymeshlab \
-           "dask[array,distributed]" "laspy[lazrs]" pypcd4 pye57 trimesh rich imageio imageio-ffmpeg pillow scipy \
+           "dask[array,distributed]" "laspy[lazrs]" pyproj pypcd4 pye57 trimesh rich imageio imageio-ffmpeg pillow scipy \
            s3fs "moto[server]"
 # The linters are pinned: `make lint` must give the same verdict on every machine.
 LINT_DEPS := ruff==0.17.7 mypy==2.4.1 clang-format==23.1.5

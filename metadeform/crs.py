@@ -1,0 +1,454 @@
+"""Coordinate reference systems: a file's CRS and the transforms between a file's coordinates and a spec's.
+
+A LAS/LAZ/COPC file records its CRS in its header's VLRs/EVLRs, as OGC WKT (LAS 1.4) or GeoTIFF
+keys (LAS 1.0-1.3); :func:`read_crs` reads it (laspy's ``LasHeader.parse_crs``, and the GeoTIFF
+vertical keys, which laspy leaves out). Other formats record none: the user names it (``--crs``).
+
+A spec with ``"crs"`` gives its coordinates, radii and offsets in that CRS and its units.
+:func:`transform` is the way between a file's coordinates and the spec's: the horizontal
+coordinates through one pyproj :class:`~pyproj.Transformer` call over the whole array
+(``always_xy``: x is easting or longitude, y northing or latitude, as LAS stores them), the heights
+by the ratio of the vertical units.
+
+Vertical units. A compound CRS (``EPSG:6588+6360``, a WKT ``COMPOUNDCRS``) or a 3D CRS names the
+unit of its heights; GeoTIFF keys may name a vertical CRS (``VerticalCSTypeGeoKey``) or only a
+vertical unit (``VerticalUnitsGeoKey``). A CRS that says nothing of heights (a 2D projected CRS) has
+them in its horizontal unit; a 2D geographic CRS (degrees) has them in metres. Heights are scaled
+from the file's unit to the spec's, never shifted: two different vertical datums (NAVD88 and EGM96
+heights) are refused, since converting between them needs a geoid model.
+
+pyproj is imported on first use (``pip install 'metadeform[scans]'``).
+
+>>> from metadeform.crs import read_crs, transform                       # doctest: +SKIP
+>>> fc = read_crs("tile.laz"); fc.name, fc.units                         # doctest: +SKIP
+('NAD83 / Texas Central (ftUS)', ('US survey foot', 'US survey foot', 'US survey foot'))
+>>> t = transform(fc, "EPSG:32614"); spec_xyz = t.to_spec(file_xyz)      # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import FormatError, InputError, SpecError, require
+
+__all__ = ["FileCrs", "CrsTransform", "read_crs", "file_crs", "parse_crs", "transform", "LAS_EXTENSIONS"]
+
+_INSTALL = "pip install 'metadeform[scans]'"
+#: Extensions of the files whose CRS :func:`read_crs` reads (``.copc.laz`` is a ``.laz``).
+LAS_EXTENSIONS = (".las", ".laz")
+#: GeoTIFF keys (GeoTIFF 1.1, OGC 19-008r4) that laspy's parse_crs does not read.
+_VERTICAL_CRS_KEY, _VERTICAL_UNITS_KEY = 4096, 4099
+#: EPSG linear units: code -> (name, metres); the US survey foot exactly 1200/3937 m.
+_EPSG_UNITS = {9001: ("metre", 1.0), 9002: ("foot", 0.3048), 9003: ("US survey foot", 1200.0 / 3937.0)}
+#: Geographic coordinates are [-180, 360] x [-90, 90] degrees (0..360 longitudes included);
+#: beyond by this much, they are not degrees.
+_GEOGRAPHIC_SLACK = 1e-6
+
+
+def _pyproj() -> Any:
+    return require("pyproj", "coordinate reference systems (metadeform.crs)", _INSTALL)
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _epsg(crs: Any) -> int | None:
+    try:
+        code = crs.to_epsg()
+    except Exception:  # pyproj raises on some custom CRSs
+        return None
+    return None if code is None else int(code)
+
+
+def _code(crs: Any) -> str | None:
+    """``EPSG:n`` or ``EPSG:h+v`` (a compound of two EPSG CRSs), else None."""
+    code = _epsg(crs)
+    if code is not None:
+        return f"EPSG:{code}"
+    if crs.is_compound:
+        subs = [_epsg(s) for s in crs.sub_crs_list]
+        if all(s is not None for s in subs):
+            return "EPSG:" + "+".join(str(s) for s in subs)
+    return None
+
+
+def _split(crs: Any) -> tuple[Any, Any]:
+    """(horizontal CRS, vertical CRS or None) of a CRS; a 3D geographic or projected CRS gives its
+    2D part and itself (its third axis is the height)."""
+    if crs.is_compound:
+        subs = list(crs.sub_crs_list)
+        horizontal = next((s for s in subs if not s.is_vertical), None)
+        vertical = next((s for s in subs if s.is_vertical), None)
+        if horizontal is None:
+            raise InputError(f"CRS {crs.name!r}: a compound CRS without a horizontal part")
+        return horizontal, vertical
+    if crs.is_vertical:
+        return None, crs
+    if len(crs.axis_info) == 3 and not crs.is_geocentric:
+        return crs.to_2d(), crs
+    return crs, None
+
+
+def _axis_units(crs: Any) -> tuple[tuple[str, float], tuple[str, float]]:
+    """(name, metres or radians) of the x (east/longitude) and y (north/latitude) axes."""
+    axes = list(crs.axis_info)
+    if len(axes) < 2:
+        raise InputError(f"CRS {crs.name!r}: expected two horizontal axes, got {len(axes)}")
+    x = next((a for a in axes if a.direction in ("east", "west")), axes[0])
+    y = next((a for a in axes if a.direction in ("north", "south") and a is not x), axes[1])
+    return (x.unit_name, x.unit_conversion_factor), (y.unit_name, y.unit_conversion_factor)
+
+
+def _height_unit(vertical: Any) -> tuple[str, float] | None:
+    if vertical is None:
+        return None
+    up = [a for a in vertical.axis_info if a.direction in ("up", "down")]
+    if not up:
+        return None
+    return up[0].unit_name, up[0].unit_conversion_factor
+
+
+@dataclass(frozen=True)
+class FileCrs:
+    """A file's coordinate reference system and the units of its x, y, z.
+
+    Attributes
+    ----------
+    crs : pyproj.CRS
+        As recorded (a compound CRS when a vertical CRS is known).
+    name : str
+        The CRS's name (``"NAD83 / Texas Central (ftUS)"``).
+    epsg : int or None
+        Its EPSG code, where it has one (a compound of two EPSG CRSs has none; see :attr:`code`).
+    units : tuple of 3 str
+        Unit of x, y and z (``("US survey foot", "US survey foot", "metre")``; ``"degree"`` for
+        longitude and latitude).
+    geographic : bool
+        x, y are longitude and latitude (degrees).
+    source : str
+        Where it comes from: ``"WKT"``, ``"GeoTIFF keys"``, ``"--crs"`` (the user) or ``"spec"``.
+    vertical : str
+        Where the unit of z comes from: ``"vertical CRS"``, ``"GeoTIFF vertical units"`` or
+        ``"assumed"`` (no vertical CRS: the horizontal unit, metres for degrees).
+    code : str or None
+        ``"EPSG:n"`` or ``"EPSG:h+v"``, where there is one.
+    horizontal : pyproj.CRS
+        The horizontal part.
+    height_datum : str or None
+        The vertical datum's name, where a vertical CRS is known.
+    """
+
+    crs: Any = field(repr=False)
+    name: str
+    epsg: int | None
+    units: tuple[str, str, str]
+    geographic: bool
+    source: str
+    vertical: str = "assumed"
+    code: str | None = None
+    horizontal: Any = field(default=None, repr=False, compare=False)
+    height_datum: str | None = None
+    #: metres (radians for degrees) per unit of x, y, z
+    factors: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    @classmethod
+    def from_crs(cls, crs: Any, source: str, height_unit: tuple[str, float] | None = None) -> FileCrs:
+        """The :class:`FileCrs` of a pyproj CRS; ``height_unit`` (name, metres) where GeoTIFF keys
+        give only the unit of heights."""
+        horizontal, vertical = _split(crs)
+        if horizontal is None:
+            raise InputError(f"CRS {crs.name!r} is vertical only: x and y need a horizontal CRS")
+        (xu, xf), (yu, yf) = _axis_units(horizontal)
+        geographic = bool(horizontal.is_geographic)
+        if crs.is_geocentric:
+            zu, zf, how = xu, xf, "vertical CRS"
+        elif (h := _height_unit(vertical)) is not None:
+            (zu, zf), how = h, "vertical CRS"
+        elif height_unit is not None:
+            (zu, zf), how = height_unit, "GeoTIFF vertical units"
+        elif geographic:
+            zu, zf, how = "metre", 1.0, "assumed"
+        else:
+            zu, zf, how = xu, xf, "assumed"
+        datum = None
+        if vertical is not None and vertical is not crs and vertical.datum is not None:
+            datum = vertical.datum.name
+        return cls(
+            crs=crs,
+            name=str(crs.name),
+            epsg=_epsg(crs),
+            units=(xu, yu, zu),
+            geographic=geographic,
+            source=source,
+            vertical=how,
+            code=_code(crs),
+            horizontal=horizontal,
+            height_datum=datum,
+            factors=(float(xf), float(yf), float(zf)),
+        )
+
+    @property
+    def label(self) -> str:
+        """``name (EPSG:code)``, for messages."""
+        return f"{self.name} ({self.code})" if self.code else self.name
+
+    def warning(self, points_bounds: Any) -> str | None:
+        """The inconsistency of the CRS with the coordinates, or None: a geographic CRS
+        (longitude/latitude) on coordinates outside [-180, 360] x [-90, 90].
+
+        Parameters
+        ----------
+        points_bounds : array_like, shape (2, 3)
+            [lo, hi] of the file's x, y, z (a LAS header's mins and maxs).
+        """
+        if not self.geographic:
+            return None
+        b = np.asarray(points_bounds, dtype=np.float64).reshape(2, -1)
+        if not np.isfinite(b[:, :2]).all():
+            return None
+        s = _GEOGRAPHIC_SLACK
+        lon_ok = b[0, 0] >= -180.0 - s and b[1, 0] <= 360.0 + s
+        lat_ok = b[0, 1] >= -90.0 - s and b[1, 1] <= 90.0 + s
+        if lon_ok and lat_ok:
+            return None
+        return (
+            f"its CRS ({self.label}, from its {self.source}) is longitude/latitude in degrees, but its "
+            f"coordinates reach x {b[0, 0]:.6g}..{b[1, 0]:.6g}, y {b[0, 1]:.6g}..{b[1, 1]:.6g}, far outside "
+            "that range: the CRS record is probably wrong; taken in the file's own coordinates"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """What a report line says of it (JSON types)."""
+        return {
+            "name": self.name,
+            "epsg": self.epsg,
+            "code": self.code,
+            "units": list(self.units),
+            "geographic": self.geographic,
+            "source": self.source,
+            "vertical": self.vertical,
+        }
+
+
+def parse_crs(value: Any, where: str = "crs", source: str = "spec") -> FileCrs:
+    """A CRS given by the user (any pyproj input: ``"EPSG:32615"``, ``"EPSG:6588+6360"``, WKT,
+    a PROJ string, an EPSG code, PROJJSON).
+
+    Raises
+    ------
+    SpecError
+        (``where`` names the spec key or option) pyproj does not understand it, or it is only
+        vertical.
+    """
+    pyproj = _pyproj()
+    if isinstance(value, bool) or not isinstance(value, (str, int, dict)) or value == "":
+        raise SpecError(
+            f"{where}: expected a CRS (e.g. 'EPSG:32615', WKT or a PROJ string), got {type(value).__name__} {value!r}"
+        )
+    try:
+        crs = pyproj.CRS.from_user_input(value)
+        return FileCrs.from_crs(crs, source)
+    except (pyproj.exceptions.CRSError, InputError) as exc:
+        shown = value if not isinstance(value, str) or len(value) <= 60 else value[:57] + "..."
+        raise SpecError(f"{where}: not a CRS pyproj understands ({shown!r}): {_one_line(exc)}") from None
+
+
+def _vertical_keys(header: Any) -> tuple[int | None, int | None]:
+    """(VerticalCSTypeGeoKey, VerticalUnitsGeoKey) values of the GeoTIFF key directory, or None."""
+    vcs = units = None
+    for vlr in header.vlrs.get("GeoKeyDirectoryVlr"):
+        for key in getattr(vlr, "geo_keys", ()):
+            if key.id == _VERTICAL_CRS_KEY and 1024 <= key.value_offset <= 32766:
+                vcs = int(key.value_offset)
+            elif key.id == _VERTICAL_UNITS_KEY:
+                units = int(key.value_offset)
+    return vcs, units
+
+
+def _has_wkt(header: Any) -> bool:
+    lists = [header.vlrs] + ([header.evlrs] if header.evlrs is not None else [])
+    return any(v.get("WktCoordinateSystemVlr") for v in lists)
+
+
+def read_crs(path: str | os.PathLike) -> FileCrs | None:
+    """The CRS a LAS/LAZ/COPC file records (WKT preferred over GeoTIFF keys), or None when it records
+    none or is not a LAS file.
+
+    Raises
+    ------
+    FormatError
+        The file cannot be read, or its CRS record is not a CRS pyproj understands.
+    """
+    p = os.fspath(path)
+    if not p.lower().endswith(LAS_EXTENSIONS):
+        return None
+    laspy = require("laspy", "metadeform.crs", _INSTALL)
+    pyproj = _pyproj()
+    try:
+        with laspy.open(p) as reader:
+            header = reader.header
+    except OSError as exc:
+        raise FormatError(f"{p}: {exc.strerror or _one_line(exc)}") from None
+    except Exception as exc:
+        raise FormatError(f"{p}: corrupt LAS header: {_one_line(exc)}") from None
+    try:
+        crs = header.parse_crs()
+    except Exception as exc:
+        raise FormatError(f"{p}: its CRS record is not a CRS pyproj understands: {_one_line(exc)}") from None
+    vcs, vunits = _vertical_keys(header)
+    if crs is None:
+        return None
+    if _has_wkt(header):
+        return FileCrs.from_crs(crs, "WKT")
+    height = None
+    if vcs is not None and not crs.is_compound:
+        try:
+            vertical = pyproj.CRS.from_epsg(vcs)
+            if vertical.is_vertical:
+                crs = pyproj.crs.CompoundCRS(f"{crs.name} + {vertical.name}", [crs, vertical])
+        except pyproj.exceptions.CRSError:
+            pass  # an unknown vertical CRS code: the units key, or the horizontal unit
+    if vunits in _EPSG_UNITS:
+        height = _EPSG_UNITS[vunits]
+    return FileCrs.from_crs(crs, "GeoTIFF keys", height_unit=height)
+
+
+def file_bounds(path: str | os.PathLike) -> np.ndarray | None:
+    """(2, 3) [mins, maxs] of a LAS file's header, or None for other files."""
+    p = os.fspath(path)
+    if not p.lower().endswith(LAS_EXTENSIONS):
+        return None
+    laspy = require("laspy", "metadeform.crs", _INSTALL)
+    try:
+        with laspy.open(p) as reader:
+            h = reader.header
+            return np.array([h.mins, h.maxs], dtype=np.float64)
+    except Exception as exc:
+        raise FormatError(f"{p}: corrupt LAS header: {_one_line(exc)}") from None
+
+
+def file_crs(path: str | os.PathLike, given: Any = None) -> FileCrs | None:
+    """The CRS of a file's coordinates: ``given`` (``--crs``, which overrides what a file records),
+    else what the file records (:func:`read_crs`), else None."""
+    if given is not None:
+        return given if isinstance(given, FileCrs) else parse_crs(given, "--crs", "--crs")
+    return read_crs(path)
+
+
+@dataclass(frozen=True)
+class CrsTransform:
+    """The way between a file's coordinates and a spec's (see :func:`transform`).
+
+    Attributes
+    ----------
+    file, spec : FileCrs
+    """
+
+    file: FileCrs
+    spec: FileCrs
+    _forward: Any = field(repr=False, compare=False)  # pyproj Transformer file -> spec (None: identity)
+    _inverse: Any = field(repr=False, compare=False)
+    _z: float = 1.0  # spec height units per file height unit
+
+    @property
+    def identity(self) -> bool:
+        """True when the two agree (the coordinates need no transform)."""
+        return self._forward is None and self._z == 1.0
+
+    def _apply(self, points: Any, tr: Any, z: float, what: str) -> np.ndarray:
+        p = np.asarray(points, dtype=np.float64)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise InputError(f"points: expected shape (N, 3), got {tuple(p.shape)}")
+        out = np.empty_like(p)
+        if tr is None:
+            out[:, :2] = p[:, :2]
+        else:
+            x, y = tr.transform(p[:, 0], p[:, 1], errcheck=False)
+            out[:, 0], out[:, 1] = x, y
+            bad = np.isfinite(p[:, :2]).all(axis=1) & ~np.isfinite(out[:, :2]).all(axis=1)
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise InputError(
+                    f"points[{i}]: ({p[i, 0]!r}, {p[i, 1]!r}) cannot be converted {what} "
+                    f"({self.file.label} -> {self.spec.label}): outside the CRS's area"
+                )
+        out[:, 2] = p[:, 2] * z if z != 1.0 else p[:, 2]
+        return out
+
+    def to_spec(self, points: Any) -> np.ndarray:
+        """The file's points in the spec's CRS: ``(N, 3) float64`` (x, y in its axis units, z in
+        its height unit)."""
+        return self._apply(points, self._forward, self._z, "into the spec's CRS")
+
+    def to_file(self, points: Any) -> np.ndarray:
+        """Points in the spec's CRS back in the file's: ``(N, 3) float64``."""
+        return self._apply(points, self._inverse, 1.0 / self._z, "back into the file's CRS")
+
+    def back(self, old_file: np.ndarray, old_spec: np.ndarray, new_spec: np.ndarray) -> np.ndarray:
+        """The deformed points in the file's CRS: the file's own values (bit for bit) where the
+        deformation left a point where it was, the moved ones transformed back.
+
+        Parameters
+        ----------
+        old_file : (N, 3) float64
+            The points as the file has them.
+        old_spec, new_spec : (N, 3) float64
+            The points in the spec's CRS, before and after the deformation.
+        """
+        ne = new_spec != old_spec
+        moved = ne[:, 0] | ne[:, 1] | ne[:, 2]
+        moved &= np.isfinite(old_spec).all(axis=1)
+        out = np.array(old_file, dtype=np.float64, copy=True)
+        if moved.any():
+            out[moved] = self.to_file(new_spec[moved])
+        return out
+
+    def describe(self) -> str:
+        """``file -> spec`` for a report line."""
+        return self.spec.label if self.identity else f"{self.file.label} -> {self.spec.label}"
+
+
+def transform(file: FileCrs, spec: Any) -> CrsTransform:
+    """The transform from a file's CRS to a spec's.
+
+    Parameters
+    ----------
+    file : FileCrs
+    spec : FileCrs or any pyproj input
+
+    Raises
+    ------
+    InputError
+        What cannot be converted (one line): no transformation between the horizontal CRSs, or
+        heights on two different vertical datums.
+    """
+    pyproj = _pyproj()
+    to = spec if isinstance(spec, FileCrs) else parse_crs(spec)
+    fh, sh = file.horizontal, to.horizontal
+    what = f"{file.label} -> {to.label}"
+    if file.crs.is_geocentric or to.crs.is_geocentric:
+        if not file.crs.equals(to.crs):
+            raise InputError(f"cannot convert {what}: geocentric coordinates (x, y, z from the Earth's centre)")
+        return CrsTransform(file, to, None, None, 1.0)
+    if file.height_datum and to.height_datum and file.height_datum != to.height_datum:
+        raise InputError(
+            f"cannot convert heights {what}: different vertical datums ({file.height_datum} and "
+            f"{to.height_datum}) need a geoid model; give the spec in the file's vertical CRS or "
+            "convert the file's heights first"
+        )
+    forward = inverse = None
+    if not fh.equals(sh, ignore_axis_order=True):
+        try:
+            forward = pyproj.Transformer.from_crs(fh, sh, always_xy=True)
+            inverse = pyproj.Transformer.from_crs(sh, fh, always_xy=True)
+        except pyproj.exceptions.ProjError as exc:
+            raise InputError(f"cannot convert {what}: {_one_line(exc)}") from None
+    z = file.factors[2] / to.factors[2]
+    if file.geographic == to.geographic and forward is None:
+        z = z if abs(z - 1.0) > 1e-15 else 1.0
+    return CrsTransform(file, to, forward, inverse, float(z))
