@@ -20,29 +20,12 @@ import numpy as np
 from ..errors import FormatError
 from . import _text
 from ._format import DEFAULT_CHUNK, Chunk, Records, check_records
+from ._ply_header import POSITION, pick, read_header, typed_columns, vertex_roles
 from ._records import RecordFile, copy_range
 from ._staged import StagedWriter
 from ._store import store
 
 __all__ = ["open_ply"]
-
-_HEADER_MAX = 1 << 24  # a PLY header longer than 16 MiB is not a header
-
-
-def _read_header(path: str) -> tuple[Any, bytes]:
-    from .ply import _parse_header
-
-    with builtins.open(path, "rb") as f:
-        head = f.read(1 << 16)
-        while b"end_header" not in head and len(head) < _HEADER_MAX:
-            more = f.read(len(head))
-            if not more:
-                break
-            head += more
-    # the header ends at the newline after end_header
-    end = head.find(b"end_header")
-    nl = head.find(b"\n", end) if end >= 0 else -1
-    return _parse_header(path, head if nl < 0 else head[: nl + 1]), head
 
 
 class _Writer(StagedWriter):
@@ -101,28 +84,19 @@ class PlyStreamReader:
     format = "ply"
 
     def __init__(self, path: str):
-        from .ply import _NORMALS, _POSITION
-
         self.source = path
-        header, _ = _read_header(path)
+        header, _ = read_header(path)
         elements = header.elements
-        vi = next((i for i, e in enumerate(elements) if e.name == "vertex"), None)
-        if vi is None:
-            raise FormatError(f"{path}: PLY file has no 'vertex' element")
-        vertex = elements[vi]
+        roles = vertex_roles(path, header)
+        vi, vertex = roles.index, roles.element
         names = [p.name for p in vertex.props]
-        for name in _POSITION:
-            if name not in names:
-                raise FormatError(f"{path}: PLY vertex element has no property '{name}'")
-        if any(p.is_list for p in vertex.props):
-            raise FormatError(f"{path}: PLY vertex element has list properties; not supported")
-        self._nrm_names = next((t for t in _NORMALS if all(n in names for n in t)), None)
+        self._nrm_names = roles.normals
         self._types = {p.name: np.dtype(p.type) for p in vertex.props}
         self._columns = {name: j for j, name in enumerate(names)}
         self._ncol = len(names)
         self.n_points = vertex.count
         self.has_normals = self._nrm_names is not None
-        skip = {"x", "y", "z", *(self._nrm_names or ())}
+        skip = {*POSITION, *(self._nrm_names or ())}
         self.attributes = {k: v for k, v in self._types.items() if k not in skip}
         self._binary = header.format != "ascii"
         size = os.path.getsize(path)
@@ -199,8 +173,6 @@ class PlyStreamReader:
         yield from self._ascii_chunks(size)
 
     def _ascii_chunks(self, size: int) -> Iterator[Chunk]:
-        from .ply import _typed_columns
-
         start, done = 0, 0
         with builtins.open(self.source, "rb") as f:
             f.seek(self._vstart)
@@ -233,7 +205,7 @@ class PlyStreamReader:
                         f"{self.source}: line {self._first_line + self._skip_lines + done + k}: "
                         f"vertex {done + k} has a value that is not a number"
                     ) from None
-                cols = _typed_columns(
+                cols = typed_columns(
                     self.source,
                     block,
                     tok,
@@ -248,14 +220,12 @@ class PlyStreamReader:
                 start += take
 
     def _chunk(self, start: int, cols: dict[str, np.ndarray], raw: Any) -> Chunk:
-        from .ply import _pick
-
         def stack(names: tuple[str, ...]) -> np.ndarray:
             view = _triple_view(raw, names) if isinstance(raw, np.ndarray) else None
             if view is not None:  # three consecutive native floats in every record: a strided view, no copy
                 return view
             return np.stack([cols[k] for k in names], axis=1).astype(
-                _pick(names, [cols[k].dtype for k in names]), copy=False
+                pick(names, [cols[k].dtype for k in names]), copy=False
             )
 
         nrm = self._nrm_names

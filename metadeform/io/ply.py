@@ -12,7 +12,7 @@ element has the same layout with 3 vertex indices.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import IO, Any, NoReturn
 
 import numpy as np
@@ -21,82 +21,16 @@ from ..errors import FormatError, InputError
 from . import _text
 from ._format import bytes_format, lost_except
 from ._geometry import Geometry
+from ._ply_header import ENCODINGS, FACE_LISTS, POSITION, Header, parse_header, pick, typed_columns, vertex_roles
 from ._store import store
 
 __all__ = ["FORMAT", "ENCODINGS", "read", "write"]
-
-#: PLY type names (both spellings) -> numpy type codes.
-_TYPES = {
-    "char": "i1",
-    "int8": "i1",
-    "uchar": "u1",
-    "uint8": "u1",
-    "short": "i2",
-    "int16": "i2",
-    "ushort": "u2",
-    "uint16": "u2",
-    "int": "i4",
-    "int32": "i4",
-    "uint": "u4",
-    "uint32": "u4",
-    "float": "f4",
-    "float32": "f4",
-    "double": "f8",
-    "float64": "f8",
-    # Not in the PLY specification, but in real files: trimesh's exporter writes them for 64-bit and
-    # half-precision vertex attributes (and reads them back).
-    "int64": "i8",
-    "uint64": "u8",
-    "float16": "f2",
-}
-ENCODINGS = ("ascii", "binary_little_endian", "binary_big_endian")
-_POSITION = ("x", "y", "z")
-_NORMALS = (("nx", "ny", "nz"), ("normal_x", "normal_y", "normal_z"))
-_FACE_LISTS = ("vertex_indices", "vertex_index")
-
-
-@dataclass
-class _Prop:
-    name: str
-    type: str  # numpy code of the value (list: of the items)
-    count_type: str | None = None  # numpy code of a list's count; None for a scalar
-
-    @property
-    def is_list(self) -> bool:
-        return self.count_type is not None
-
-
-@dataclass
-class _Element:
-    name: str
-    count: int
-    line: int
-    props: list = field(default_factory=list)
-
-    @property
-    def fixed(self) -> bool:
-        return not any(p.is_list for p in self.props)
-
-    @property
-    def itemsize(self) -> int:
-        return sum(np.dtype(p.type).itemsize for p in self.props)
-
-    def min_itemsize(self) -> int:
-        return sum(np.dtype(p.count_type or p.type).itemsize for p in self.props)
-
-
-@dataclass
-class _Header:
-    format: str
-    elements: list
-    length: int  # bytes, up to and including the newline after end_header
-    n_lines: int
 
 
 @dataclass(frozen=True)
 class _PlyState:
     data: bytes
-    header: _Header
+    header: Header
     n: int
     vstart: int  # vertex data: data[vstart:vend]
     vend: int
@@ -113,139 +47,6 @@ def _fail(path: str, msg: str) -> NoReturn:
     raise FormatError(f"{path}: {msg}")
 
 
-def _typed_columns(
-    path: str,
-    block: np.ndarray,
-    tok: _text.Tokens,
-    values: np.ndarray,
-    cols: dict[str, int],
-    types: dict[str, np.dtype],
-    first_line: int,
-    first_vertex: int,
-) -> dict[str, np.ndarray]:
-    """The ASCII vertex lines' columns in their properties' types, every value checked: an integer
-    property's values whole and in range (8-byte ones parsed from their text: float64 is not exact
-    beyond 2**53), a float property's finite values finite in its type. ``values``: the lines'
-    numbers as float64 (row k is vertex ``first_vertex + k``, on line ``first_line + k``)."""
-    out = {}
-    for name, dt in types.items():
-        v = values[:, cols[name]]
-        if dt.kind != "f" and dt.itemsize == 8:  # the text is the check: an integer in range
-            span = np.arange(len(v)) * values.shape[1] + cols[name]
-            try:
-                out[name] = _text.parse_numbers(block, tok.starts[span], tok.ends[span], dtype=dt)
-            except _text.BadToken as exc:
-                k = exc.index
-                _fail(
-                    path,
-                    f"line {first_line + k}: vertex {first_vertex + k} property '{name}' = "
-                    f"{tok.text(block, int(span[k]))} is not a valid {dt.name}",
-                )
-            continue
-        if dt.kind != "f":
-            info = np.iinfo(dt)
-            bad = np.flatnonzero((v != np.round(v)) | (v < info.min) | (v > info.max))
-            if bad.size:
-                k = int(bad[0])
-                _fail(
-                    path,
-                    f"line {first_line + k}: vertex {first_vertex + k} property '{name}' = "
-                    f"{tok.text(block, k * values.shape[1] + cols[name])} is not a valid {dt.name}",
-                )
-        with np.errstate(over="ignore"):
-            out[name] = v.astype(dt)
-        over = np.flatnonzero(np.isfinite(v) & ~np.isfinite(out[name]))
-        if over.size:
-            k = int(over[0])
-            _fail(
-                path,
-                f"line {first_line + k}: vertex {first_vertex + k} property '{name}' = "
-                f"{float(v[k])!r} overflows {dt.name}",
-            )
-    return out
-
-
-def _parse_header(path: str, data: bytes) -> _Header:
-    first = data.find(b"\n")
-    if first < 0 or data[:first].strip() != b"ply":
-        _fail(path, "not a PLY file (the first line is not 'ply')")
-    fmt = None
-    elements: list = []
-    pos = 0
-    line_no = 0
-    while True:
-        end = data.find(b"\n", pos)
-        if end < 0:
-            _fail(path, "PLY header has no 'end_header' line (truncated or not a PLY file)")
-        words = data[pos:end].decode("latin-1").split()
-        pos = end + 1
-        line_no += 1
-        if line_no == 1 or not words:
-            continue
-        kw = words[0]
-        where = f"PLY header line {line_no}"
-        if kw == "end_header":
-            break
-        if kw in ("comment", "obj_info"):
-            continue
-        if kw == "format":
-            if len(words) != 3 or words[1] not in ENCODINGS:
-                _fail(
-                    path,
-                    f"{where}: unsupported format line {' '.join(words)!r} (expected one of {', '.join(ENCODINGS)})",
-                )
-            if fmt is not None:
-                _fail(path, f"{where}: second 'format' line")
-            fmt = words[1]
-        elif kw == "element":
-            if len(words) != 3:
-                _fail(path, f"{where}: expected 'element NAME COUNT', got {' '.join(words)!r}")
-            try:
-                count = int(words[2])
-            except ValueError:
-                count = -1
-            if count < 0:
-                _fail(path, f"{where}: element '{words[1]}' has an invalid count {words[2]!r}")
-            if any(e.name == words[1] for e in elements):
-                _fail(path, f"{where}: element '{words[1]}' is declared twice")
-            elements.append(_Element(words[1], count, line_no))
-        elif kw == "property":
-            if not elements:
-                _fail(path, f"{where}: 'property' before any 'element'")
-            el = elements[-1]
-            if len(words) == 5 and words[1] == "list":
-                ctype, itype, name = words[2], words[3], words[4]
-                for t in (ctype, itype):
-                    if t not in _TYPES:
-                        _fail(path, f"{where}: unknown property type {t!r}")
-                if _TYPES[ctype][0] == "f":
-                    _fail(path, f"{where}: list count type must be an integer type, got {ctype!r}")
-                prop = _Prop(name, _TYPES[itype], _TYPES[ctype])
-            elif len(words) == 3 and words[1] != "list":
-                if words[1] not in _TYPES:
-                    _fail(path, f"{where}: unknown property type {words[1]!r}")
-                prop = _Prop(words[2], _TYPES[words[1]])
-            else:
-                _fail(
-                    path,
-                    f"{where}: expected 'property TYPE NAME' or 'property list COUNT_TYPE "
-                    f"ITEM_TYPE NAME', got {' '.join(words)!r}",
-                )
-            if any(p.name == prop.name for p in el.props):
-                _fail(path, f"{where}: property '{prop.name}' of element '{el.name}' is declared twice")
-            el.props.append(prop)
-        else:
-            _fail(path, f"{where}: unknown keyword {kw!r}")
-    if fmt is None:
-        _fail(path, "PLY header has no 'format' line")
-    return _Header(fmt, elements, pos, line_no)
-
-
-def _pick(names: tuple, dtypes: list) -> np.dtype:
-    """dtype of points/normals: float32 when all three are float32, else float64."""
-    return np.dtype(np.float32) if all(d == np.float32 for d in dtypes) else np.dtype(np.float64)
-
-
 def _check_faces(path: str, faces: np.ndarray, n: int) -> np.ndarray:
     faces = faces.astype(np.int64)
     if faces.size:
@@ -258,24 +59,11 @@ def _check_faces(path: str, faces: np.ndarray, n: int) -> np.ndarray:
 
 def read(path: str, data: bytes) -> Geometry:
     """Parse the bytes of a PLY file (see :func:`metadeform.io.read`)."""
-    header = _parse_header(path, data)
+    header = parse_header(path, data)
     elements = header.elements
-    vi = next((i for i, e in enumerate(elements) if e.name == "vertex"), None)
-    if vi is None:
-        names = ", ".join(e.name for e in elements) or "none"
-        _fail(path, f"PLY file has no 'vertex' element (elements: {names})")
-    vertex = elements[vi]
-    props = {p.name: p for p in vertex.props}
-    for name in _POSITION:
-        if name not in props:
-            have = ", ".join(props) or "none"
-            _fail(path, f"PLY vertex element has no property '{name}' (properties: {have})")
-    listed = [p.name for p in vertex.props if p.is_list]
-    if listed:
-        _fail(path, f"PLY vertex element has list properties ({', '.join(listed)}); not supported")
-    nrm_names = next((t for t in _NORMALS if all(name in props for name in t)), None)
-    wanted = tuple(p.name for p in vertex.props)
-    types = {name: np.dtype(props[name].type) for name in wanted}
+    roles = vertex_roles(path, header)
+    vi, vertex, nrm_names, types = roles.index, roles.element, roles.normals, roles.types
+    wanted = tuple(types)
     n = vertex.count
     if header.format == "ascii":
         original, vstart, vend, faces = _read_ascii(path, data, header, vi, wanted)
@@ -286,14 +74,14 @@ def read(path: str, data: bytes) -> Geometry:
         faces = _check_faces(path, faces, n)
 
     def stack(names):
-        out = np.empty((n, 3), dtype=_pick(names, [types[k] for k in names]))
+        out = np.empty((n, 3), dtype=pick(names, [types[k] for k in names]))
         for j, name in enumerate(names):
             out[:, j] = original[name]
         return out
 
-    points = stack(_POSITION)
+    points = stack(POSITION)
     normals = stack(nrm_names) if nrm_names else None
-    attributes = {k: v for k, v in original.items() if k not in _POSITION + (nrm_names or ())}
+    attributes = {k: v for k, v in original.items() if k not in POSITION + (nrm_names or ())}
     extras = [
         f"PLY element '{e.name}'"
         for e in elements
@@ -305,7 +93,7 @@ def read(path: str, data: bytes) -> Geometry:
         n=n,
         vstart=vstart,
         vend=vend,
-        pos_names=_POSITION,
+        pos_names=POSITION,
         nrm_names=nrm_names,
         types=types,
         original=original,
@@ -399,7 +187,7 @@ def _walk_binary_tail(path, data, pos, after, endian):
             return faces
         if el.name == "face" and faces is None:
             for j, k in lists:
-                if el.props[j].name in _FACE_LISTS and k == 3:
+                if el.props[j].name in FACE_LISTS and k == 3:
                     faces = rec[f"v{j}"]
         pos += size
     trailing = data[pos:]
@@ -452,7 +240,7 @@ def _read_ascii(path, data, header, vi, wanted):
     cols = {p.name: j for j, p in enumerate(vertex.props)}
     props = {p.name: p for p in vertex.props}
     types = {name: np.dtype(props[name].type) for name in wanted}
-    original = _typed_columns(path, block, tok, values, cols, types, first_line + skip, 0)
+    original = typed_columns(path, block, tok, values, cols, types, first_line + skip, 0)
     del values, tok
     # The elements after the vertices: line counts, trailing data, triangles.
     line = skip + n
@@ -476,7 +264,7 @@ def _read_ascii(path, data, header, vi, wanted):
 def _ascii_triangles(block, el):
     """Triangles of an ASCII face element whose every line is ``[fixed...] 3 a b c [fixed...]``."""
     lists = [j for j, p in enumerate(el.props) if p.is_list]
-    if len(lists) != 1 or el.props[lists[0]].name not in _FACE_LISTS:
+    if len(lists) != 1 or el.props[lists[0]].name not in FACE_LISTS:
         return None
     j = lists[0]
     tok = _text.Tokens(block)
