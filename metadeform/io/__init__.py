@@ -205,7 +205,8 @@ def write(
         _state=geometry._state,
     )
     dropped: list[str] = []
-    if not (geometry._state is not None and geometry.format in (fmt.name, *fmt.variants)):
+    same = fmt.holds_state_of(geometry)  # the one place that decides same-format or fresh
+    if not same:
         lost = list(dict.fromkeys(fmt.lost(geometry) + list(geometry.extras)))
         if lost and not drop_attributes:
             src = f" of {geometry.source}" if geometry.source else ""
@@ -222,8 +223,10 @@ def write(
             dropped = lost
         geometry = geometry.without(lost)
     ext = os.path.splitext(p)[1]
+    writer = (fmt.write_same if same else fmt.write_fresh) or fmt.write  # write: a format that decides itself
+    assert writer is not None  # Format.__post_init__
     with atomic_path(p, suffix=ext) as tmp:
-        fmt.write(geometry, tmp)
+        writer(geometry, tmp)
     return dropped
 
 

@@ -6,11 +6,17 @@ Every format module defines one :class:`Format` (module attribute ``FORMAT``) an
 * ``read(path) -> Geometry``: the whole file. The geometry carries the vertex positions, normals,
   faces, every other per-point attribute (:attr:`Geometry.attributes`) and, in ``_state``, what a
   same-format write needs to keep the rest of the file (header, other elements, layout).
-* ``write(geometry, path)``: write a file at ``path`` (the dispatcher passes a temporary path in
-  the target's directory, with the target's extension, and renames it when the call returns). A
-  geometry read from this format (``geometry.format == name`` with its ``_state``) is written back
-  with everything the file held; any other geometry is written fresh from its points, normals,
-  faces and attributes.
+* ``write_same(geometry, path)``: write back a geometry read from this format (or one of its
+  ``variants``), with everything the file held (its ``_state``): :func:`metadeform.io.write` calls
+  it when ``geometry.format`` is the format's and the geometry has its state.
+* ``write_fresh(geometry, path)``: write any other geometry from its points, normals, faces,
+  attributes and the format's own :attr:`Geometry.metadata` items; the geometry it gets has no
+  ``_state`` and nothing the format cannot hold (the dispatcher drops or refuses that first).
+
+  Both write a file at ``path``: the dispatcher passes a temporary path in the target's
+  directory, with the target's extension, and renames it when the call returns. The dispatcher
+  alone decides which of the two to call. (A format may instead give one ``write(geometry,
+  path)`` that decides itself, as formats did before; the dispatcher then calls that.)
 * ``lost(geometry) -> list[str]``: what a fresh write of ``geometry`` cannot hold, as names
   (attribute names, ``"normals"``, ``"faces"``, and the keys of :attr:`Geometry.metadata` outside
   the prefixes it holds: its own ``"<name>/"``, every key for npz; see :func:`lost_except`); the
@@ -60,7 +66,9 @@ class Format:
     name: str
     extensions: tuple[str, ...]
     read: Callable[..., Geometry]
-    write: Callable[[Geometry, str], None]
+    #: The one writer of a format that decides same-format versus fresh itself (the contract
+    #: before ``write_same``/``write_fresh``); None where the format gives those two.
+    write: Callable[[Geometry, str], None] | None
     lost: Callable[[Geometry], list[str]]
     open: Callable[..., ChunkReader] | None = None
     #: One line for ``metadeform deform --help`` and the README's table.
@@ -68,6 +76,19 @@ class Format:
     #: Other ``Geometry.format`` names this format's writer writes back with their state (the
     #: Expe binary point sets that share the ``.pts`` extension with text columns).
     variants: tuple[str, ...] = ()
+    #: Writes back a geometry read from this format (or a variant), with its state.
+    write_same: Callable[[Geometry, str], None] | None = None
+    #: Writes a geometry without state (a conversion or a hand-made geometry).
+    write_fresh: Callable[[Geometry, str], None] | None = None
+
+    def __post_init__(self) -> None:
+        if (self.write_same is None) != (self.write_fresh is None) or (self.write is None and self.write_same is None):
+            raise TypeError(f"Format {self.name!r}: give write_same and write_fresh, or write")
+
+    def holds_state_of(self, geometry: Geometry) -> bool:
+        """Whether ``geometry`` was read from this format (or a variant) and has its file state:
+        what makes :func:`metadeform.io.write` write it back rather than fresh."""
+        return geometry._state is not None and geometry.format in (self.name, *self.variants)
 
 
 class LazyAttributes(Mapping[str, np.ndarray]):
@@ -295,14 +316,18 @@ def bytes_format(
     name: str,
     extensions: tuple[str, ...],
     parse: Callable[..., Geometry],
-    dump: Callable[[Geometry, Any], None],
+    dump: Callable[[Geometry, Any], None] | None,
     lost: Callable[[Geometry], list[str]],
     open: Callable[..., ChunkReader] | None = None,
     description: str = "",
     variants: tuple[str, ...] = (),
+    *,
+    dump_same: Callable[[Geometry, Any], None] | None = None,
+    dump_fresh: Callable[[Geometry, Any], None] | None = None,
 ) -> Format:
     """A :class:`Format` for a module whose reader parses the file's bytes (``parse(path, data,
-    **options)``) and whose writer writes to a binary file object (``dump(geometry, f)``)."""
+    **options)``) and whose writers write to a binary file object: ``dump_same(geometry, f)`` and
+    ``dump_fresh(geometry, f)`` (see :class:`Format`), or one ``dump(geometry, f)`` that decides."""
     import builtins
 
     from ._atomic import sync
@@ -312,9 +337,26 @@ def bytes_format(
             data = f.read()
         return parse(path, data, **options)
 
-    def write(geometry: Geometry, path: str) -> None:
-        with builtins.open(path, "wb") as f:
-            dump(geometry, f)
-            sync(f)
+    def to_path(write: Callable[[Geometry, Any], None] | None) -> Callable[[Geometry, str], None] | None:
+        if write is None:
+            return None
 
-    return Format(name, extensions, read, write, lost, open, description, variants)
+        def write_path(geometry: Geometry, path: str) -> None:
+            with builtins.open(path, "wb") as f:
+                write(geometry, f)
+                sync(f)
+
+        return write_path
+
+    return Format(
+        name,
+        extensions,
+        read,
+        to_path(dump),
+        lost,
+        open,
+        description,
+        variants,
+        write_same=to_path(dump_same),
+        write_fresh=to_path(dump_fresh),
+    )

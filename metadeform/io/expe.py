@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import FormatError, InputError
 from ._geometry import Geometry
 
-__all__ = ["MAGIC", "read", "write"]
+__all__ = ["MAGIC", "read", "write_same"]
 
 MAGIC = b"[Expe/PointSet/Binary/"
 
@@ -81,11 +81,11 @@ def read(path: str, data: bytes) -> Geometry:
     return Geometry(points, normals, format="expe", source=path, _state=state)
 
 
-def write(geometry: Geometry, f: IO[bytes]) -> None:
-    """Write a geometry read from an Expe ``.pts`` file back, every property kept."""
+def write_same(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry read from an Expe ``.pts`` file back, every property kept (the only
+    write: a fresh ``.pts`` is a text one, :func:`metadeform.io.xyz.write_fresh`)."""
     state = geometry._state
-    if not isinstance(state, _ExpeState):  # pragma: no cover - dispatch guarantees it
-        raise InputError("geometry: not read from an Expe .pts file")
+    assert isinstance(state, _ExpeState)  # io.write calls this for a geometry read from Expe .pts
     if geometry.points.shape[0] != state.n:
         raise InputError(
             f"geometry.points: expected {state.n} rows (the file's points), got {geometry.points.shape[0]}"

@@ -215,12 +215,11 @@ def _read_ascii_stl(path: str, data: bytes) -> Geometry:
     return Geometry(points, None, faces, format="stl", source=path, _state=state)
 
 
-def _write_stl(geometry: Geometry, f: IO[bytes]) -> None:
-    """Write ``geometry`` as STL to the open binary file ``f`` (see the module docstring)."""
-    state = geometry._state if isinstance(geometry._state, _StlState) else None
-    if state is None:
-        _write_fresh_stl(geometry, f)
-        return
+def _write_same_stl(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry read from an STL file back to the open binary file ``f`` (see the module
+    docstring)."""
+    state = geometry._state
+    assert isinstance(state, _StlState)  # io.write calls this for a geometry read from an STL
     n = len(state.points)
     if len(geometry) != n:
         raise InputError(f"geometry.points: expected {n} rows (3 per facet of {geometry.source}), got {len(geometry)}")
@@ -260,6 +259,7 @@ def _write_stl(geometry: Geometry, f: IO[bytes]) -> None:
 
 
 def _write_fresh_stl(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write ``geometry``'s triangles as a binary STL to the open binary file ``f``."""
     faces = geometry.faces
     if faces is None:
         raise InputError(
@@ -493,12 +493,11 @@ def _off_faces(
     return index[sel], extras
 
 
-def _write_off(geometry: Geometry, f: IO[bytes]) -> None:
-    """Write ``geometry`` as OFF to the open binary file ``f`` (see the module docstring)."""
-    state = geometry._state if isinstance(geometry._state, _OffState) else None
-    if state is None:
-        _write_fresh_off(geometry, f)
-        return
+def _write_same_off(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry read from an OFF file back to the open binary file ``f`` (see the module
+    docstring)."""
+    state = geometry._state
+    assert isinstance(state, _OffState)  # io.write calls this for a geometry read from an OFF
     n = len(state.points)
     if len(geometry) != n:
         raise InputError(f"geometry.points: expected {n} rows (the vertices of {geometry.source}), got {len(geometry)}")
@@ -574,19 +573,23 @@ STL = bytes_format(
     "stl",
     (".stl",),
     _read_stl,
-    _write_stl,
+    None,
     _lost_stl,
     None,
     "binary and ASCII; header, solid names and facet attribute bytes kept; normals recomputed",
+    dump_same=_write_same_stl,
+    dump_fresh=_write_fresh_stl,
 )
 OFF = bytes_format(
     "off",
     (".off",),
     _read_off,
-    _write_off,
+    None,
     _lost_off,
     None,
     "OFF, COFF, NOFF, STOFF; vertex colours, comments and the face list kept",
+    dump_same=_write_same_off,
+    dump_fresh=_write_fresh_off,
 )
 #: The formats of this module, for the loader table of :mod:`metadeform.io`.
 FORMATS = [STL, OFF]

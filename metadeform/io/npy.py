@@ -18,7 +18,7 @@ from ._records import RecordFile
 from ._staged import StagedWriter
 from ._store import store
 
-__all__ = ["read", "write", "FORMAT"]
+__all__ = ["read", "write_same", "write_fresh", "FORMAT"]
 
 
 @dataclass(frozen=True)
@@ -69,23 +69,23 @@ def read(path: str, data: bytes) -> Geometry:
     return Geometry(points, format="npy", source=path, _state=state)
 
 
-def write(geometry: Geometry, f: IO[bytes]) -> None:
-    """Write ``geometry`` to the open binary file ``f``.
-
-    A geometry read from a ``.npy`` file is written with the file's header, dtype (byte order
-    included) and memory order, so unchanged data gives identical bytes; others with
-    :func:`numpy.save` in the points' dtype. Normals and faces are not stored.
-    """
-    state = geometry._state if isinstance(geometry._state, _NpyState) else None
+def write_same(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry read from a ``.npy`` file to the open binary file ``f``, with the file's
+    header, dtype (byte order included) and memory order, so unchanged data gives identical bytes."""
+    state = geometry._state
+    assert isinstance(state, _NpyState)  # io.write calls this for a geometry read from a .npy
     points = geometry.points
-    if state is None:
-        np.save(f, np.ascontiguousarray(store(points, points.dtype)), allow_pickle=False)
-        return
     if points.shape[0] != state.n:
         raise InputError(f"geometry.points: expected {state.n} rows (the file's points), got {points.shape[0]}")
     out = store(points, state.dtype)
     f.write(state.header)
     f.write(out.tobytes(order="F" if state.fortran else "C"))
+
+
+def write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write ``geometry``'s points to the open binary file ``f`` with :func:`numpy.save`, in their
+    dtype (normals and faces are not stored)."""
+    np.save(f, np.ascontiguousarray(store(geometry.points, geometry.points.dtype)), allow_pickle=False)
 
 
 def _lost(geometry: Geometry) -> list[str]:
@@ -153,4 +153,14 @@ def _open(path: str) -> Any:
     return _NpyReader(path)
 
 
-FORMAT = bytes_format("npy", (".npy",), read, write, _lost, _open, "one (N, 3) float32/float64 array")
+FORMAT = bytes_format(
+    "npy",
+    (".npy",),
+    read,
+    None,
+    _lost,
+    _open,
+    "one (N, 3) float32/float64 array",
+    dump_same=write_same,
+    dump_fresh=write_fresh,
+)

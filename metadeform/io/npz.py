@@ -40,7 +40,7 @@ from ._format import bytes_format
 from ._geometry import Geometry
 from ._store import store
 
-__all__ = ["FORMAT", "ATTRIBUTE_PREFIX", "METADATA_PREFIX", "read", "write"]
+__all__ = ["FORMAT", "ATTRIBUTE_PREFIX", "METADATA_PREFIX", "read", "write_same", "write_fresh"]
 
 #: Prefix of the archive members holding attributes: ``attributes/<name>``.
 ATTRIBUTE_PREFIX = "attributes/"
@@ -206,34 +206,43 @@ def _arrays(geometry: Geometry, dtypes: dict) -> dict[str, np.ndarray]:
     return out
 
 
-def write(geometry: Geometry, f: IO[bytes]) -> None:
-    """Write ``geometry`` to the open binary file ``f`` (see the module docstring)."""
-    state = geometry._state if isinstance(geometry._state, _NpzState) else None
-    if state is not None and len(geometry) != state.n:
+def write_same(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry read from a ``.npz`` archive to the open binary file ``f``: every member
+    that did not change with its exact bytes, the changed ones in the archive's dtypes and
+    compression (see the module docstring)."""
+    state = geometry._state
+    assert isinstance(state, _NpzState)  # io.write calls this for a geometry read from a .npz
+    if len(geometry) != state.n:
         raise InputError(
             f"geometry.points: expected {state.n} rows (the points of {geometry.source}), got {len(geometry)}"
         )
-    new = _arrays(geometry, state.dtypes if state else {})
-    compressed = state.compressed if state else False
+    new = _arrays(geometry, state.dtypes)
     with zipfile.ZipFile(f, "w", allowZip64=True) as zout:
-        if state is not None:
-            with zipfile.ZipFile(io.BytesIO(state.data)) as zin:
-                for info in zin.infolist():
-                    key = _key(info.filename)
-                    if _managed(key):
-                        assert key is not None
-                        if key not in new:
-                            continue  # dropped from the geometry
-                        arr = new.pop(key)
-                        if _digest(arr) != state.digests.get(key):
-                            _write_array(zout, key, arr, info.compress_type != zipfile.ZIP_STORED)
-                            continue
-                    copy = zipfile.ZipInfo(info.filename, date_time=info.date_time)
-                    copy.compress_type, copy.external_attr = info.compress_type, info.external_attr
-                    copy.comment, copy.extra = info.comment, b""
-                    zout.writestr(copy, zin.read(info))
+        with zipfile.ZipFile(io.BytesIO(state.data)) as zin:
+            for info in zin.infolist():
+                key = _key(info.filename)
+                if _managed(key):
+                    assert key is not None
+                    if key not in new:
+                        continue  # dropped from the geometry
+                    arr = new.pop(key)
+                    if _digest(arr) != state.digests.get(key):
+                        _write_array(zout, key, arr, info.compress_type != zipfile.ZIP_STORED)
+                        continue
+                copy = zipfile.ZipInfo(info.filename, date_time=info.date_time)
+                copy.compress_type, copy.external_attr = info.compress_type, info.external_attr
+                copy.comment, copy.extra = info.comment, b""
+                zout.writestr(copy, zin.read(info))
         for key, arr in new.items():
-            _write_array(zout, key, arr, compressed)
+            _write_array(zout, key, arr, state.compressed)
+
+
+def write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write ``geometry`` as a new, uncompressed archive to the open binary file ``f`` (the
+    layout of :func:`numpy.savez`)."""
+    with zipfile.ZipFile(f, "w", allowZip64=True) as zout:
+        for key, arr in _arrays(geometry, {}).items():
+            _write_array(zout, key, arr, False)
 
 
 def _lost(geometry: Geometry) -> list[str]:
@@ -244,8 +253,10 @@ FORMAT = bytes_format(
     "npz",
     (".npz",),
     read,
-    write,
+    None,
     _lost,
     None,
     "points, normals, faces, every attribute with its dtype and every metadata item; other arrays kept",
+    dump_same=write_same,
+    dump_fresh=write_fresh,
 )

@@ -22,7 +22,7 @@ from . import _text
 from ._format import bytes_format, lost_except
 from ._geometry import Geometry
 
-__all__ = ["FORMAT", "read", "write"]
+__all__ = ["FORMAT", "read", "write_same", "write_fresh"]
 
 
 @dataclass(frozen=True)
@@ -174,18 +174,13 @@ def read(path: str, data: bytes) -> Geometry:
     return Geometry(points, normals, faces, loose_normals=loose, extras=extras, format="obj", source=path, _state=state)
 
 
-def write(geometry: Geometry, f: IO[bytes]) -> None:
-    """Write ``geometry`` to the open binary file ``f``.
-
-    A geometry read from an OBJ file is written back byte for byte except the ``v`` (and mapped
-    ``vn``) coordinates that changed, which get their shortest round-trip text. Others are written
-    as ``v``, ``vn`` and ``f`` lines.
-    """
-    state = geometry._state if isinstance(geometry._state, _ObjState) else None
+def write_same(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry read from an OBJ file to the open binary file ``f``, byte for byte except
+    the ``v`` (and mapped ``vn``) coordinates that changed, which get their shortest round-trip
+    text."""
+    state = geometry._state
+    assert isinstance(state, _ObjState)  # io.write calls this for a geometry read from an OBJ
     points = geometry.points
-    if state is None:
-        _write_fresh(geometry, f)
-        return
     n = state.original.shape[0]
     if points.shape[0] != n:
         raise InputError(f"geometry.points: expected {n} rows (the file's vertices), got {points.shape[0]}")
@@ -210,7 +205,8 @@ def write(geometry: Geometry, f: IO[bytes]) -> None:
     _text.write_changed(f, state.data, parts)
 
 
-def _write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+def write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write ``geometry`` to the open binary file ``f`` as ``v``, ``vn`` and ``f`` lines."""
     points = np.asarray(geometry.points, dtype=np.float64)
     n = len(points)
     f.write(b"# written by metadeform\n")
@@ -242,4 +238,14 @@ def _lost(geometry: Geometry) -> list[str]:
     return lost_except(geometry, normals=True, faces=True)
 
 
-FORMAT = bytes_format("obj", (".obj",), read, write, _lost, None, "v, vn, f; everything else kept")
+FORMAT = bytes_format(
+    "obj",
+    (".obj",),
+    read,
+    None,
+    _lost,
+    None,
+    "v, vn, f; everything else kept",
+    dump_same=write_same,
+    dump_fresh=write_fresh,
+)

@@ -34,7 +34,7 @@ from ._format import DEFAULT_CHUNK, Chunk, bytes_format, lost_except
 from ._geometry import Geometry
 from ._staged import StagedWriter
 
-__all__ = ["FORMAT", "read", "write"]
+__all__ = ["FORMAT", "read", "write_same", "write_fresh"]
 
 
 @dataclass(frozen=True)
@@ -202,19 +202,13 @@ def read(path: str, data: bytes, columns: Any = None, first_line: int = 0) -> Ge
     )
 
 
-def write(geometry: Geometry, f: IO[bytes]) -> None:
-    """Write ``geometry`` to the open binary file ``f``.
-
-    A geometry read from a text point file is written back with every byte of the original
-    except the x, y, z values that changed, which get their shortest round-trip text (17
-    significant digits at most). Others are written as ``x y z`` lines (``x y z nx ny nz`` with
-    normals).
-    """
-    state = geometry._state if isinstance(geometry._state, _XyzState) else None
+def write_same(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry read from a text point file to the open binary file ``f``: every byte of
+    the original except the x, y, z values that changed, which get their shortest round-trip text
+    (17 significant digits at most)."""
+    state = geometry._state
+    assert isinstance(state, _XyzState)  # io.write calls this for a geometry read from text columns
     points = geometry.points
-    if state is None:
-        _write_fresh(geometry, f)
-        return
     n = state.original.shape[0]
     if points.shape[0] != n:
         raise InputError(f"geometry.points: expected {n} rows (the file's points), got {points.shape[0]}")
@@ -233,8 +227,9 @@ def write(geometry: Geometry, f: IO[bytes]) -> None:
     _text.write_changed(f, state.data, parts)
 
 
-def _write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
-    """``# columns: ...`` and one line per point: x y z [nx ny nz] [attributes...]."""
+def write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write ``geometry`` to the open binary file ``f`` as ``# columns: ...`` and one line per
+    point: x y z [nx ny nz] [attributes...]."""
     cols: list[tuple[str, np.ndarray]] = [(k, geometry.points[:, j]) for j, k in enumerate("xyz")]
     if geometry.normals is not None:
         cols += [(k, geometry.normals[:, j]) for j, k in enumerate(_NORMAL_NAMES)]
@@ -263,8 +258,9 @@ def _read_any(path: str, data: bytes, **options: Any) -> Geometry:
     return read(path, data, **options)
 
 
-def _write_any(geometry: Geometry, f: IO[bytes]) -> None:
-    (expe.write if geometry.format == "expe" and geometry._state is not None else write)(geometry, f)
+def _write_same_any(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write back a text point file, or an Expe binary point set (the format's variant)."""
+    (expe.write_same if geometry.format == "expe" else write_same)(geometry, f)
 
 
 class _XyzWriter(StagedWriter):
@@ -274,7 +270,7 @@ class _XyzWriter(StagedWriter):
 
     def _write(self, chunk: Chunk, points: np.ndarray, normals: np.ndarray | None) -> None:
         geometry = chunk.raw
-        write(geometry.with_points(points, normals if geometry.normals is not None else None), self.f)
+        write_same(geometry.with_points(points, normals if geometry.normals is not None else None), self.f)
 
     def done(self) -> bool:
         return self._reader._exhausted and self.next == self._reader._yielded
@@ -384,9 +380,11 @@ FORMAT = bytes_format(
     "xyz",
     (".xyz", ".txt", ".pts"),
     _read_any,
-    _write_any,
+    None,
     _lost,
     _open,
     "whitespace columns x y z [more columns]; # comments; Expe binary .pts",
     ("expe",),
+    dump_same=_write_same_any,
+    dump_fresh=write_fresh,
 )

@@ -143,3 +143,40 @@ def test_sample_meshes_round_trip(tmp_path, request, sample):
         assert g.normals is not None and g.normals.shape == g.points.shape
     if name == "chameleon.pts":
         assert g.format == "expe" and g.normals is not None
+
+
+def test_io_write_alone_decides_same_format_or_fresh(tmp_path, monkeypatch):
+    """io.write calls a format's write_same for a geometry read from it (with its state) and
+    write_fresh for any other, which gets no state; a format with one deciding write still works."""
+    calls = []
+
+    def writer(kind):
+        def write(geometry, path):
+            calls.append((kind, geometry._state, geometry.format))
+            open(path, "wb").close()
+
+        return write
+
+    fmt = mio.Format(
+        "rec",
+        (".rec",),
+        lambda path: mio.Geometry(np.zeros((2, 3)), format="rec", source=path, _state="S"),
+        None,
+        lambda g: [],
+        write_same=writer("same"),
+        write_fresh=writer("fresh"),
+    )
+    monkeypatch.setitem(mio.FORMATS, "rec", fmt)
+    read = fmt.read(str(tmp_path / "in.rec"))
+    mio.write(read.with_points(read.points + 1), tmp_path / "a", format="rec")
+    mio.write(mio.Geometry(np.zeros((2, 3))), tmp_path / "b", format="rec")
+    mio.write(mio.Geometry(np.zeros((2, 3)), format="rec"), tmp_path / "c", format="rec")  # no state: fresh
+    mio.write(mio.Geometry(np.zeros((2, 3)), format="npz", _state="T"), tmp_path / "d", format="rec")
+    assert calls == [("same", "S", "rec"), ("fresh", None, None), ("fresh", None, None), ("fresh", None, None)]
+    calls.clear()
+    legacy = mio.Format("old", (".old",), fmt.read, writer("one"), lambda g: [])
+    monkeypatch.setitem(mio.FORMATS, "old", legacy)
+    mio.write(read, tmp_path / "e", format="old")
+    assert calls == [("one", None, None)]  # the state is another format's: dropped
+    with pytest.raises(TypeError, match="give write_same and write_fresh, or write"):
+        mio.Format("bad", (".bad",), fmt.read, None, lambda g: [], write_same=writer("same"))
