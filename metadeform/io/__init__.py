@@ -149,6 +149,28 @@ def read(path: str | os.PathLike, format: str | None = None, **options: Any) -> 
         raise FormatError(f"{p}: cannot read: {exc.strerror or exc}") from None
 
 
+def _formats_holding(geometry: Geometry, items: list[str]) -> list[str]:
+    """The names of the formats (in :data:`FORMATS` order) whose write of ``geometry`` keeps all of
+    ``items`` (names as a format's ``lost`` gives them): the geometry's own format, which writes
+    it back with its state, and every format whose fresh write loses none of them (its ``lost``;
+    ``extras`` have no fresh form)."""
+    want = set(items)
+    out = []
+    for fmt in FORMATS.values():
+        if fmt.holds_state_of(geometry):
+            out.append(fmt.name)
+            continue
+        if want & set(geometry.extras):
+            continue
+        try:
+            lost = fmt.lost(geometry)
+        except (FormatError, InputError):  # a format that cannot take this geometry at all
+            continue
+        if not want & set(lost):
+            out.append(fmt.name)
+    return out
+
+
 def write(
     geometry: Geometry, path: str | os.PathLike, format: str | None = None, *, drop_attributes: bool = False
 ) -> list[str]:
@@ -210,9 +232,11 @@ def write(
         lost = list(dict.fromkeys(fmt.lost(geometry) + list(geometry.extras)))
         if lost and not drop_attributes:
             src = f" of {geometry.source}" if geometry.source else ""
+            holders = _formats_holding(geometry, lost)
+            where = f"write a format that holds them ({', '.join(holders)})" if holders else "no format holds them all"
             raise FormatError(
-                f"{p}: the {fmt.name} format cannot hold {', '.join(lost)}{src}; write a format "
-                f"that holds them (ply, npz, pcd, las), or drop them with --drop-attributes"
+                f"{p}: the {fmt.name} format cannot hold {', '.join(lost)}{src}; {where}, "
+                "or drop them with --drop-attributes"
             )
         if lost:
             warnings.warn(

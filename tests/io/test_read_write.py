@@ -180,3 +180,41 @@ def test_io_write_alone_decides_same_format_or_fresh(tmp_path, monkeypatch):
     assert calls == [("one", None, None)]  # the state is another format's: dropped
     with pytest.raises(TypeError, match="give write_same and write_fresh, or write"):
         mio.Format("bad", (".bad",), fmt.read, None, lambda g: [], write_same=writer("same"))
+
+
+def hint(exc_info):
+    """The format names of a refusal's hint ([] where it says none holds them)."""
+    msg = str(exc_info.value)
+    if "no format holds them all" in msg:
+        return []
+    return msg.split("write a format that holds them (")[1].split(")")[0].split(", ")
+
+
+@pytest.mark.seed(15)
+def test_the_hint_names_only_formats_that_hold_everything_lost(tmp_path, rng):
+    mesh = make_mesh(rng)
+    src = tmp_path / "m.ply"
+    src.write_bytes(ply_bytes("binary_big_endian", mesh))
+    g = mio.read(src)
+    # other PLY elements have no fresh form: only PLY itself (a same-format write) keeps them
+    with pytest.raises(FormatError) as exc_info:
+        mio.write(g, tmp_path / "o.obj")
+    assert hint(exc_info) == ["ply"]
+    # per-point attributes with their types: every format whose fresh write holds them, no other
+    g2 = g.without(g.extras)
+    with pytest.raises(FormatError) as exc_info:
+        mio.write(g2, tmp_path / "o.obj")
+    holders = hint(exc_info)
+    assert {"ply", "npz", "xyz"} <= set(holders) and not {"obj", "npy", "stl"} & set(holders)
+    for name in holders:  # each one named does hold them all
+        assert not set(mio.FORMATS[name].lost(g2)) & {"red", "green", "blue", "quality", "label"}, name
+    # metadata: npz holds every key, a format without the prefix does not
+    m = mio.Geometry(rng.standard_normal((4, 3)), metadata={"ply/header": b"{}"})
+    with pytest.raises(FormatError, match="the xyz format cannot hold ply/header") as exc_info:
+        mio.write(m, tmp_path / "o.xyz")
+    assert "npz" in hint(exc_info) and not {"xyz", "obj", "npy", "stl", "off"} & set(hint(exc_info))
+    # nothing holds a Python object attribute
+    bad = mio.Geometry(np.zeros((2, 3)), attributes={"obj": np.array([{}, []], dtype=object)})
+    with pytest.raises(FormatError, match=r"cannot hold obj; no format holds them all, or drop them") as exc_info:
+        mio.write(bad, tmp_path / "o.npz")
+    assert "\n" not in str(exc_info.value)
