@@ -54,7 +54,9 @@ def _cmd_deform(args: argparse.Namespace) -> int:
     if not args.quiet:
         extra = f", {r.nonfinite} not finite" if r.nonfinite else ""
         folds = f"; min det J {r.min_det:.3g}, {r.folded} folded" if r.min_det is not None else ""
-        print(f"{args.output}: {r.points} points, {r.moved} moved by {len(deformer)} constraints{extra}{folds}")
+        shy = r.displaced - r.moved  # displaced by less than the file's coordinate step (LAS scale)
+        below = f" ({r.displaced} displaced, {shy} of them by less than the file's coordinate step)" if shy else ""
+        print(f"{args.output}: {r.points} points, {r.moved} moved by {len(deformer)} constraints{below}{extra}{folds}")
     return 0
 
 

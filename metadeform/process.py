@@ -33,7 +33,13 @@ class FileReport:
     points : int
         Points (vertices) in the file.
     moved : int
-        Finite points whose position changed (NaN and infinite points are never moved).
+        Finite points whose stored coordinates changed (NaN and infinite points are never moved):
+        for a LAS/LAZ file its scaled integers, for float coordinates their stored values.
+    displaced : int
+        Finite points given a non-zero displacement, counted before the coordinates are stored:
+        more than ``moved`` where a displacement is below the coordinates' step (LAS/LAZ's
+        scale); equal to it where the deformation is counted in the stored type (float
+        coordinates).
     nonfinite : int
         Points with a NaN or infinite coordinate (passed through unchanged).
     min_det : float or None
@@ -51,6 +57,7 @@ class FileReport:
     output: str
     points: int = 0
     moved: int = 0
+    displaced: int = 0
     nonfinite: int = 0
     min_det: float | None = None
     folded: int | None = None
@@ -76,29 +83,50 @@ class Tally:
         if self.check:
             self.r.min_det, self.r.folded = 1.0, 0
 
-    def count(self, points: int, moved: int, nonfinite: int) -> None:
-        """Counts of a chunk deformed in place (its fold check is :meth:`fold`, before)."""
+    def count(self, points: int, moved: int, nonfinite: int, displaced: int | None = None) -> None:
+        """Counts of a chunk deformed in place (its fold check is :meth:`fold`, before);
+        ``displaced`` defaults to ``moved``."""
         self.r.points += points
         self.r.moved += moved
+        self.r.displaced += moved if displaced is None else displaced
         self.r.nonfinite += nonfinite
 
     def add(
-        self, start: int, old: np.ndarray, new: np.ndarray, weights: np.ndarray | None = None, fold: bool = True
+        self,
+        start: int,
+        old: np.ndarray,
+        new: np.ndarray,
+        weights: np.ndarray | None = None,
+        fold: bool = True,
+        records: io.Records | None = None,
     ) -> None:
-        """Counts of a chunk deformed into ``new``, and its fold check (unless ``fold`` is false)."""
+        """Counts of a chunk deformed into ``new``, and its fold check (unless ``fold`` is false).
+        ``records``: the chunk's records, whose quantized (int32) coordinates ``new`` replaces."""
         self.r.points += len(old)
         if new.dtype == old.dtype and np.isfinite(old.sum()):
             # every point finite (the usual case): moved rows are those whose bits differ; column by
             # column, since numpy's reductions along an axis of length 3 are slow
             ui = np.dtype(f"u{old.dtype.itemsize}")
             d = new.view(ui) ^ np.ascontiguousarray(old).view(ui)
-            self.r.moved += int(np.count_nonzero(d[:, 0] | d[:, 1] | d[:, 2]))
+            changed = (d[:, 0] | d[:, 1] | d[:, 2]) != 0
         else:
             fin = np.isfinite(old)
             finite = fin[:, 0] & fin[:, 1] & fin[:, 2]
             ne = new != old
             self.r.nonfinite += len(old) - int(np.count_nonzero(finite))
-            self.r.moved += int(np.count_nonzero((ne[:, 0] | ne[:, 1] | ne[:, 2]) & finite))
+            changed = (ne[:, 0] | ne[:, 1] | ne[:, 2]) & finite
+        displaced = int(np.count_nonzero(changed))
+        self.r.displaced += displaced
+        quantized = _quantized(records)
+        if quantized is None:
+            self.r.moved += displaced
+        elif displaced:
+            # an axis is re-quantized only where its value changed (as the in-place path does)
+            stored, scale, offset = quantized
+            q = [np.rint((new[:, j].astype(np.float64) - offset[j]) / scale[j]) != stored[j] for j in range(3)]
+            ne = new != old
+            moved = changed & ((ne[:, 0] & q[0]) | (ne[:, 1] & q[1]) | (ne[:, 2] & q[2]))
+            self.r.moved += int(np.count_nonzero(moved))
         if fold:
             self.fold(start, old, weights)
 
@@ -131,14 +159,53 @@ def deform_chunk(
     if chunk.records is not None:
         if tally.check:  # before the records change in place (the points may be a view of them)
             tally.fold(chunk.start, chunk.points, weights)
+        words = _coordinate_words(chunk.records)
+        before = None if words is None else [w.copy() for w in words]
         done = d._deform_records(chunk.records, start=chunk.start, weights=weights, normals=not keep_normals)
         if done is not None:
-            tally.count(len(chunk), *done)
+            displaced, nonfinite = done  # the core counts a change of the world position for int32 fields
+            moved = displaced
+            if words is not None and before is not None and displaced:
+                # moved: the points whose stored integers changed (a displacement below half the
+                # scale leaves them as they were)
+                ne = words[0] != before[0]
+                for w, b in zip(words[1:], before[1:]):
+                    ne |= w != b
+                moved = int(np.count_nonzero(ne))
+            tally.count(len(chunk), moved, nonfinite, displaced)
             writer.write(chunk, None)
             return
     new, normals = _deform_arrays(d, chunk.points, chunk.normals, weights, keep_normals)
-    tally.add(chunk.start, chunk.points, new, weights, fold=chunk.records is None)
+    tally.add(chunk.start, chunk.points, new, weights, fold=chunk.records is None, records=chunk.records)
     writer.write(chunk, new, normals)
+
+
+def _quantized(records: io.Records | None) -> tuple[list[np.ndarray], list[float], list[float]] | None:
+    """The int32 coordinate fields of ``records`` (views, x y z), their scales and offsets, where
+    they hold quantized coordinates (LAS/LAZ: world = integer * scale + offset), else None."""
+    if records is None or records.scale is None or records.offset is None:
+        return None
+    fields: dict[str, Any] = dict(records.array.dtype.fields or {})
+    if not all(k in fields and np.dtype(fields[k][0]).kind == "i" for k in records.position):
+        return None
+    return [records.array[k] for k in records.position], list(records.scale), list(records.offset)
+
+
+def _coordinate_words(records: io.Records | None) -> list[np.ndarray] | None:
+    """Views of the bytes of the quantized coordinates of ``records`` (see :func:`_quantized`) as
+    unsigned words, two per record where x y z lie side by side (LAS/LAZ), else three."""
+    q = _quantized(records)
+    if q is None or records is None:
+        return None
+    arr = records.array
+    fields: dict[str, Any] = dict(arr.dtype.fields or {})
+    at = [int(fields[k][1]) for k in records.position]
+    if at[1] == at[0] + 4 and at[2] == at[0] + 8:
+        o, size = at[0], arr.dtype.itemsize
+        pair = np.dtype({"names": ["a", "b"], "formats": ["u8", "u4"], "offsets": [o, o + 8], "itemsize": size})
+        words = arr.view(pair)
+        return [words["a"], words["b"]]
+    return q[0]
 
 
 def _deform_arrays(

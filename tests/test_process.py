@@ -260,6 +260,58 @@ def test_records_deformed_in_place_equal_the_array_path(tmp_path, rng, monkeypat
     monkeypatch.setattr(md.Deformer, "_deform_records", lambda self, *a, **k: None)
     slow = deform_file(d, src, tmp_path / f"slow{ext}", chunk=1000)
     assert (tmp_path / f"fast{ext}").read_bytes() == (tmp_path / f"slow{ext}").read_bytes()
-    assert (fast.points, fast.moved, fast.nonfinite) == (slow.points, slow.moved, slow.nonfinite)
+    assert (fast.points, fast.moved, fast.displaced, fast.nonfinite) == (
+        slow.points,
+        slow.moved,
+        slow.displaced,
+        slow.nonfinite,
+    )
     assert fast.moved > 100 and fast.streamed
     assert fast.nonfinite == (0 if ext in (".las", ".laz") else 2)
+
+
+TINY = {"constraints": [{"kind": "point", "center": [0.5, 0.5, 0.5], "radius": 0.45, "offset": [0, 0, 0.0004]}]}
+
+
+@pytest.mark.parametrize("path", ["records", "arrays"])
+def test_moved_counts_changed_stored_integers_of_a_las_file(tmp_path, rng, monkeypatch, capsys, path):
+    """At scale 0.00025 most displacements (at most 0.0004) are below half a step: those points are
+    displaced but their stored integers, and so their bytes, stay as they were."""
+    laspy = pytest.importorskip("laspy")
+    n = 20_000
+    header = laspy.LasHeader(point_format=3, version="1.2")
+    header.scales, header.offsets = np.full(3, 0.00025), np.zeros(3)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = rng.random((n, 3)).T
+    las.write(tmp_path / "in.las")
+    if path == "arrays":
+        monkeypatch.setattr(md.Deformer, "_deform_records", lambda self, *a, **k: None)
+    r = deform_file(TINY, tmp_path / "in.las", tmp_path / "out.las", chunk=3000)
+    a, b = laspy.read(tmp_path / "in.las"), laspy.read(tmp_path / "out.las")
+    changed = int(np.count_nonzero((a.X != b.X) | (a.Y != b.Y) | (a.Z != b.Z)))
+    d = md.Deformer.from_spec(TINY)
+    world = np.column_stack([a.x, a.y, a.z])
+    displaced = int(np.count_nonzero((d(world) != world).any(axis=1)))
+    assert r.moved == changed and r.displaced == displaced and 0 < changed < displaced / 2
+    spec = tmp_path / "s.json"
+    spec.write_text(json.dumps(TINY))
+    assert main(["deform", str(spec), str(tmp_path / "in.las"), "-o", str(tmp_path / "cli.las")]) == 0
+    assert capsys.readouterr().out == (
+        f"{tmp_path / 'cli.las'}: {n} points, {changed} moved by 1 constraints ({displaced} displaced, "
+        f"{displaced - changed} of them by less than the file's coordinate step)\n"
+    )
+
+
+def test_moved_counts_changed_float32_values(tmp_path, rng):
+    """A float32 file: a displacement below half a float32 step leaves the stored value, and the
+    point is not moved (the deformation is counted in the file's type: displaced equals moved)."""
+    pts = (rng.random((5000, 3)) * 1000 + 10000).astype(np.float32)  # float32 steps of 0.001 there
+    mio.write(mio.Geometry(pts), tmp_path / "in.ply")
+    spec = {"constraints": [dict(TINY["constraints"][0], center=[10500.0] * 3, radius=450.0)]}
+    r = deform_file(spec, tmp_path / "in.ply", tmp_path / "out.ply")
+    assert (r.moved, r.displaced) == (0, 0)
+    assert (tmp_path / "out.ply").read_bytes() == (tmp_path / "in.ply").read_bytes()
+    big = {"constraints": [dict(spec["constraints"][0], offset=[0, 0, 0.01])]}
+    r = deform_file(big, tmp_path / "in.ply", tmp_path / "out.ply")
+    out = mio.read(tmp_path / "out.ply").points
+    assert r.moved == r.displaced == int(np.count_nonzero((out != pts).any(axis=1))) > 0
