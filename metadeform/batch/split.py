@@ -28,7 +28,6 @@ from __future__ import annotations
 import builtins
 import contextlib
 import os
-import secrets
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -39,7 +38,7 @@ import numpy as np
 from .. import io
 from ..errors import InputError
 from ..io import _ply_stream, npy
-from ..io._atomic import replace, sync
+from ..io._atomic import replace, sync, temp_path
 from ..io._format import Chunk
 from ..io._records import copy_range
 from ..process import FileReport, Tally, deform_chunk
@@ -144,8 +143,7 @@ def plan(index: int, source: str, path: str, output: str, rel: str, split: int, 
         return None
     step = max(chunk, split // chunk * chunk) if split >= chunk else split
     pieces = tuple((s, min(s + step, n)) for s in range(0, n, step))
-    directory, base = os.path.split(os.path.abspath(output))
-    tmp = os.path.join(directory, f".{base}.{secrets.token_hex(6)}.tmp{os.path.splitext(base)[1]}")
+    tmp = temp_path(os.path.abspath(output), os.path.splitext(output)[1])
     return SplitPlan(
         index, source, path, output, rel, fin.name, n, start, record, end, os.path.getsize(path), pieces, tmp
     )

@@ -11,13 +11,35 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
 from collections.abc import Callable, Iterator
 from typing import IO
 
 from ..errors import InputError
 
-__all__ = ["atomic_output", "atomic_path", "before_replace", "replace", "sync"]
+__all__ = ["atomic_output", "atomic_path", "before_replace", "replace", "sync", "temp_path", "target_of"]
+
+#: A temporary name of :func:`temp_path`: ``.<target's name>.<12 hex digits>.tmp<suffix>``.
+_TEMP = re.compile(r"\.(?P<base>.+)\.[0-9a-f]{12}\.tmp(?:\.[^/\\]*)?")
+
+
+def temp_path(target: str | os.PathLike, suffix: str = "") -> str:
+    """A new temporary name for ``target``: hidden, in its directory, ``.<name>.<12 random hex
+    digits>.tmp<suffix>`` (``suffix``: an extension for writers that choose the format by it).
+    The one naming of temporary files: :func:`target_of` maps it back, and a batch's clean-up
+    finds what a killed writer left by it. The file is not created."""
+    directory, base = os.path.split(os.fspath(target))
+    return os.path.join(directory, f".{base}.{secrets.token_hex(6)}.tmp{suffix}")
+
+
+def target_of(path: str | os.PathLike) -> str | None:
+    """The target a temporary name of :func:`temp_path` stands for (same directory), or None when
+    ``path`` is not such a name. Writers name the target, not their temporary file, in messages:
+    ``target_of(path) or path``."""
+    p = os.fspath(path)
+    m = _TEMP.fullmatch(os.path.basename(p))
+    return os.path.join(os.path.dirname(p), m.group("base")) if m else None
 
 
 #: Called, in order, just before a temporary file is renamed onto its target (see before_replace).
@@ -76,14 +98,13 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[str]:
     directory = os.path.dirname(target) or "."
     if not os.path.isdir(directory):
         raise InputError(f"{os.fspath(path)}: cannot write: no such directory {directory}")
-    base = os.path.basename(target)
     try:
         old_mode = os.stat(target).st_mode & 0o7777
     except OSError:
         old_mode = None
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
     for _ in range(100):
-        tmp = os.path.join(directory, f".{base}.{secrets.token_hex(6)}.tmp{suffix}")
+        tmp = temp_path(target, suffix)
         try:
             os.close(os.open(tmp, flags, 0o666))
             break

@@ -93,3 +93,19 @@ def test_fsync_is_opt_in(tmp_path, monkeypatch):
         f.write("b")
     assert len(calls) == 1 and (tmp_path / "b.txt").read_text() == "b"
     assert sorted(_os.listdir(tmp_path)) == ["a.txt", "b.txt"]  # no temporary file left
+
+
+def test_temp_path_and_target_of_are_the_one_naming(tmp_path):
+    for name, suffix in [("out.ply", ".ply"), ("tile.copc.laz", ".copc.laz"), ("notes", ""), (".hidden.las", ".las")]:
+        target = str(tmp_path / name)
+        tmp = _atomic.temp_path(target, suffix)
+        assert os.path.dirname(tmp) == str(tmp_path) and os.path.basename(tmp).startswith(f".{name}.")
+        assert tmp.endswith(f".tmp{suffix}") and tmp != _atomic.temp_path(target, suffix)
+        assert _atomic.target_of(tmp) == target
+    for plain in ["out.ply", str(tmp_path / ".out.ply.tmp"), ".out.ply.0123456789ab.tmp/x", ".out.ply.01234.tmp.ply"]:
+        assert _atomic.target_of(plain) is None, plain
+    seen = []
+    with _atomic.atomic_path(tmp_path / "a.npz", suffix=".npz") as tmp:  # atomic_path names its file so
+        seen.append(_atomic.target_of(tmp))
+        open(tmp, "wb").close()
+    assert seen == [os.path.realpath(tmp_path / "a.npz")]
