@@ -1,0 +1,284 @@
+"""The layout of a LAS/LAZ file (header, VLRs, EVLRs, waveform packets), checked before laspy reads it."""
+
+from __future__ import annotations
+
+import builtins
+import os
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import IO, Any, NoReturn
+
+from ...errors import FormatError, require
+
+_INSTALL = "pip install 'laspy[lazrs]'"
+#: Public header sizes by minor version (LAS 1.0 has the 1.1 layout).
+_HEADER_SIZE = {0: 227, 1: 227, 2: 227, 3: 235, 4: 375, 5: 393}
+_WAVEFORM_INTERNAL = 2  # global encoding bits
+_WAVEFORM_EXTERNAL = 4
+_WAVEFORM_FORMATS = (4, 5, 9, 10)
+#: (user id, record id) of the VLRs that describe the point layout (extra bytes, LAZ compression)
+#: and of the COPC records (the info VLR, the extents VLR, the hierarchy EVLR).
+_EXTRA_BYTES = ("LASF_Spec", 4)
+_LASZIP = ("laszip encoded", 22204)
+_COPC_USER = "copc"
+_COPC_INFO = (_COPC_USER, 1)
+
+
+def _laspy() -> Any:
+    return require("laspy", "metadeform.io.las", _INSTALL)
+
+
+def _fail(path: str, msg: str) -> NoReturn:
+    raise FormatError(f"{path}: {msg}")
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+@dataclass
+class _Record:
+    """One VLR or EVLR as stored: its header fields and the byte range of the whole record."""
+
+    user_id: str
+    record_id: int
+    description: str
+    start: int
+    size: int  # header + data
+    raw: bytes | None = None  # the whole record, VLRs only (EVLRs are copied from the file)
+
+    @property
+    def key(self) -> tuple[str, int]:
+        return self.user_id, self.record_id
+
+
+@dataclass
+class _Probe:
+    """The layout of a LAS/LAZ file, checked against its size before laspy reads it."""
+
+    minor: int
+    header_size: int
+    point_offset: int
+    point_size: int
+    point_format: int
+    compressed: bool
+    n_points: int
+    global_encoding: int
+    file_size: int
+    header: bytes  # the public header, as stored
+    vlrs: list = field(default_factory=list)
+    evlrs: list = field(default_factory=list)
+    wdp: _Record | None = None  # the internal waveform packets record (LAS 1.3 and 1.4)
+    wdp_evlr: int | None = None  # its index in ``evlrs`` (LAS 1.4)
+
+    @property
+    def copc(self) -> bool:
+        """Whether the file is a COPC file (it has the COPC info VLR)."""
+        return any(v.key == _COPC_INFO for v in self.vlrs)
+
+
+def _probe(path: str, f: IO[bytes]) -> _Probe:
+    """Check the header, VLRs and EVLRs of a LAS/LAZ file against the file size.
+
+    laspy trusts the header's counts: a file cut short silently gives fewer points (or a numpy
+    error), and a corrupt VLR count makes it loop for a long time. These checks use only the
+    fixed header fields and the record lengths; laspy then reads the file.
+    """
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    f.seek(0)
+    head = f.read(375)
+    if len(head) < 4 or head[:4] != b"LASF":
+        _fail(path, "not a LAS file (no 'LASF' signature)" if head else "empty file, not a LAS file")
+    if len(head) < 227:
+        _fail(path, f"truncated: the file ends inside the LAS header ({size} bytes)")
+    major, minor = head[24], head[25]
+    if major != 1 or minor not in _HEADER_SIZE:
+        _fail(path, f"unsupported LAS version {major}.{minor} (supported: 1.0 to 1.5)")
+    (header_size, offset, n_vlrs, pf, point_size, legacy) = struct.unpack_from("<HIIBHI", head, 94)
+    need = _HEADER_SIZE[minor]
+    if size < need:
+        _fail(path, f"truncated: the file ends inside the LAS {major}.{minor} header ({size} of {need} bytes)")
+    if header_size < need:
+        _fail(path, f"corrupt LAS header: header size {header_size}, LAS {major}.{minor} needs {need}")
+    if offset < header_size:
+        _fail(path, f"corrupt LAS header: offset to point data {offset} is inside the header ({header_size} bytes)")
+    if offset > size:
+        _fail(path, f"truncated: the point data should start at byte {offset}, the file has {size} bytes")
+    compressed = bool(pf & 0x80) and not pf & 0x40
+    fmt = pf & 0x3F
+    if fmt > 10:
+        _fail(path, f"unsupported LAS point format {fmt} (supported: 0 to 10)")
+    n = legacy
+    wdp_start = n_evlrs = evlr_start = 0
+    if minor >= 3:
+        (wdp_start,) = struct.unpack_from("<Q", head, 227)
+    if minor >= 4:
+        evlr_start, n_evlrs, n = struct.unpack_from("<QIQ", head, 235)
+    probe = _Probe(
+        minor,
+        header_size,
+        offset,
+        point_size,
+        fmt,
+        compressed,
+        n,
+        struct.unpack_from("<H", head, 6)[0],
+        size,
+        head[:need],
+    )
+    # VLRs: 54-byte headers, each followed by its data, between the header and the points.
+    f.seek(header_size)
+    block = f.read(offset - header_size)
+    if n_vlrs * 54 > len(block):
+        _fail(path, f"corrupt LAS header: {n_vlrs} VLRs do not fit in the {len(block)} bytes before the points")
+    pos = 0
+    for i in range(n_vlrs):
+        if pos + 54 > len(block):
+            _fail(path, f"corrupt VLR {i}: the VLRs run into the point data")
+        user, rid, length = struct.unpack_from("<16sHH", block, pos + 2)
+        desc = block[pos + 22 : pos + 54]
+        if pos + 54 + length > len(block):
+            _fail(path, f"corrupt VLR {i}: its {length} bytes of data run into the point data")
+        probe.vlrs.append(
+            _Record(
+                _c_string(user),
+                rid,
+                _c_string(desc),
+                header_size + pos,
+                54 + length,
+                block[pos : pos + 54 + length],
+            )
+        )
+        pos += 54 + length
+    # Point data.
+    if not compressed:
+        have = (size - offset) // point_size if point_size else 0
+        if point_size and have < n:
+            _fail(path, f"truncated: the header declares {n} points, the file holds {have}")
+    elif n:
+        f.seek(offset)
+        raw = f.read(8)
+        if len(raw) < 8:
+            _fail(path, f"truncated: the file ends before the compressed points of its {n} declared points")
+        (table,) = struct.unpack("<q", raw)
+        if table != -1 and not offset < table <= size - 8:
+            _fail(
+                path, f"truncated or corrupt LAZ: the chunk table should be at byte {table}, the file has {size} bytes"
+            )
+    # EVLRs: 60-byte headers, each followed by its data.
+    if n_evlrs:
+        if evlr_start < offset or evlr_start + 60 * n_evlrs > size:
+            _fail(path, f"truncated: {n_evlrs} EVLRs should start at byte {evlr_start}, the file has {size} bytes")
+        pos = evlr_start
+        for i in range(n_evlrs):
+            f.seek(pos)
+            rec = f.read(60)
+            if len(rec) < 60:
+                _fail(path, f"truncated: the file ends inside EVLR {i}")
+            user, rid, length = struct.unpack_from("<16sHQ", rec, 2)
+            if pos + 60 + length > size:
+                _fail(path, f"truncated: EVLR {i} declares {length} bytes of data past the end of the file")
+            if pos == wdp_start:
+                probe.wdp_evlr = i
+            probe.evlrs.append(_Record(_c_string(user), rid, _c_string(rec[28:60]), pos, 60 + length))
+            pos += 60 + length
+    if probe.global_encoding & _WAVEFORM_INTERNAL and wdp_start:
+        if probe.wdp_evlr is not None:
+            probe.wdp = probe.evlrs[probe.wdp_evlr]
+        elif minor == 3:
+            f.seek(wdp_start)
+            rec = f.read(60)
+            if len(rec) < 60:
+                _fail(
+                    path,
+                    f"truncated: the waveform data packets should start at byte {wdp_start}, the file has {size} bytes",
+                )
+            (length,) = struct.unpack_from("<Q", rec, 20)
+            if wdp_start + 60 + length > size:
+                _fail(path, f"truncated: the waveform data packets declare {length} bytes past the end of the file")
+            probe.wdp = _Record(
+                _c_string(rec[2:18]),
+                struct.unpack_from("<H", rec, 18)[0],
+                _c_string(rec[28:60]),
+                wdp_start,
+                60 + length,
+            )
+    f.seek(0)
+    return probe
+
+
+def _c_string(raw: bytes) -> str:
+    return raw.split(b"\0", 1)[0].decode("latin-1")
+
+
+def _extras(probe: _Probe, path: str) -> list[str]:
+    """What the file holds that a conversion cannot carry."""
+    out = []
+    if any(not _is_layout_vlr(v) for v in probe.vlrs):
+        out.append("LAS VLRs")
+    if any(i != probe.wdp_evlr for i in range(len(probe.evlrs))):
+        out.append("LAS EVLRs")
+    if _has_waveform(probe, path):
+        out.append("waveform packets")
+    return out
+
+
+def _is_layout_vlr(v: _Record) -> bool:
+    """VLRs that describe the point layout (extra bytes, LAZ compression), carried by the attributes."""
+    return v.key in (_EXTRA_BYTES, _LASZIP)
+
+
+def _wdp_path(path: str) -> str:
+    return os.path.splitext(path)[0] + ".wdp"
+
+
+def _has_waveform(probe: _Probe, path: str) -> bool:
+    """Whether the points refer to waveform packets (in the file or in a ``.wdp`` beside it)."""
+    return probe.point_format in _WAVEFORM_FORMATS and bool(
+        probe.wdp is not None or probe.global_encoding & _WAVEFORM_EXTERNAL or os.path.exists(_wdp_path(path))
+    )
+
+
+def _open_checked(path: str) -> tuple[IO[bytes], _Probe, Any]:
+    """The file, its probe and laspy's reader on it (header read, EVLRs left in the file)."""
+    laspy = _laspy()
+    try:
+        f = builtins.open(path, "rb")
+    except OSError as exc:
+        raise FormatError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        probe = _probe(path, f)
+        reader = laspy.open(f, closefd=False, read_evlrs=False)
+    except FormatError:
+        f.close()
+        raise
+    except Exception as exc:
+        f.close()
+        raise FormatError(f"{path}: corrupt LAS header: {_one_line(exc)}") from None
+    return f, probe, reader
+
+
+def _read_points(path: str, reader: Any, n: int, probe: _Probe) -> Any:
+    try:
+        return reader.read_points(n)
+    except Exception as exc:
+        what = "LAZ compressed points" if probe.compressed else "LAS points"
+        raise FormatError(f"{path}: truncated or corrupt {what}: {_one_line(exc)}") from None
+
+
+def _file_copier(f: IO[bytes]) -> Callable[[IO[bytes], _Record], None]:
+    """A function writing a record's bytes (an EVLR, the waveform packets) from the open file ``f``."""
+
+    def copy(out: IO[bytes], rec: _Record) -> None:
+        f.seek(rec.start)
+        left = rec.size
+        while left:
+            block = f.read(min(left, 1 << 20))
+            if not block:
+                raise FormatError(f"{f.name}: the file changed while it was being copied")
+            out.write(block)
+            left -= len(block)
+
+    return copy
