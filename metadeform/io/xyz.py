@@ -1,20 +1,28 @@
-"""Whitespace-separated point columns: ``.xyz``, ``.txt``, ``.pts``.
+"""Point columns in text: ``.xyz``, ``.txt``, ``.pts``, ``.csv``.
 
 Every data line starts with ``x y z``; further columns (colors, normals, intensity, ...) are kept
-as their original text. Lines whose first token starts with ``#`` or ``//`` are comments, blank
-lines are allowed, and the first other line is a header when it holds a single integer (the point
-count of Leica-style ``.pts`` files) or starts with a word; all of these are kept verbatim.
+as their original text. Columns are separated by whitespace, and also by commas or semicolons where
+the first data line has one (PDAL's text writer, ``X,Y,Z,Intensity,...``; CloudCompare's ASCII
+export with ``,`` or ``;``). Lines whose first token starts with ``#`` or ``//`` are comments,
+blank lines are allowed, and the first other line is a header when it holds a single integer (the
+point count of Leica-style ``.pts`` files) or starts with a word; all of these are kept verbatim.
 
 Columns. What the columns are is declared, never guessed: by ``columns=["x", "y", "z", "nx", "ny",
 "nz", "intensity"]`` (``metadeform deform --columns x,y,z,nx,ny,nz,intensity``), by a comment line
-``# columns: x y z nx ny nz intensity`` (the fresh writer emits one), or by a header line of names
-(``X Y Z R G B``, lower-cased). Declared ``nx ny nz`` are the normals (carried through the
-deformation by the Jacobian); every other column is an attribute of that name. Without a
-declaration, the extra columns of a file whose lines all have the same count become attributes
-``column_4``, ``column_5``, ... (1-based), and six columns whose last three look like unit vectors
-give a :class:`~metadeform.errors.MetadeformWarning` (they would not turn with the surface).
-Values are float64; changed values are written as their shortest round-trip text (float32
-attributes in their float32 shortest form).
+``# columns: x y z nx ny nz intensity`` (the fresh writer emits one), by a header line of names
+(``X Y Z R G B``; PDAL's quoted ``"X","Y","Z","Intensity",...``) or a first comment line of names
+(CloudCompare's ``//X,Y,Z,R,G,B``) starting with x, y, z. The names ``x y z`` and ``nx ny nz`` are
+matched in any case; every other column is an attribute named as the file spells it
+(``Intensity``). Declared ``nx ny nz`` are the normals (carried through the deformation by the
+Jacobian). Without a declaration, the extra columns of a file whose lines all have the same count
+become attributes ``column_4``, ``column_5``, ... (1-based), and six columns whose last three look
+like unit vectors give a :class:`~metadeform.errors.MetadeformWarning` (they would not turn with the
+surface). Values are float64; changed values are written as their shortest round-trip text (float32
+attributes in their float32 shortest form), every other byte (separators, quotes, header) as read.
+A fresh write is ``# columns:`` and space-separated lines, or for a ``.csv`` target a header line
+and comma-separated lines.
+
+:func:`looks_like_points` tells a file of point columns from other text (a README, notes), cheaply.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ from ._format import DEFAULT_CHUNK, Chunk, bytes_format, lost_except
 from ._geometry import Geometry
 from ._staged import StagedWriter
 
-__all__ = ["FORMAT", "read", "write_same", "write_fresh"]
+__all__ = ["FORMAT", "read", "write_same", "write_fresh", "looks_like_points", "delimiter_of"]
 
 
 @dataclass(frozen=True)
@@ -47,10 +55,46 @@ class _XyzState:
     normal_ends: np.ndarray | None = None
     original_normals: np.ndarray | None = None
     names: tuple[str, ...] | None = None  # the column names, declared or numbered
+    delimiter: str | None = None  # the field separator besides whitespace ("," or ";")
 
 
 _NORMAL_NAMES = ("nx", "ny", "nz")
 _DECLARED = b"# columns:"
+#: Field separators other than whitespace: ``;`` first (a file that uses it may write decimal commas).
+_DELIMITERS = (b";", b",")
+#: Lines looked at for the separator and a CloudCompare ``//X,Y,Z`` header (the start of the file).
+_HEAD_LINES = 1000
+_QUOTES = "\"'"
+
+
+def _split_names(text: str) -> list[str]:
+    """Column names separated by whitespace, commas or semicolons, quotes removed."""
+    return [w.strip(_QUOTES) for w in text.replace(",", " ").replace(";", " ").split() if w.strip(_QUOTES)]
+
+
+def _normalise(names: list[str]) -> list[str]:
+    """x, y, z and nx, ny, nz in any case as those names; every other name as it is spelled."""
+    return [n.lower() if n.lower() in ("x", "y", "z", *_NORMAL_NAMES) else n for n in names]
+
+
+def _head(data: bytes) -> tuple[bytes | None, str | None, list[str] | None]:
+    """(first data line, separator, names of a leading ``//X,Y,Z,...`` comment) from the file's
+    first lines: the separator is ``;`` or ``,`` when the first line that is not blank or a
+    comment has one (PDAL's and CloudCompare's CSV), None for whitespace."""
+    pos = 0
+    slashes = None
+    for _ in range(_HEAD_LINES):
+        end = data.find(b"\n", pos)
+        line = data[pos : len(data) if end < 0 else end].strip()
+        if line.startswith(b"//") and slashes is None and pos == 0:
+            slashes = _split_names(line[2:].decode("latin-1"))
+        elif line and not line.startswith((b"#", b"//")):
+            sep = next((d.decode() for d in _DELIMITERS if d in line), None)
+            return line, sep, slashes
+        if end < 0:
+            break
+        pos = end + 1
+    return None, None, slashes
 
 
 def _declared(buf: np.ndarray, tok: _text.Tokens, comment_lines: np.ndarray) -> list[str] | None:
@@ -59,12 +103,12 @@ def _declared(buf: np.ndarray, tok: _text.Tokens, comment_lines: np.ndarray) -> 
         t = tok.first[k]
         line = buf[tok.starts[t] : tok.ends[t + tok.per_line[k] - 1]].tobytes()
         if line.lower().startswith(_DECLARED):
-            return line[len(_DECLARED) :].decode("ascii", "replace").split()
+            return _split_names(line[len(_DECLARED) :].decode("ascii", "replace"))
     return None
 
 
 def _check_columns(path: str, names: Any) -> list[str]:
-    names = [str(c).strip().lower() for c in (names.split(",") if isinstance(names, str) else names)]
+    names = _normalise([str(c).strip() for c in (names.split(",") if isinstance(names, str) else names)])
     if names[:3] != ["x", "y", "z"]:
         raise InputError(f"columns: must start with x,y,z, got {','.join(names)}")
     if len(set(names)) != len(names):
@@ -75,7 +119,126 @@ def _check_columns(path: str, names: Any) -> list[str]:
     return names
 
 
-def read(path: str, data: bytes, columns: Any = None, first_line: int = 0) -> Geometry:
+def _header_names(words: list[str]) -> list[str] | None:
+    """The names of a header line (``X Y Z Intensity``, PDAL's ``"X","Y","Z",...``) when they
+    start with x, y, z (in any case) and are unique."""
+    names = _normalise([w.strip(_QUOTES) for w in words])
+    return names if names[:3] == ["x", "y", "z"] and len(set(names)) == len(names) and all(names) else None
+
+
+def _tokens(buf: np.ndarray, sep: str | None) -> tuple[_text.Tokens, np.ndarray, np.ndarray]:
+    """(tokens, indices of the non-blank lines, which of those are comments) of a text buffer whose
+    fields are separated by whitespace and ``sep``."""
+    if sep is None:
+        tok = _text.Tokens(buf)
+    else:  # the separators tokenized as blanks; every span is the same in the file's bytes
+        blanked = buf.copy()
+        blanked[blanked == ord(sep)] = 32
+        tok = _text.Tokens(blanked)
+    nonblank = np.flatnonzero(tok.per_line > 0)
+    first_start = tok.starts[tok.first[nonblank]]
+    second = buf[np.minimum(first_start + 1, len(buf) - 1)] if len(buf) else first_start
+    comment = (buf[first_start] == ord("#")) | ((buf[first_start] == ord("/")) & (second == ord("/")))
+    return tok, nonblank, comment
+
+
+def _numeric_columns(data: bytes, sep: str | None, first: bool) -> int | None:
+    """The column count shared by every data line of ``data`` when each has at least 3 columns
+    and all of them are numbers (a header line allowed at the start of the file: ``first``);
+    0 when there is no data line; None otherwise."""
+    buf = np.frombuffer(data, dtype=np.uint8)
+    tok, nonblank, comment = _tokens(buf, sep)
+    lines = nonblank[~comment]
+    if first and len(lines):
+        k = lines[0]
+        words = [tok.text(buf, tok.first[k] + j, 1 << 30) for j in range(tok.per_line[k])]
+        try:
+            float(words[0])
+        except ValueError:
+            if not (len(words) == 1 and words[0].isdigit()) and _header_names(words) is None:
+                return None  # a first line of words that do not name x, y, z: prose
+            lines = lines[1:]
+        else:
+            if len(words) == 1 and words[0].isdigit():  # a Leica point count
+                lines = lines[1:]
+    counts = tok.per_line[lines]
+    if not len(counts):
+        return 0
+    width = int(counts[0])
+    if width < 3 or (counts != width).any():
+        return None
+    idx = (tok.first[lines][:, None] + np.arange(width)).ravel()
+    try:
+        _text.parse_numbers(buf, tok.starts[idx], tok.ends[idx])
+    except _text.BadToken:
+        return None
+    return width
+
+
+def looks_like_points(
+    path: str, columns: Any = None, head_bytes: int = 1 << 16, samples: int = 4, sample_bytes: int = 1 << 14
+) -> bool:
+    """Whether a text file is point columns by its content, cheaply: what a batch takes from a folder.
+
+    True when ``columns`` are given, when the file declares its columns (a ``# columns:`` line in
+    its first ``head_bytes``), is an Expe binary point set, or when every data line of its first
+    ``head_bytes`` and of ``samples`` blocks of ``sample_bytes`` spread over the rest has the same
+    number (at least 3) of numeric columns; a first line of names must name x, y, z first (a header)
+    and lines starting with ``#`` or ``//`` are comments. False for prose (a README), notes with
+    words among their numbers, binary data, and files with no data line and no header.
+
+    Raises
+    ------
+    OSError
+        The file cannot be read.
+    """
+    if columns is not None:
+        return True
+    size = os.path.getsize(path)
+    with builtins.open(path, "rb") as f:
+        head = f.read(head_bytes)
+        if head.startswith((expe.MAGIC, b"[Expe/")):
+            return True
+        if b"\0" in head:
+            return False
+        regions = [head if len(head) == size else head[: head.rfind(b"\n") + 1]]
+        rest = size - len(head)
+        for k in range(samples if rest > 0 else 0):  # from just after the head to the file's end
+            f.seek(len(head) + max(0, rest - sample_bytes) * k // max(1, samples - 1))
+            block = f.read(sample_bytes)
+            if b"\0" in block:
+                return False
+            start = block.find(b"\n") + 1  # whole lines only
+            end = len(block) if f.tell() == size else block.rfind(b"\n") + 1
+            if 0 < start < end:
+                regions.append(block[start:end])
+    if any(ln.strip().lower().startswith(_DECLARED) for ln in head.splitlines()):
+        return True
+    sep = _head(head)[1]
+    try:
+        counts = [_numeric_columns(r, sep, first=(i == 0)) for i, r in enumerate(regions)]
+    except FormatError:  # pragma: no cover - the tokenizer takes any bytes
+        return False
+    if any(c is None for c in counts):
+        return False
+    widths = {c for c in counts if c}
+    if len(widths) > 1:
+        return False
+    if widths:
+        return True
+    first, _, _ = _head(head)  # no data line: a header of x, y, z names alone is an empty cloud
+    return first is not None and _header_names(_split_names(first.decode("latin-1"))) is not None
+
+
+def delimiter_of(data: bytes) -> str | None:
+    """The field separator of a text point file from its first data line: ``";"``, ``","`` or
+    None (whitespace)."""
+    return _head(data)[1]
+
+
+def read(
+    path: str, data: bytes, columns: Any = None, first_line: int = 0, delimiter: str | bool | None = True
+) -> Geometry:
     """Parse the bytes of a text point file (see :func:`metadeform.io.read`).
 
     Parameters
@@ -87,6 +250,9 @@ def read(path: str, data: bytes, columns: Any = None, first_line: int = 0) -> Ge
     first_line : int
         Line number (0-based) of ``data``'s first line in the file, when ``data`` is a block of a
         streamed file; a header line is looked for only at line 0.
+    delimiter : {True, None, ",", ";"}
+        The field separator besides whitespace: True (default) finds it from the first data line
+        (``,`` or ``;`` where it has one), None for whitespace only.
     """
     extras: list[str] = []
     buf = np.frombuffer(data, dtype=np.uint8)
@@ -94,42 +260,43 @@ def read(path: str, data: bytes, columns: Any = None, first_line: int = 0) -> Ge
         raise FormatError(f"{path}: not a text point file (it contains NUL bytes; binary data?)")
     if buf.size and not (buf == 10).any() and (buf == 13).any():
         raise FormatError(f"{path}: lines end with CR only (classic Mac OS); convert to LF or CRLF")
-    tok = _text.Tokens(buf)
-    nonblank = np.flatnonzero(tok.per_line > 0)
-    first_start = tok.starts[tok.first[nonblank]]
-    second = buf[np.minimum(first_start + 1, len(buf) - 1)] if len(buf) else first_start
-    comment = (buf[first_start] == ord("#")) | ((buf[first_start] == ord("/")) & (second == ord("/")))
+    _, found, slashes = _head(data) if first_line == 0 or delimiter is True else (None, None, None)
+    slashes = slashes if first_line == 0 else None
+    sep = found if delimiter is True else delimiter
+    if sep not in (None, ",", ";"):
+        raise InputError(f"delimiter: expected ',', ';' or None (whitespace), got {sep!r}")
+    tok, nonblank, comment = _tokens(buf, sep)
     lines = nonblank[~comment]
     names = _check_columns(path, columns) if columns is not None else None
     if names is None:
         declared = _declared(buf, tok, nonblank[comment])
         names = _check_columns(path, declared) if declared else None
     # The first non-comment line may be a header: a single integer (the point count of
-    # Leica-style .pts files) or column names ("X Y Z R G B"). It is kept verbatim.
+    # Leica-style .pts files) or column names ("X Y Z R G B", PDAL's "X","Y","Z",...). It is kept
+    # verbatim.
     if len(lines) and first_line == 0:
-        t = tok.first[lines[0]]
-        word = buf[tok.starts[t] : tok.ends[t]].tobytes()
-        if tok.per_line[lines[0]] == 1 and word.isdigit():
+        k = lines[0]
+        word = tok.text(buf, tok.first[k], limit=1 << 30).strip(_QUOTES)
+        if tok.per_line[k] == 1 and word.isdigit():
             lines = lines[1:]
         else:
             try:
                 float(word)
             except ValueError:
                 if word[:1].isalpha():
-                    if names is None and tok.per_line[lines[0]] >= 3:
-                        k = lines[0]
-                        header = [tok.text(buf, tok.first[k] + j).lower() for j in range(tok.per_line[k])]
-                        if header[:3] == ["x", "y", "z"] and len(set(header)) == len(header):
-                            names = header
+                    if names is None and tok.per_line[k] >= 3:
+                        names = _header_names(
+                            [tok.text(buf, tok.first[k] + j, 1 << 30) for j in range(tok.per_line[k])]
+                        )
                     lines = lines[1:]
     counts = tok.per_line[lines]
+    if names is None and slashes is not None and len(counts) and (counts == len(slashes)).all():
+        names = _header_names(slashes)  # CloudCompare's "//X,Y,Z,R,G,B" first line
     short = np.flatnonzero(counts < 3)
     if short.size:
         k = lines[short[0]]
-        line = buf[tok.starts[tok.first[k]] : tok.ends[tok.first[k] + counts[short[0]] - 1]]
-        hint = " (comma-separated values are not supported)" if (line == ord(",")).any() else ""
         raise FormatError(
-            f"{path}: line {first_line + k + 1}: expected at least 3 columns (x y z), got {counts[short[0]]}{hint}"
+            f"{path}: line {first_line + k + 1}: expected at least 3 columns (x y z), got {counts[short[0]]}"
         )
     ncol = int(counts.min()) if len(counts) else 3
     regular = bool(len(counts) == 0 or (counts == ncol).all())
@@ -152,9 +319,10 @@ def read(path: str, data: bytes, columns: Any = None, first_line: int = 0) -> Ge
         row, col = divmod(bad.index, width)
         t = idx[row, col]
         what = names[col] if names is not None else "xyz"[col]
+        text = tok.text(buf, t)
+        hint = " (decimal commas are not supported)" if sep == ";" and "," in text else ""
         raise FormatError(
-            f"{path}: line {first_line + lines[row] + 1}: column {col + 1} ({what}) is not a number: "
-            f"{tok.text(buf, t)!r}"
+            f"{path}: line {first_line + lines[row] + 1}: column {col + 1} ({what}) is not a number: {text!r}{hint}"
         ) from None
     points = np.ascontiguousarray(values[:, :3])
     normals = None
@@ -190,6 +358,7 @@ def read(path: str, data: bytes, columns: Any = None, first_line: int = 0) -> Ge
         normal_ends=ends[:, 3:6] if nrm_cols else None,
         original_normals=normals.copy() if normals is not None else None,
         names=tuple(names) if names is not None else None,
+        delimiter=sep,
     )
     return Geometry(
         points,
@@ -229,7 +398,9 @@ def write_same(geometry: Geometry, f: IO[bytes]) -> None:
 
 def write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
     """Write ``geometry`` to the open binary file ``f`` as ``# columns: ...`` and one line per
-    point: x y z [nx ny nz] [attributes...]."""
+    point: x y z [nx ny nz] [attributes...]; a ``.csv`` file as a header line of the names and
+    comma-separated lines (the layout of PDAL's text writer)."""
+    csv = str(getattr(f, "name", "")).lower().endswith(".csv")
     cols: list[tuple[str, np.ndarray]] = [(k, geometry.points[:, j]) for j, k in enumerate("xyz")]
     if geometry.normals is not None:
         cols += [(k, geometry.normals[:, j]) for j, k in enumerate(_NORMAL_NAMES)]
@@ -238,11 +409,12 @@ def write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
             cols.append((name, values))
         else:
             cols += [(f"{name}_{j}", values[:, j]) for j in range(values.shape[1])]
-    f.write(b"# columns: " + " ".join(name for name, _ in cols).encode("ascii", "replace") + b"\n")
+    names = (",".join if csv else " ".join)(name for name, _ in cols).encode("ascii", "replace")
+    f.write(names + b"\n" if csv else b"# columns: " + names + b"\n")
     pieces: list[Any] = []
     for j, (_, c) in enumerate(cols):
         pieces.append(_text.format_values(c if c.dtype in (np.float32, np.float64) else c.astype(np.float64)))
-        pieces.append(b"\n" if j == len(cols) - 1 else b" ")
+        pieces.append(b"\n" if j == len(cols) - 1 else b"," if csv else b" ")
     f.write(_text.rows_to_bytes(pieces, len(geometry.points)))
 
 
@@ -281,15 +453,25 @@ class XyzStreamReader:
 
     Each block is parsed and written back by the whole-file code (a text file is a sequence of
     independent lines), so a streamed file is byte for byte what :func:`write` gives; the column
-    names are fixed by the first block (or ``columns``). Memory is bounded by one block.
+    names and their separator are fixed by the first block (or ``columns``, ``delimiter``). Memory
+    is bounded by one block.
+
+    Attributes
+    ----------
+    columns : tuple of str or None
+        The column names (declared, from a header line, or numbered); None when the lines differ
+        in their column count.
+    delimiter : str or None
+        The field separator besides whitespace (``","``, ``";"``), or None.
     """
 
     format = "xyz"
 
-    def __init__(self, path: str, columns: Any = None, block_bytes: int = 1 << 26):
+    def __init__(self, path: str, columns: Any = None, block_bytes: int = 1 << 26, delimiter: str | bool | None = True):
         self.source = path
         self._block = block_bytes
         self._columns = columns
+        self._delimiter = delimiter
         self._count: int | None = None
         self._yielded = 0
         self._exhausted = False
@@ -298,6 +480,9 @@ class XyzStreamReader:
         self._first = first  # and is not parsed again by the next pass
         self.has_normals = bool(first is not None and first.normals is not None)
         self.attributes = {k: v.dtype for k, v in (first.attributes.items() if first else ())}
+        state = first._state if first is not None else None
+        self.columns: tuple[str, ...] | None = state.names if isinstance(state, _XyzState) else None
+        self.delimiter: str | None = state.delimiter if isinstance(state, _XyzState) else None
 
     @property
     def n_points(self) -> int:
@@ -329,9 +514,11 @@ class XyzStreamReader:
         if line == 0 and self._first is not None:
             g, self._first = self._first, None
             return g
-        g = read(self.source, block, columns=self._columns, first_line=line)
+        g = read(self.source, block, columns=self._columns, first_line=line, delimiter=self._delimiter)
         if line == 0 and self._columns is None and g._state.names is not None:
             self._columns = list(g._state.names)
+        if line == 0 and self._delimiter is True and len(g):
+            self._delimiter = g._state.delimiter
         return g
 
     def chunks(self, size: int = DEFAULT_CHUNK) -> Iterator[Chunk]:
@@ -378,12 +565,12 @@ def _lost(geometry: Geometry) -> list[str]:
 
 FORMAT = bytes_format(
     "xyz",
-    (".xyz", ".txt", ".pts"),
+    (".xyz", ".txt", ".pts", ".csv"),
     _read_any,
     None,
     _lost,
     _open,
-    "whitespace columns x y z [more columns]; # comments; Expe binary .pts",
+    "columns x y z [more columns], by whitespace, commas or semicolons; # comments; Expe binary .pts",
     ("expe",),
     dump_same=_write_same_any,
     dump_fresh=write_fresh,

@@ -75,7 +75,7 @@ def test_overflowing_coordinate_is_an_error_naming_the_point(tmp_path):
 def test_unknown_extension_and_missing_file(tmp_path):
     path = tmp_path / "mesh.vtk"
     path.write_bytes(b"# vtk DataFile\n")
-    with pytest.raises(FormatError, match=r"extension '\.vtk'; supported: \.npy, \.xyz, \.txt, \.pts, \.ply, \.obj"):
+    with pytest.raises(FormatError, match=r"extension '\.vtk'; supported: \.npy, \.xyz, \.txt, \.pts, \.csv, \.ply, \.obj"):
         mio.read(path)
     with pytest.raises(FormatError, match="supported: .npy"):
         mio.write(mio.Geometry(np.zeros((1, 3))), tmp_path / "out.vtk")
