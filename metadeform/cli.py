@@ -38,6 +38,7 @@ class _Parser(argparse.ArgumentParser):
 def _cmd_deform(args: argparse.Namespace) -> int:
     from .deformer import Deformer
     from .process import deform_file
+    from .spec import load_spec
 
     deformer = Deformer.from_spec(args.spec, threads=args.threads)
     r = deform_file(
@@ -50,6 +51,8 @@ def _cmd_deform(args: argparse.Namespace) -> int:
         keep_normals=args.keep_normals,
         check=args.check,
         fail_on_fold=args.fail_on_fold,
+        crs=load_spec(args.spec).get("crs"),
+        file_crs=args.crs,
     )
     if not args.quiet:
         extra = f", {r.nonfinite} not finite" if r.nonfinite else ""
@@ -261,6 +264,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
             columns=args.columns,
             threads=args.threads,
             split=DEFAULT_SPLIT if args.split is None else args.split,
+            crs=args.crs,
         )
     except _Signal as exc:  # the batch has written its report and left no partial output
         report = os.path.join(args.output, REPORT_NAME)
@@ -279,6 +283,13 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 # -- parser -----------------------------------------------------------------------------------
+_CRS_HELP = (
+    "the CRS of the input coordinates (any pyproj input: EPSG:32615, EPSG:6588+6360, WKT), for {what} "
+    "(PLY, PCD, E57, text); overrides the CRS a LAS/LAZ/COPC file records. With a spec's crs, "
+    "the points are transformed into it, deformed, and back"
+)
+
+
 def _sizes(text: str) -> list[int]:
     try:
         sizes = [int(float(x)) for x in text.split(",")]
@@ -336,6 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="x,y,z,...",
         help="text input: the column names (nx,ny,nz are normals; others become attributes)",
     )
+    p.add_argument("--crs", default=None, metavar="CRS", help=_CRS_HELP.format(what="an input that records none"))
     p.add_argument("--check", action="store_true", help="report the smallest det J and the folded points")
     p.add_argument(
         "--fail-on-fold",
@@ -584,6 +596,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="in a conversion, drop (with a warning) what the output format cannot hold instead of failing the file",
     )
     p.add_argument("--columns", default=None, metavar="x,y,z,...", help="text inputs: the column names")
+    p.add_argument("--crs", default=None, metavar="CRS", help=_CRS_HELP.format(what="inputs that record none"))
     p.add_argument("--check", action="store_true", help="report min det J and the folded points of each file")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress and no summary (failures still on stderr)")
     return parser

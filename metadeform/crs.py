@@ -35,7 +35,18 @@ import numpy as np
 
 from .errors import FormatError, InputError, SpecError, require
 
-__all__ = ["FileCrs", "CrsTransform", "read_crs", "file_crs", "parse_crs", "transform", "LAS_EXTENSIONS"]
+__all__ = [
+    "FileCrs",
+    "CrsTransform",
+    "Coordinates",
+    "read_crs",
+    "file_crs",
+    "file_bounds",
+    "parse_crs",
+    "transform",
+    "coordinates",
+    "LAS_EXTENSIONS",
+]
 
 _INSTALL = "pip install 'metadeform[scans]'"
 #: Extensions of the files whose CRS :func:`read_crs` reads (``.copc.laz`` is a ``.laz``).
@@ -193,9 +204,14 @@ class FileCrs:
         )
 
     @property
+    def origin(self) -> str:
+        """Where it comes from, for messages: ``its WKT``, ``its GeoTIFF keys``, ``--crs``, ``the spec``."""
+        return {"WKT": "its WKT", "GeoTIFF keys": "its GeoTIFF keys", "spec": "the spec"}.get(self.source, self.source)
+
+    @property
     def label(self) -> str:
-        """``name (EPSG:code)``, for messages."""
-        return f"{self.name} ({self.code})" if self.code else self.name
+        """``EPSG:code name`` (the name alone without a code), for messages."""
+        return f"{self.code} {self.name}" if self.code else self.name
 
     def warning(self, points_bounds: Any) -> str | None:
         """The inconsistency of the CRS with the coordinates, or None: a geographic CRS
@@ -217,7 +233,7 @@ class FileCrs:
         if lon_ok and lat_ok:
             return None
         return (
-            f"its CRS ({self.label}, from its {self.source}) is longitude/latitude in degrees, but its "
+            f"its CRS ({self.label}, from {self.origin}) is longitude/latitude in degrees, but its "
             f"coordinates reach x {b[0, 0]:.6g}..{b[1, 0]:.6g}, y {b[0, 1]:.6g}..{b[1, 1]:.6g}, far outside "
             "that range: the CRS record is probably wrong; taken in the file's own coordinates"
         )
@@ -403,14 +419,64 @@ class CrsTransform:
         ne = new_spec != old_spec
         moved = ne[:, 0] | ne[:, 1] | ne[:, 2]
         moved &= np.isfinite(old_spec).all(axis=1)
-        out = np.array(old_file, dtype=np.float64, copy=True)
+        out = np.array(old_file, copy=True)  # of the file's dtype
         if moved.any():
             out[moved] = self.to_file(new_spec[moved])
         return out
 
-    def describe(self) -> str:
-        """``file -> spec`` for a report line."""
-        return self.spec.label if self.identity else f"{self.file.label} -> {self.spec.label}"
+    def jacobian(self, points: Any) -> np.ndarray:
+        """d(spec coordinates) / d(file coordinates) at the points: ``(N, 3, 3) float64``.
+
+        The horizontal block by central differences of the transform (whole arrays, a step of
+        about a metre: 1 unit of a projected CRS, 1e-5 degree), the vertical the unit ratio.
+        """
+        p = np.asarray(points, dtype=np.float64)
+        jac = np.zeros((len(p), 3, 3))
+        jac[:, 2, 2] = self._z
+        if self._forward is None:
+            jac[:, 0, 0] = jac[:, 1, 1] = 1.0
+            return jac
+        h = 1e-5 if self.file.geographic else 1.0
+        x, y = p[:, 0], p[:, 1]
+        for j, (dx, dy) in enumerate(((h, 0.0), (0.0, h))):
+            xa, ya = self._forward.transform(x + dx, y + dy, errcheck=False)
+            xb, yb = self._forward.transform(x - dx, y - dy, errcheck=False)
+            jac[:, 0, j] = (np.asarray(xa) - xb) / (2 * h)
+            jac[:, 1, j] = (np.asarray(ya) - yb) / (2 * h)
+        return jac
+
+    def normals_to_spec(self, points: Any, normals: Any) -> np.ndarray:
+        """Normals at the file's points carried into the spec's CRS (n' = J^-T n, each keeping its
+        length): ``(N, 3) float64``."""
+        jac = self.jacobian(points)
+        return _keep_length(np.linalg.solve(np.swapaxes(jac, 1, 2), _vectors(normals))[..., 0], normals)
+
+    def normals_to_file(self, points: Any, normals: Any) -> np.ndarray:
+        """Normals in the spec's CRS carried back to the file's points (n = J^T n', each keeping
+        its length): ``(N, 3) float64``."""
+        jac = self.jacobian(points)
+        return _keep_length(np.matmul(np.swapaxes(jac, 1, 2), _vectors(normals))[..., 0], normals)
+
+    def bounds_to_spec(self, bounds: Any) -> np.ndarray:
+        """(2, 3) [lo, hi] in the spec's CRS of a box in the file's (of its corners and edge
+        midpoints: a box's image bends little over a tile)."""
+        b = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
+        t = np.array([0.0, 0.5, 1.0])
+        g = np.stack(np.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)
+        q = self.to_spec(b[0] + g * (b[1] - b[0]))
+        return np.stack([q.min(axis=0), q.max(axis=0)])
+
+
+def _vectors(normals: Any) -> np.ndarray:
+    return np.asarray(normals, dtype=np.float64).reshape(-1, 3, 1)
+
+
+def _keep_length(new: np.ndarray, old: Any) -> np.ndarray:
+    o = np.asarray(old, dtype=np.float64)
+    n_new, n_old = np.linalg.norm(new, axis=1), np.linalg.norm(o, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(n_new > 0, n_old / n_new, 0.0)
+    return new * f[:, None]
 
 
 def transform(file: FileCrs, spec: Any) -> CrsTransform:
@@ -448,7 +514,86 @@ def transform(file: FileCrs, spec: Any) -> CrsTransform:
             inverse = pyproj.Transformer.from_crs(sh, fh, always_xy=True)
         except pyproj.exceptions.ProjError as exc:
             raise InputError(f"cannot convert {what}: {_one_line(exc)}") from None
-    z = file.factors[2] / to.factors[2]
-    if file.geographic == to.geographic and forward is None:
-        z = z if abs(z - 1.0) > 1e-15 else 1.0
+    z = 1.0 if file.factors[2] == to.factors[2] else file.factors[2] / to.factors[2]
     return CrsTransform(file, to, forward, inverse, float(z))
+
+
+@dataclass(frozen=True)
+class Coordinates:
+    """How one file's coordinates meet a spec's (see :func:`coordinates`).
+
+    Attributes
+    ----------
+    file : FileCrs or None
+        The CRS of the file's coordinates (None: unknown, or a record contradicting them).
+    spec : FileCrs or None
+        The spec's ``"crs"``.
+    transform : CrsTransform or None
+        From the file's coordinates to the spec's; None: they are used as they are.
+    report : str or None
+        What a report line says: the CRS used and where it comes from.
+    """
+
+    file: FileCrs | None
+    spec: FileCrs | None
+    transform: CrsTransform | None
+    report: str | None
+
+
+def coordinates(path: str | os.PathLike, spec: Any = None, given: Any = None) -> Coordinates:
+    """How a file's coordinates meet a spec's, warning (one line) where the file's CRS record
+    contradicts its coordinates or the file has none.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file (its CRS is read from a LAS/LAZ/COPC header).
+    spec : FileCrs, any pyproj input or None
+        The spec's ``"crs"``.
+    given : FileCrs, any pyproj input or None
+        ``--crs``: the CRS of the file's coordinates, overriding what the file records.
+
+    Raises
+    ------
+    InputError
+        A file in longitude/latitude with a spec without ``"crs"``; what cannot be converted.
+    SpecError
+        ``--crs`` that is not a CRS.
+    """
+    import warnings
+
+    from .errors import MetadeformWarning
+
+    p = os.fspath(path)
+    to = None if spec is None else spec if isinstance(spec, FileCrs) else parse_crs(spec)
+    fc = file_crs(p, given)
+    if fc is not None:
+        bounds = file_bounds(p)
+        w = None if bounds is None else fc.warning(bounds)
+        if w is not None:
+            warnings.warn(f"{p}: {w}", MetadeformWarning, stacklevel=2)
+            ignored = f"{fc.label} from {fc.origin}, ignored (the coordinates are not degrees)"
+            return Coordinates(None, to, None, ignored)
+    if to is None:
+        if fc is not None and fc.geographic:
+            raise InputError(
+                f"{p}: its coordinates are longitude/latitude in degrees ({fc.label}, from {fc.origin}), which the "
+                'spec\'s radii and offsets would be too; add "crs" to the spec (the projected CRS they are in, e.g. '
+                '"EPSG:32615") or reproject the file'
+            )
+        return Coordinates(fc, None, None, None if fc is None else f"{fc.label} from {fc.origin}")
+    if fc is None:
+        warnings.warn(
+            f"{p}: records no CRS; its coordinates are taken to be in the spec's ({to.label}); pass --crs if "
+            "they are not",
+            MetadeformWarning,
+            stacklevel=2,
+        )
+        return Coordinates(None, to, None, f"{to.label} (the spec's; the file records none)")
+    try:
+        t = transform(fc, to)
+    except InputError as exc:
+        raise InputError(f"{p}: {exc}") from None
+    if t.identity:
+        return Coordinates(fc, to, None, f"{fc.label} from {fc.origin} (the spec's)")
+    return Coordinates(fc, to, t, f"{fc.label} from {fc.origin} -> {to.label} (the spec's)")

@@ -15,10 +15,12 @@ from typing import Any
 
 import numpy as np
 
+from . import crs as crs_
 from . import io
 from .deformer import Deformer, as_deformer
 from .errors import InputError
 from .io._whole import WholeFileReader
+from .spec import load_spec, spec_crs
 
 __all__ = ["FileReport", "Tally", "deform_chunk", "deform_file"]
 
@@ -50,6 +52,10 @@ class FileReport:
         What a conversion dropped (with ``drop_attributes``).
     streamed : bool
         True when the file was processed chunk by chunk.
+    crs : str or None
+        The CRS of the file's coordinates and where it comes from, and the spec's where its
+        coordinates were transformed into it (:func:`metadeform.crs.coordinates`); None when
+        neither the file nor the spec has one.
     seconds : float
     """
 
@@ -63,6 +69,7 @@ class FileReport:
     folded: int | None = None
     dropped: list[str] = field(default_factory=list)
     streamed: bool = False
+    crs: str | None = None
     seconds: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
@@ -82,6 +89,19 @@ class Tally:
         self.r, self.d, self.check, self.fail = report, deformer, check or fail_on_fold, fail_on_fold
         if self.check:
             self.r.min_det, self.r.folded = 1.0, 0
+        #: (2, 3) [lo, hi] of the finite points seen in the spec's CRS (kept by :func:`deform_chunk`
+        #: where a CRS transform runs; None before any)
+        self.spec_bounds: np.ndarray | None = None
+
+    def extent(self, points: np.ndarray) -> None:
+        """Widen :attr:`spec_bounds` to the finite points of ``points`` (N, 3)."""
+        fin = np.isfinite(points).all(axis=1)
+        if fin.any():
+            p = points[fin] if not fin.all() else points
+            b = np.stack([p.min(axis=0), p.max(axis=0)]).astype(np.float64)
+            if self.spec_bounds is not None:
+                b = np.stack([np.minimum(b[0], self.spec_bounds[0]), np.maximum(b[1], self.spec_bounds[1])])
+            self.spec_bounds = b
 
     def count(self, points: int, moved: int, nonfinite: int, displaced: int | None = None) -> None:
         """Counts of a chunk deformed in place (its fold check is :meth:`fold`, before);
@@ -152,10 +172,20 @@ def deform_chunk(
     tally: Tally,
     weights: np.ndarray | None = None,
     keep_normals: bool = False,
+    crs: crs_.CrsTransform | None = None,
 ) -> None:
     """Deform one chunk of a streamed file and write it: its records in place where the reader
     gives them (:class:`metadeform.io.Records`), else through arrays.
-    The normals are carried in the same pass (J^-T n) unless ``keep_normals``."""
+    The normals are carried in the same pass (J^-T n) unless ``keep_normals``. With ``crs`` (the
+    spec's coordinates are in another CRS than the file's), through arrays: the points into the
+    spec's CRS, deformed there, the moved ones back (:meth:`metadeform.crs.CrsTransform.back`)."""
+    if crs is not None:
+        new, normals, there = _deform_in(d, crs, chunk.points, chunk.normals, weights, keep_normals)
+        tally.fold(chunk.start, there, weights)  # det J in the spec's CRS
+        tally.add(chunk.start, chunk.points, new, weights, fold=False, records=chunk.records)
+        tally.extent(there)
+        writer.write(chunk, new, normals)
+        return
     if chunk.records is not None:
         if tally.check:  # before the records change in place (the points may be a view of them)
             tally.fold(chunk.start, chunk.points, weights)
@@ -208,6 +238,76 @@ def _coordinate_words(records: io.Records | None) -> list[np.ndarray] | None:
     return q[0]
 
 
+def _deform_in(
+    d: Deformer,
+    t: crs_.CrsTransform,
+    points: np.ndarray,
+    normals: np.ndarray | None,
+    weights: np.ndarray | None,
+    keep_normals: bool,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """(new points, their normals, the old points in the spec's CRS): deformed in the spec's CRS,
+    the points the deformation leaves where they were (and their normals) as the file has them."""
+    there = t.to_spec(points)
+    if normals is None or keep_normals:
+        return t.back(points, there, d(there, weights=weights)), normals, there
+    n_there = t.normals_to_spec(points, normals)
+    moved, n_moved = d.deform_with_normals(there, n_there, weights=weights)
+    new = t.back(points, there, moved)
+    ne = n_moved != n_there
+    turned = ne[:, 0] | ne[:, 1] | ne[:, 2]
+    out = np.array(normals, copy=True)
+    if turned.any():
+        out[turned] = t.normals_to_file(new[turned], n_moved[turned])
+    return new, out, there
+
+
+def _no_region(d: Deformer, src: str, bounds: np.ndarray | None, way: crs_.Coordinates) -> None:
+    """Warn (one line) when no constraint's influence region meets the file's bounds (in the
+    spec's coordinates): the spec and the file are probably in different coordinates."""
+    if bounds is None or not len(d):
+        return
+    regions = d.bounds()  # (K, 2, 3)
+    meets = (regions[:, 0, :] <= bounds[1]) & (regions[:, 1, :] >= bounds[0])
+    if meets.all(axis=1).any():
+        return
+    import warnings
+
+    from .errors import MetadeformWarning
+
+    def span(b: np.ndarray) -> str:
+        return ", ".join(f"{a} {lo:.6g}..{hi:.6g}" for a, lo, hi in zip("xyz", b[0], b[1]))
+
+    hint = "give the spec in the file's coordinates"
+    if way.spec is None and way.file is not None:
+        hint = f'give the spec in its CRS ({way.file.label}) or add "crs" to the spec'
+    elif way.spec is not None and way.file is None:
+        hint = "pass --crs with the CRS of the file's coordinates"
+    lo, hi = regions[:, 0, :].min(axis=0), regions[:, 1, :].max(axis=0)
+    warnings.warn(
+        f"{src}: no constraint's region (together {span(np.stack([lo, hi]))}) meets the file's points "
+        f"({span(bounds)}): the spec and the file are probably in different coordinates; {hint}",
+        MetadeformWarning,
+        stacklevel=3,
+    )
+
+
+def _file_bounds(src: str, options: dict[str, Any]) -> np.ndarray | None:
+    """(2, 3) [lo, hi] of a file's finite points: a LAS header's, else read."""
+    b = crs_.file_bounds(src)
+    if b is not None:
+        return b
+    acc = Tally.__new__(Tally)
+    acc.spec_bounds = None
+    if io.format_of(src).open is None:
+        acc.extent(io.read(src, **options).points)
+    else:
+        with io.open(src, **options) as reader:
+            for c in reader.chunks():
+                acc.extent(c.points)
+    return acc.spec_bounds
+
+
 def _deform_arrays(
     d: Deformer, points: np.ndarray, normals: np.ndarray | None, weights: np.ndarray | None, keep_normals: bool
 ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -229,6 +329,8 @@ def deform_file(
     check: bool = False,
     fail_on_fold: bool = False,
     chunk: int = io.DEFAULT_CHUNK,
+    crs: Any = None,
+    file_crs: Any = None,
 ) -> FileReport:
     """Deform the points of a file and write the result, keeping every attribute.
 
@@ -257,10 +359,24 @@ def deform_file(
         Refuse (InputError, nothing written) where det J <= 0 at some point.
     chunk : int
         Points per chunk when streaming.
+    crs : str, int or metadeform.crs.FileCrs, optional
+        The spec's ``"crs"`` (default: the spec's own, when ``deformer`` is a spec): the CRS of
+        its coordinates, radii and offsets. The file's points are transformed from the file's CRS
+        into it, deformed, and transformed back (the points that do not move keep their stored
+        values); a file in longitude/latitude is refused without it.
+    file_crs : str, int or metadeform.crs.FileCrs, optional
+        ``--crs``: the CRS of the file's coordinates, for a file that records none (PLY, PCD, E57,
+        text); overrides what a LAS/LAZ/COPC file records.
 
     Returns
     -------
     FileReport
+
+    Warns
+    -----
+    MetadeformWarning
+        No constraint's region meets the file's points; a file whose CRS record contradicts its
+        coordinates (deformed in its own coordinates); a file without CRS and a spec with one.
     """
     t0 = time.perf_counter()
     d = as_deformer(deformer)
@@ -274,7 +390,11 @@ def deform_file(
         if fin.name != "xyz":
             raise InputError(f"--columns: only for text point files (.xyz, .txt, .pts), not {fin.name}")
         options["columns"] = columns
-    report = FileReport(src, dst)
+    if crs is None and isinstance(deformer, (dict, str, os.PathLike)):
+        crs = load_spec(deformer).get("crs")
+    way = crs_.coordinates(src, None if crs is None else spec_crs({"crs": crs}), file_crs)
+    t = way.transform  # None: the file's coordinates are the spec's
+    report = FileReport(src, dst, crs=way.report)
     tally = Tally(report, d, check, fail_on_fold)
 
     mask = d.mask  # the spec's mask (metadeform.mask): masked-out points get weight 0, bit-identical
@@ -286,13 +406,19 @@ def deform_file(
             with reader.writer(dst) as writer:
                 for c in reader.chunks(chunk):
                     w = None if mask is None else mask.weights(c.attributes, src)
-                    deform_chunk(d, c, writer, tally, w, keep_normals)
+                    deform_chunk(d, c, writer, tally, w, keep_normals, t)
         report.streamed = not isinstance(reader, WholeFileReader)
     else:
         g = io.read(src, **options)
         w = None if mask is None else mask.weights(g.attributes, src)
-        new, normals = _deform_arrays(d, g.points, g.normals, w, keep_normals)
-        tally.add(0, g.points, new, w)
+        if t is None:
+            new, normals = _deform_arrays(d, g.points, g.normals, w, keep_normals)
+            tally.add(0, g.points, new, w)
+        else:
+            new, normals, there = _deform_in(d, t, g.points, g.normals, w, keep_normals)
+            tally.fold(0, there, w)
+            tally.add(0, g.points, new, w, fold=False)
+            tally.extent(there)
         loose = None
         if g.loose_normals is not None and not keep_normals:
             if mask is not None:
@@ -300,7 +426,15 @@ def deform_file(
                     f"{src}: the spec's mask cannot select normals stored apart from the vertices; "
                     "pass --keep-normals (keep_normals=True)"
                 )
-            loose = d.transform_normals(*g.loose_normals)
+            if t is None:
+                loose = d.transform_normals(*g.loose_normals)
+            else:
+                at, n = g.loose_normals
+                there = t.to_spec(at)
+                turned = d.transform_normals(there, t.normals_to_spec(at, n))
+                loose = t.normals_to_file(t.back(at, there, d(there)), turned).astype(np.asarray(n).dtype)
         report.dropped = io.write(g.with_points(new, normals, loose), dst, drop_attributes=drop_attributes)
+    if report.moved == 0 and report.points:
+        _no_region(d, src, tally.spec_bounds if t is not None else _file_bounds(src, options), way)
     report.seconds = time.perf_counter() - t0
     return report

@@ -34,6 +34,7 @@ __all__ = [
     "load_animation",
     "animation_times",
     "TOP_LEVEL_KEYS",
+    "spec_crs",
     "write_spec",
     "Keyed",
     "keyed_values",
@@ -45,7 +46,7 @@ __all__ = [
 
 #: Values of the spec's ``"solve"`` key (see :mod:`metadeform.solve`).
 SOLVE_MODES = ("exact",)
-TOP_LEVEL_KEYS = ("constraints", "description", "model", "$schema", "solve", "mask")
+TOP_LEVEL_KEYS = ("constraints", "description", "model", "$schema", "solve", "mask", "crs")
 
 
 def schema() -> dict:
@@ -149,6 +150,7 @@ def parse_constraints(spec: dict, base_dir: str | os.PathLike | None = None) -> 
         raise SpecError(f"spec.solve: expected one of {', '.join(map(repr, SOLVE_MODES))}, got {solve!r}")
     if spec.get("mask") is not None:
         parse_mask(spec["mask"])
+    spec_crs(spec)
     with spec_base_dir(None if base_dir is None else os.fspath(base_dir)):
         built = [_parse_one(item, i) for i, item in enumerate(items)]
     if solve == "exact":  # effective offsets (metadeform.solve)
@@ -156,6 +158,35 @@ def parse_constraints(spec: dict, base_dir: str | os.PathLike | None = None) -> 
 
         built = list(solve_exact(built).constraints)
     return built
+
+
+def spec_crs(spec: dict) -> Any:
+    """The spec's ``"crs"`` (:class:`metadeform.crs.FileCrs`), or None when it has none.
+
+    A spec with ``"crs"`` (any input pyproj takes: ``"EPSG:32615"``, ``"EPSG:6588+6360"``, WKT,
+    a PROJ string, an EPSG code) gives its coordinates, radii and offsets in that CRS and its
+    units; files are transformed into it and back (:mod:`metadeform.crs`).
+
+    Raises
+    ------
+    SpecError
+        ``crs: ...``: not a CRS pyproj understands, or one whose x and y are not lengths (a
+        geographic CRS in degrees, a vertical CRS).
+    """
+    value = spec.get("crs") if isinstance(spec, dict) else None
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (str, int)):
+        raise SpecError(f"crs: expected a CRS as a string ('EPSG:32615', WKT) or an EPSG code, got {value!r}")
+    from .crs import parse_crs
+
+    fc = parse_crs(value, "crs")
+    if fc.geographic:
+        raise SpecError(
+            f"crs: {fc.label} is geographic (degrees), and a spec's radii and offsets are lengths; "
+            "give a projected CRS (e.g. the file's UTM zone)"
+        )
+    return fc
 
 
 def write_spec(spec: dict, path: str | os.PathLike) -> str:

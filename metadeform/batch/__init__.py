@@ -91,6 +91,7 @@ def run(
     threads: int | None = None,
     split: int = DEFAULT_SPLIT,
     chunk: int = io.DEFAULT_CHUNK,
+    crs: str | int | None = None,
 ) -> list[dict[str, Any]]:
     """Deform many files with one spec.
 
@@ -135,6 +136,11 @@ def run(
         with the input's format; 0: never).
     chunk : int
         Points per streamed chunk.
+    crs : str or int, optional
+        ``--crs``: the CRS of the inputs' coordinates (any pyproj input), for files that record
+        none; overrides what a LAS/LAZ/COPC file records. Each file's CRS (and, with a spec's
+        ``"crs"``, the transform into it) is its report line's ``crs``
+        (:func:`metadeform.process.deform_file`).
 
     Returns
     -------
@@ -160,8 +166,12 @@ def run(
     n_threads = 1 if threads is None else _count(threads, "threads", 1)
     split_points = _count(split, "split", 0)
     chunk = _count(chunk, "chunk", 1)
+    if crs is not None:
+        from ..crs import parse_crs
+
+        parse_crs(crs, "--crs", "--crs")  # checked before anything is written
     out = _out_dir(out_dir)
-    items = expand(inputs, out, recursive=recursive, format=format)
+    items = expand(inputs, out, recursive=recursive, format=format, columns=columns)
 
     display = make_display(progress)
     client = own = None
@@ -183,12 +193,18 @@ def run(
             "keep_normals": bool(keep_normals),
             "drop_attributes": bool(drop_attributes),
             "columns": columns,
+            **({"crs": crs} if crs is not None else {}),
         }
         spec_hash = cache.spec_sha256(prepared, options)
         report_path = storage.join(out, REPORT_NAME)
         skipped: dict[int, dict[str, Any]] = {}
         if resume:
             skipped = report.resumable(report.load(report_path), items, spec_hash, threads=max(2, n_jobs))
+        resumed = len(skipped)
+        for i, it in enumerate(items):  # not a point cloud by its content (batch.inputs): skipped
+            if it.skip is not None and i not in skipped:
+                skipped[i] = report.new_row(it.source, it.rel, spec_hash)
+                skipped[i].update(status="skipped", error=f"{it.source}: {it.skip}")
 
         # -- from here on, things are written ---------------------------------------------------
         if not storage.is_url(out):
@@ -208,10 +224,13 @@ def run(
             drop_attributes=bool(drop_attributes),
             columns=columns,
             chunk=chunk,
+            crs=crs,
         )
         todo = [i for i in range(len(items)) if i not in skipped]
         plans: dict[int, SplitPlan] = {}
-        if split_points > 0 and (client is not None or n_jobs > 1):
+        # a file split across workers is deformed in its own coordinates: not with a CRS transform
+        transforms = crs is not None and prepared.spec.get("crs") is not None
+        if split_points > 0 and (client is not None or n_jobs > 1) and not transforms:
             for i in todo:
                 it = items[i]
                 p = plan_split(i, it.source, it.path, it.output, it.rel, split_points, chunk)
@@ -228,7 +247,7 @@ def run(
             tasks = len(todo) + sum(len(p.pieces) - 1 for p in plans.values())
             runner = LocalRunner(ctx, max(1, min(n_jobs, tasks)))
         rep = report.Report(report_path, len(items))
-        display.start(len(items), len(skipped), runner.where)
+        display.start(len(items), resumed, runner.where)
         for i, row in sorted(skipped.items()):
             rep.set(i, row)
             display.end(i, row)

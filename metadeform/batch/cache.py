@@ -233,7 +233,8 @@ def prepare(
         entries.append(entry)
         identity.append(ident)
     # the spec's mask (metadeform.mask) travels to the workers and is part of the spec's identity
-    top = {"mask": doc["mask"]} if doc.get("mask") is not None else {}
+    # and so does its crs (metadeform.crs)
+    top = {k: doc[k] for k in ("mask", "crs") if doc.get(k) is not None}
     return Prepared({"constraints": entries, **top}, baked, {"constraints": identity, **top})
 
 

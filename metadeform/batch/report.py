@@ -13,6 +13,9 @@ One JSON object per line and per input file, in the order of the inputs, with th
 ``min_det``        smallest det J over the points (with ``check``; else null)
 ``folded``         points where det J <= 0 (with ``check``; else null)
 ``dropped``        what a conversion dropped (with ``drop_attributes``)
+``crs``            the CRS of the file's coordinates and where it comes from, and the spec's
+                   where they were transformed into it (:func:`metadeform.crs.coordinates`);
+                   null when neither has one
 ``seconds``        time spent on the file (wall clock, seconds; 0 when skipped)
 ``error``          the one-line reason of a failure (else null)
 ``input_sha256``   sha256 of the input's bytes (hex)
@@ -57,6 +60,7 @@ KEYS = (
     "min_det",
     "folded",
     "dropped",
+    "crs",
     "seconds",
     "error",
     "input_sha256",

@@ -64,6 +64,8 @@ class Context:
         Column names of text inputs.
     chunk : int
         Points per streamed chunk.
+    crs : str, int or None
+        ``--crs``: the CRS of the inputs' coordinates (the spec's own ``"crs"`` is in ``spec``).
     stop_event : str or None
         Name of the Dask event that abandons the batch (None in the local pool).
     """
@@ -77,6 +79,7 @@ class Context:
     columns: str | None = None
     chunk: int = io.DEFAULT_CHUNK
     stop_event: str | None = None
+    crs: str | int | None = None
 
 
 @dataclass(frozen=True)
@@ -269,6 +272,8 @@ def process_file(ctx: Context, task: FileTask) -> dict[str, Any]:
                     keep_normals=ctx.keep_normals,
                     check=ctx.check,
                     chunk=ctx.chunk,
+                    crs=ctx.spec.get("crs"),
+                    file_crs=ctx.crs,
                 )
             _commit()
             row.update(
@@ -279,6 +284,7 @@ def process_file(ctx: Context, task: FileTask) -> dict[str, Any]:
                 min_det=r.min_det,
                 folded=r.folded,
                 dropped=list(r.dropped),
+                crs=r.crs,
                 output_sha256=storage.sha256(dst),
                 input_sha256=storage.sha256(src),
             )
