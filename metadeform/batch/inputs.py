@@ -18,6 +18,13 @@ Files inside OUTDIR are never taken from folders or patterns, the same file name
 once, and two inputs that would be written to the same output, or an output that would be its
 own input, are errors before anything starts. ``format`` replaces the extension of every output
 (a conversion, see :func:`metadeform.process.deform_file`).
+
+Only files that are point clouds by their content are deformed: a local text file (``.txt``,
+``.xyz``, ``.pts``, ``.csv``) must hold numeric columns throughout, or declare its columns (a
+``# columns:`` line), unless ``columns`` are given (``--columns``); prose (a ``README.txt``) or
+notes with words among their numbers are items with :attr:`Item.skip` set, which the batch
+reports as ``skipped`` and leaves alone (:func:`metadeform.io.xyz.looks_like_points`: the file's
+first 64 KiB and four samples of the rest).
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ from .. import io
 from ..errors import FormatError, InputError
 from . import storage
 
-__all__ = ["Item", "expand", "output_extension"]
+__all__ = ["Item", "NOT_POINTS", "expand", "output_extension"]
 
 
 @dataclass(frozen=True)
@@ -49,12 +56,21 @@ class Item:
         The output's path relative to OUTDIR, with ``/`` separators (the report's ``output``).
     output : str
         What the workers write: an absolute path or a URL.
+    skip : str or None
+        Why the batch does not deform the file (``"not a point cloud ..."``), or None.
     """
 
     source: str
     path: str
     rel: str
     output: str
+    skip: str | None = None
+
+
+#: The reason of an item that is not a point cloud by its content.
+NOT_POINTS = (
+    "not a point cloud (text that is not numeric columns x y z ...; --columns or a '# columns:' line declares them)"
+)
 
 
 def output_extension(format: str | None) -> str | None:
@@ -102,7 +118,8 @@ def _glob_base(pattern: str, sep: str) -> str:
 class _Collector:
     """Gathers items in order, dropping duplicates and checking outputs."""
 
-    def __init__(self, out_dir: str, ext: str | None):
+    def __init__(self, out_dir: str, ext: str | None, columns: object = None):
+        self.columns = columns
         self.out_dir = out_dir
         self.out_real = None if storage.is_url(out_dir) else os.path.realpath(out_dir)
         self.ext = ext
@@ -115,6 +132,17 @@ class _Collector:
             return False
         real = os.path.realpath(path)
         return real == self.out_real or real.startswith(self.out_real.rstrip(os.sep) + os.sep)
+
+    def points(self, path: str) -> bool:
+        """False for a local text file that is not point columns by its content."""
+        if storage.is_url(path) or io.EXTENSIONS.get(os.path.splitext(path)[1].lower()) != "xyz":
+            return True
+        from ..io.xyz import looks_like_points
+
+        try:
+            return looks_like_points(path, self.columns)
+        except OSError:  # unreadable: the worker reports why
+            return True
 
     def add(self, source: str, path: str, rel: str) -> None:
         key = path if storage.is_url(path) else os.path.realpath(path)
@@ -133,7 +161,7 @@ class _Collector:
             )
         if not storage.is_url(path) and not storage.is_url(output) and os.path.realpath(output) == key:
             raise InputError(f"{source}: its output {output} is the file itself; choose another OUTDIR")
-        item = Item(source, path, rel, output)
+        item = Item(source, path, rel, output, None if self.points(path) else NOT_POINTS)
         self._by_rel[rel] = item
         self.items.append(item)
 
@@ -241,6 +269,7 @@ def expand(
     *,
     recursive: bool = False,
     format: str | None = None,
+    columns: object = None,
 ) -> list[Item]:
     """Expand the inputs of a batch into files and their outputs.
 
@@ -254,6 +283,8 @@ def expand(
         Also take the files of the folders inside the named folders (``-r``).
     format : str, optional
         Output extension for every file (``"las"``); default: each input's own.
+    columns : str or sequence of str, optional
+        The text inputs' column names (``--columns``): every text file is then taken as points.
 
     Returns
     -------
@@ -273,7 +304,7 @@ def expand(
         raise InputError("inputs: no input files, folders or patterns")
     out = os.fspath(out_dir)
     out = out.rstrip("/") if storage.is_url(out) else os.path.abspath(out)
-    c = _Collector(out, output_extension(format))
+    c = _Collector(out, output_extension(format), columns)
     for spec in specs:
         if not spec:
             raise InputError("inputs: an empty path")

@@ -265,5 +265,10 @@ def summary_lines(
         after.append(f"failed: {r.get('error') or r.get('input')}")
     if len(failed) > max_failures:
         after.append(f"... and {len(failed) - max_failures} more failed files (see the report)")
+    skipped = [r for r in rows if r.get("status") == "skipped" and r.get("error")]
+    for r in skipped[:max_failures]:  # files the batch left alone, and why (not a point cloud)
+        after.append(f"skipped: {r['error']}")
+    if len(skipped) > max_failures:
+        after.append(f"... and {len(skipped) - max_failures} more skipped files (see the report)")
     after.append(f"report: {report_path}")
     return header, table, after

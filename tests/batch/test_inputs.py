@@ -7,6 +7,7 @@ import os
 import pytest
 
 from metadeform.batch import expand
+from metadeform.batch.inputs import NOT_POINTS
 from metadeform.errors import InputError
 
 
@@ -123,3 +124,57 @@ def test_a_folder_inside_outdir_is_refused(scans):
         expand([scans], scans)
     with pytest.raises(InputError, match="is OUTDIR or inside it"):
         expand([scans / "sub"], scans)
+
+
+# -- point clouds by their content ------------------------------------------------------------------
+
+README = "Survey of the north site, March 2021.\nThree stations; see notes.txt for the targets.\n"
+NOTES = "# targets\n1 2 3 were set on the wall\n4 5 6\n"
+
+
+def test_text_that_is_not_point_columns_is_skipped(scans, tmp_path):
+    (scans / "README.txt").write_text(README)
+    (scans / "notes.txt").write_text(NOTES)
+    (scans / "pdal.csv").write_text('"X","Y","Z","Intensity"\n1.000,2.000,3.000,7.000\n')
+    (scans / "declared.txt").write_text("# columns: x y z\n")
+    items = expand([scans], tmp_path / "out", recursive=True)
+    skips = {it.rel: it.skip for it in items}
+    assert skips["README.txt"] == NOT_POINTS and skips["notes.txt"] == NOT_POINTS
+    assert NOT_POINTS.startswith("not a point cloud")
+    assert {k for k, v in skips.items() if v is None} == {
+        "a.npy",
+        "sub/b.xyz",
+        "t0.ply",
+        "t1.ply",
+        "t2.ply",
+        "t3.ply",
+        "pdal.csv",
+        "declared.txt",
+    }
+    # named explicitly: the same test; with --columns every text file is taken
+    assert expand([scans / "README.txt"], tmp_path / "out")[0].skip == NOT_POINTS
+    assert all(it.skip is None for it in expand([scans], tmp_path / "out", columns="x,y,z"))
+
+
+def test_batch_reports_skipped_files_and_leaves_them_alone(scans, tmp_path, capsys):
+    from batch_files import POINT_SPEC, cli, report_rows, write_spec
+
+    from metadeform import batch
+
+    (scans / "README.txt").write_text(README)
+    (scans / "notes.txt").write_text(NOTES)
+    spec = write_spec(tmp_path, POINT_SPEC)
+    out = tmp_path / "out"
+    rows = batch.run(spec, [scans], out, jobs=1, progress=False)
+    by = {r["output"]: r for r in rows}
+    for name in ("README.txt", "notes.txt"):
+        r = by[name]
+        assert r["status"] == "skipped" and r["error"] == f"{scans / name}: {NOT_POINTS}"
+        assert r["points"] is None and r["output_sha256"] is None and not (out / name).exists()
+    assert {r["status"] for n, r in by.items() if n not in ("README.txt", "notes.txt")} == {"ok"}
+    assert report_rows(out) == rows
+    # the CLI: exit 0, the summary names them
+    res = cli("batch", str(spec), str(scans), "-o", str(tmp_path / "out2"))
+    assert res.returncode == 0, res.stderr
+    assert f"skipped: {scans / 'README.txt'}: not a point cloud" in res.stdout
+    assert f"skipped: {scans / 'notes.txt'}: not a point cloud" in res.stdout
