@@ -13,13 +13,11 @@ conversion), both are local paths, and its points are fixed-size records: a C-or
 3. when every piece is done, a last task flushes the file, hashes the input and the output and
    renames the file onto the output (:func:`finish`).
 
-Each chunk goes through the format's own streaming code (:mod:`metadeform.io.npy`,
-:mod:`metadeform.io._ply_stream`): the format's reader makes it (its records seen through a window
-on the piece's range) and the format's writer writes it, at the chunk's offset, so the output has
-the same bytes as :func:`metadeform.process.deform_file` writes (the tests compare them). This
-reaches into their internals: the reader's record source ``_map`` and ``n_points``, the writer's
-file ``f`` and position ``next`` (:class:`metadeform.io._staged.StagedWriter`); a ranged read and
-write in :mod:`metadeform.io` would replace it.
+Each chunk goes through the format's own streaming code, by its ranged access
+(:class:`metadeform.io._format.RangedReader`): the reader's ``record_span()`` gives the records'
+byte range, ``chunks(size, start=, stop=)`` makes the piece's chunks and ``writer_at(f, start,
+stop)`` writes them at their offsets, so the output has the same bytes as
+:func:`metadeform.process.deform_file` writes (the tests compare them).
 A failed or abandoned file's temporary file is removed by the parent (:func:`discard`).
 """
 
@@ -29,7 +27,6 @@ import builtins
 import contextlib
 import os
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,9 +34,8 @@ import numpy as np
 
 from .. import io
 from ..errors import InputError
-from ..io import _ply_stream, npy
 from ..io._atomic import replace, sync, temp_path
-from ..io._format import Chunk
+from ..io._format import RangedReader
 from ..io._records import copy_range
 from ..process import FileReport, Tally, deform_chunk
 from . import storage
@@ -129,13 +125,10 @@ def plan(index: int, source: str, path: str, output: str, rel: str, split: int, 
         if os.path.getsize(path) <= 6 * split or not _records(path, fin.name):
             return None
         with io.open(path) as reader:
-            if isinstance(reader, npy._NpyReader):
-                start, record = reader._offset, 3 * reader.state.dtype.itemsize
-                end = start + reader.n_points * record
-            elif isinstance(reader, _ply_stream.PlyStreamReader) and reader._binary:
-                start, end, record = reader._vstart, reader._vend, reader._vdtype.itemsize
-            else:
+            span = reader.record_span() if isinstance(reader, RangedReader) else None
+            if span is None:
                 return None
+            start, end, record = span
             n = reader.n_points
     except Exception:
         return None
@@ -182,47 +175,6 @@ def discard(p: SplitPlan) -> None:
         os.unlink(p.tmp)
 
 
-class _Window:
-    """Records [start, stop) of a streaming reader's record source, indexed from 0."""
-
-    def __init__(self, records: Any, start: int, stop: int):
-        self.records, self.start, self.stop = records, start, stop
-
-    def __len__(self) -> int:
-        return self.stop - self.start
-
-    def __getitem__(self, index: slice) -> Any:
-        a, b, _ = index.indices(len(self))
-        return self.records[self.start + a : self.start + b]
-
-
-def _chunks(reader: Any, start: int, stop: int, size: int) -> Iterator[Chunk]:
-    """The chunks of points [start, stop), made by the format's streaming reader itself (its
-    records seen through a window, the chunks' ``start`` put back in file numbering)."""
-    records, n = reader._map, reader.n_points
-    reader._map, reader.n_points = _Window(records, start, stop), stop - start
-    try:
-        for c in reader.chunks(size):
-            c.start += start
-            yield c
-    finally:
-        reader._map, reader.n_points = records, n
-
-
-@contextlib.contextmanager
-def _writer_at(reader: Any, output: str, f: Any, start: int) -> Iterator[Any]:
-    """The format's chunk writer (``reader.writer``), writing into ``f`` from point ``start`` on;
-    the temporary file it stages for itself is removed on exit."""
-    w = reader.writer(output)
-    own = w.f
-    try:
-        w.f, w.next = f, start
-        yield w
-    finally:
-        w.f = own
-        w.abort()
-
-
 def process_piece(ctx: Context, p: SplitPlan, k: int) -> dict[str, Any]:
     """Deform piece ``k`` of a split file into its temporary output.
 
@@ -242,15 +194,12 @@ def process_piece(ctx: Context, p: SplitPlan, k: int) -> dict[str, Any]:
         with io.open(p.path) as reader, builtins.open(p.tmp, "r+b") as f:
             if mask is not None:
                 mask.check_names(reader.attributes, p.source)
-            f.seek(p.start + start * p.record)
-            with _writer_at(reader, p.output, f, start) as w:
-                for c in _chunks(reader, start, stop, ctx.chunk):
+            if not isinstance(reader, RangedReader) or reader.record_span() != (p.start, p.end, p.record):
+                raise InputError(f"{p.path}: changed since the batch planned its split")
+            with reader.writer_at(f, start, stop) as w:
+                for c in reader.chunks(ctx.chunk, start=start, stop=stop):
                     wt = None if mask is None else mask.weights(c.attributes, p.source)
                     deform_chunk(d, c, w, tally, wt, ctx.keep_normals)
-            if f.tell() != p.start + stop * p.record:
-                raise InputError(
-                    f"{p.path}: piece {k} wrote up to byte {f.tell()}, expected {p.start + stop * p.record}"
-                )
     except Exception as exc:
         return {"status": "failed", "error": reason(exc, p.source), "seconds": time.perf_counter() - t0}
     return {

@@ -23,14 +23,15 @@ Every format module defines one :class:`Format` (module attribute ``FORMAT``) an
   dispatcher refuses the conversion with these names, or drops them with a warning when asked
   (``drop_attributes=True``).
 * ``open(path) -> ChunkReader`` (optional): the streaming reader, for files larger than memory;
-  formats without one are read whole.
+  formats without one are read whole. A reader whose points are fixed-size records may also offer
+  ranged access (:class:`RangedReader`), for writing one file from several processes.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol, Self
+from typing import TYPE_CHECKING, Any, Protocol, Self, runtime_checkable
 
 import numpy as np
 
@@ -45,6 +46,7 @@ __all__ = [
     "ChunkReader",
     "ChunkWriter",
     "CommittingWriter",
+    "RangedReader",
     "DEFAULT_CHUNK",
     "Records",
     "LazyAttributes",
@@ -52,6 +54,7 @@ __all__ = [
     "check_records",
     "lost_except",
     "lost_metadata",
+    "point_range",
 ]
 
 #: Points per chunk of the streaming readers (bounds the memory of one chunk: ~100 MB for
@@ -288,10 +291,51 @@ class ChunkReader(Protocol):
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None: ...
 
 
+#: The end of a metadata key that names a file's layout (see :func:`lost_metadata`).
+LAYOUT_SUFFIX = "/layout"
+
+
+@runtime_checkable
+class RangedReader(ChunkReader, Protocol):
+    """A :class:`ChunkReader` whose points are fixed-size records at known byte offsets (binary
+    PLY, C-order ``.npy``), read and written by point range: what lets several processes deform
+    one file, each its range, into one output (:mod:`metadeform.batch.split`).
+
+    ``chunks(size, start=a, stop=b)`` yields the chunks of points ``a..b-1`` (their ``start`` in
+    the file's numbering, the same records and bytes as a whole-file read gives them), and
+    ``writer_at(f, a, b)`` writes those chunks' records into the open file ``f`` (``"r+b"``, the
+    caller's: typically a copy of the file preallocated to its size) at their byte offsets, as
+    :meth:`ChunkReader.writer` writes them (a :class:`metadeform.io._staged.RangeWriter`).
+    """
+
+    def record_span(self) -> tuple[int, int, int] | None:
+        """``(start, end, record)``: the byte offset of the first point's record, the offset just
+        after the last one, and the bytes of one record; None where this file's points are not
+        fixed-size records (an ASCII PLY), when ``chunks(start=...)`` and ``writer_at`` refuse."""
+        ...
+
+    def chunks(self, size: int = DEFAULT_CHUNK, start: int = 0, stop: int | None = None) -> Iterator[Chunk]: ...
+
+    def writer_at(self, f: Any, start: int, stop: int) -> ChunkWriter: ...
+
+
+def point_range(start: int, stop: int | None, n: int) -> tuple[int, int]:
+    """``(start, stop)`` of a ranged read or write of a file of ``n`` points (``stop=None``: ``n``),
+    checked: ``0 <= start <= stop <= n``."""
+    end = n if stop is None else int(stop)
+    if not 0 <= int(start) <= end <= n:
+        raise InputError(f"start, stop: expected 0 <= start <= stop <= {n} (the file's points), got {start}, {stop}")
+    return int(start), end
+
+
 def lost_metadata(geometry: Geometry, holds: tuple[str, ...] = ()) -> list[str]:
     """The keys of :attr:`Geometry.metadata` that a format holding the key prefixes ``holds``
-    (``("ply/",)``; ``("",)``: every key) cannot hold, in the geometry's order."""
-    return [k for k in geometry.metadata if not k.startswith(holds)]
+    (``("ply/",)``; ``("",)``: every key) cannot hold, in the geometry's order.
+
+    A ``"<format>/layout"`` item is how the file was laid out (its encoding, the order and spelling
+    of its declarations: what a fresh write of that format needs to give back the same file), not
+    content: formats that hold it carry it, and no format reports it lost."""
+    return [k for k in geometry.metadata if not k.startswith(holds) and not k.endswith(LAYOUT_SUFFIX)]
 
 
 def lost_except(

@@ -19,10 +19,10 @@ import numpy as np
 
 from ..errors import FormatError
 from . import _text
-from ._format import DEFAULT_CHUNK, Chunk, Records, check_records
+from ._format import DEFAULT_CHUNK, Chunk, Records, check_records, point_range
 from ._ply_header import POSITION, pick, read_header, typed_columns, vertex_roles
 from ._records import RecordFile, copy_range
-from ._staged import StagedWriter
+from ._staged import RangeWriter, StagedWriter
 from ._store import store
 
 __all__ = ["open_ply"]
@@ -78,8 +78,21 @@ class _Writer(StagedWriter):
             copy_range(src, self.f, self._r._vend, None)
 
 
+class _RangeWriter(RangeWriter, _Writer):
+    """Writes the vertex records ``start..stop-1`` of a binary PLY into an open file (see
+    :class:`~metadeform.io._format.RangedReader`), with :class:`_Writer`'s bytes."""
+
+    def __init__(self, reader: PlyStreamReader, f: Any, start: int, stop: int):
+        span = reader.record_span()
+        if span is None:
+            raise FormatError(f"{reader.source}: an ASCII PLY's vertices are not fixed-size records")
+        super().__init__(f, span[0], span[2], start, stop)
+        self._r = reader
+
+
 class PlyStreamReader:
-    """A :class:`~metadeform.io.ChunkReader` over the vertex element of a PLY file."""
+    """A :class:`~metadeform.io.ChunkReader` over the vertex element of a PLY file (binary: a
+    :class:`~metadeform.io._format.RangedReader`)."""
 
     format = "ply"
 
@@ -159,11 +172,26 @@ class PlyStreamReader:
         self._vstart = start
 
     # -- chunks ---------------------------------------------------------------------------------
-    def chunks(self, size: int = DEFAULT_CHUNK) -> Iterator[Chunk]:
+    def record_span(self) -> tuple[int, int, int] | None:
+        """``(start, end, record)`` bytes of the vertex records; None for an ASCII file (see
+        :class:`~metadeform.io._format.RangedReader`)."""
+        return (self._vstart, self._vend, self._vdtype.itemsize) if self._binary else None
+
+    def writer_at(self, f: Any, start: int, stop: int) -> _RangeWriter:
+        """A writer of the vertex records ``start..stop-1`` into the open file ``f`` at their offsets."""
+        first, end = point_range(start, stop, self.n_points)
+        return _RangeWriter(self, f, first, end)
+
+    def chunks(self, size: int = DEFAULT_CHUNK, start: int = 0, stop: int | None = None) -> Iterator[Chunk]:
+        """Chunks of ``size`` vertices of vertices ``start..stop-1`` (all by default; a range only
+        in a binary file)."""
+        first, end = point_range(start, stop, self.n_points)
+        if not self._binary and (first, end) != (0, self.n_points):
+            raise FormatError(f"{self.source}: an ASCII PLY is read from its first vertex to its last")
         if self._binary:
             native = self._vdtype.newbyteorder("=")
-            for s in range(0, self.n_points, size):
-                rec = self._map[s : s + size]
+            for s in range(first, end, size):
+                rec = self._map[s : min(s + size, end)]
                 cols = {
                     name: rec[name] if rec.dtype[name].isnative else rec[name].astype(native[name])
                     for name in rec.dtype.names or ()

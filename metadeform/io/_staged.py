@@ -1,6 +1,8 @@
 """The one life cycle of a streaming writer: a temporary file in the target's directory, written
 chunk by chunk in order, renamed onto the target by :meth:`StagedWriter.commit` and removed by
-:meth:`StagedWriter.abort` (or by an exception in a ``with`` block)."""
+:meth:`StagedWriter.abort` (or by an exception in a ``with`` block). :class:`RangeWriter`: the same
+writer's records of a range of points, written into a file opened by the caller at their offsets
+(the pieces of a split file, :mod:`metadeform.batch.split`)."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ from ..errors import InputError
 from ._atomic import atomic_path, sync
 from ._format import Chunk, CommittingWriter, check_records
 
-__all__ = ["StagedWriter"]
+__all__ = ["StagedWriter", "RangeWriter"]
 
 
 class StagedWriter(CommittingWriter):
@@ -67,3 +69,35 @@ class StagedWriter(CommittingWriter):
 
     def abort(self) -> None:
         self._stack.__exit__(InputError, InputError("aborted"), None)
+
+
+class RangeWriter(StagedWriter):
+    """Writes the fixed-size records of points ``start..stop-1`` into the open file ``f`` (opened
+    ``"r+b"`` by the caller), at byte ``offset + index * record``: nothing before or after them,
+    no temporary file, no rename. A format's ranged writer is this class mixed before its
+    :class:`StagedWriter` (whose :meth:`~StagedWriter._write` and ``_write_records`` it uses, so
+    the records have the bytes a whole-file write gives them).
+
+    :meth:`commit` checks that every point of the range was written and flushes ``f``;
+    :meth:`abort` does nothing (the caller owns the file).
+    """
+
+    def __init__(self, f: IO[bytes], offset: int, record: int, start: int, stop: int):
+        self._stack = contextlib.ExitStack()
+        self.f = f
+        self.total, self.next = stop, start
+        self._first, self._stop, self._end = start, stop, offset + stop * record
+        f.seek(offset + start * record)
+
+    def commit(self) -> None:
+        if not self.done():
+            raise InputError(
+                f"chunk: only points {self._first}..{self.next - 1} of {self._first}..{self._stop - 1} written; "
+                "write every chunk of the range"
+            )
+        if self.f.tell() != self._end:  # pragma: no cover - a writer that wrote the wrong sizes
+            raise InputError(f"chunk: the range's records end at byte {self.f.tell()}, expected {self._end}")
+        self.f.flush()
+
+    def abort(self) -> None:
+        pass

@@ -12,10 +12,10 @@ from typing import IO, Any
 import numpy as np
 
 from ..errors import FormatError, InputError
-from ._format import DEFAULT_CHUNK, Chunk, bytes_format, lost_except
+from ._format import DEFAULT_CHUNK, Chunk, bytes_format, lost_except, point_range
 from ._geometry import Geometry
 from ._records import RecordFile
-from ._staged import StagedWriter
+from ._staged import RangeWriter, StagedWriter
 from ._store import store
 
 __all__ = ["read", "write_same", "write_fresh", "FORMAT"]
@@ -105,8 +105,19 @@ class _NpyWriter(StagedWriter):
         self.f.write(store(points, self._dtype, chunk.start).tobytes())
 
 
+class _NpyRangeWriter(RangeWriter, _NpyWriter):
+    """Writes rows ``start..stop-1`` of a same-layout ``.npy`` into an open file (see
+    :class:`~metadeform.io._format.RangedReader`)."""
+
+    def __init__(self, reader: _NpyReader, f: IO[bytes], start: int, stop: int):
+        offset, _, record = reader.record_span()
+        super().__init__(f, offset, record, start, stop)
+        self._dtype = reader.state.dtype
+
+
 class _NpyReader:
-    """Streams the rows of a C-order ``.npy``, a slice at a time (:class:`~metadeform.io._records.RecordFile`)."""
+    """Streams the rows of a C-order ``.npy``, a slice at a time (:class:`~metadeform.io._records.RecordFile`);
+    a :class:`~metadeform.io._format.RangedReader`."""
 
     format = "npy"
     has_normals = False
@@ -121,13 +132,25 @@ class _NpyReader:
         self.attributes: dict[str, np.dtype] = {}
         self._map: Any = RecordFile(path, np.dtype((self.state.dtype, (3,))), self._offset, self.n_points)
 
-    def chunks(self, size: int = DEFAULT_CHUNK) -> Iterator[Chunk]:
-        for s in range(0, self.n_points, size):
-            block = self._map[s : s + size].astype(self.state.dtype.newbyteorder("="), copy=False)
+    def record_span(self) -> tuple[int, int, int]:
+        """``(start, end, record)`` bytes of the rows (see :class:`~metadeform.io._format.RangedReader`)."""
+        record = 3 * self.state.dtype.itemsize
+        return self._offset, self._offset + self.n_points * record, record
+
+    def chunks(self, size: int = DEFAULT_CHUNK, start: int = 0, stop: int | None = None) -> Iterator[Chunk]:
+        """Chunks of ``size`` rows of rows ``start..stop-1`` (all by default)."""
+        first, end = point_range(start, stop, self.n_points)
+        for s in range(first, end, size):
+            block = self._map[s : min(s + size, end)].astype(self.state.dtype.newbyteorder("="), copy=False)
             yield Chunk(s, block)
 
     def writer(self, path: str) -> _NpyWriter:
         return _NpyWriter(self, path)
+
+    def writer_at(self, f: IO[bytes], start: int, stop: int) -> _NpyRangeWriter:
+        """A writer of rows ``start..stop-1`` into the open file ``f`` at their offsets."""
+        first, end = point_range(start, stop, self.n_points)
+        return _NpyRangeWriter(self, f, first, end)
 
     def close(self) -> None:
         if self._map is not None:

@@ -9,6 +9,7 @@ from io_files import FORMATS, OBJ, make_mesh, ply_bytes
 
 from metadeform import io as mio
 from metadeform.errors import FormatError, InputError, MetadeformWarning
+from metadeform.io._format import RangedReader
 
 
 @pytest.mark.seed(10)
@@ -196,12 +197,20 @@ def test_the_hint_names_only_formats_that_hold_everything_lost(tmp_path, rng):
     src = tmp_path / "m.ply"
     src.write_bytes(ply_bytes("binary_big_endian", mesh))
     g = mio.read(src)
-    # other PLY elements have no fresh form: only PLY itself (a same-format write) keeps them
+    # other PLY elements and comments: PLY itself, and npz that holds every metadata item
     with pytest.raises(FormatError) as exc_info:
         mio.write(g, tmp_path / "o.obj")
-    assert hint(exc_info) == ["ply"]
+    assert {"ply", "npz"} <= set(hint(exc_info))
+    assert not {"obj", "xyz", "npy", "pcd", "stl", "off"} & set(hint(exc_info))
+    # extras have no fresh form: only their own format (a same-format write) keeps them
+    np.savez(tmp_path / "u.npz", points=np.zeros((3, 3)), transform=np.eye(4))
+    u = mio.read(tmp_path / "u.npz")
+    assert u.extras == ("transform",)
+    with pytest.raises(FormatError, match="the ply format cannot hold transform") as exc_info:
+        mio.write(u, tmp_path / "o.ply")
+    assert hint(exc_info) == ["npz"]
     # per-point attributes with their types: every format whose fresh write holds them, no other
-    g2 = g.without(g.extras)
+    g2 = g.without([k for k in g.metadata if k != "ply/layout"])
     with pytest.raises(FormatError) as exc_info:
         mio.write(g2, tmp_path / "o.obj")
     holders = hint(exc_info)
@@ -218,3 +227,69 @@ def test_the_hint_names_only_formats_that_hold_everything_lost(tmp_path, rng):
     with pytest.raises(FormatError, match=r"cannot hold obj; no format holds them all, or drop them") as exc_info:
         mio.write(bad, tmp_path / "o.npz")
     assert "\n" not in str(exc_info.value)
+
+
+def _ranged_sources(tmp_path, rng):
+    np.save(tmp_path / "p.npy", rng.standard_normal((2_503, 3)).astype(">f4"))
+    (tmp_path / "b.ply").write_bytes(ply_bytes("binary_big_endian", make_mesh(rng, n=2_503)))
+    (tmp_path / "l.ply").write_bytes(ply_bytes("binary_little_endian", make_mesh(rng, n=2_503)))
+    return ["p.npy", "b.ply", "l.ply"]
+
+
+@pytest.mark.seed(16)
+def test_ranged_reads_and_writes_give_the_whole_file_bytes(tmp_path, rng):
+    """record_span / chunks(start=, stop=) / writer_at: pieces written into one preallocated copy
+    give the bytes of a whole streamed write; each piece's chunks are the whole read's."""
+    for name in _ranged_sources(tmp_path, rng):
+        src = tmp_path / name
+        data = src.read_bytes()
+        with mio.open(src) as reader, reader.writer(tmp_path / f"whole_{name}") as w:
+            whole = []
+            for c in reader.chunks(700):
+                whole.append(c.points.copy())
+                w.write(c, c.points * 2 + 1)
+        whole = np.concatenate(whole)
+        piece = tmp_path / f"piece_{name}"
+        piece.write_bytes(data)  # the bytes around the records are the input's
+        with mio.open(src) as reader:
+            start, end, record = reader.record_span()
+            assert (end - start) == reader.n_points * record and 0 < start < end <= len(data)
+            for a, b in [(1_800, 2_503), (0, 1_000), (1_000, 1_800), (5, 5)]:
+                with open(piece, "r+b") as f, reader.writer_at(f, a, b) as w:
+                    chunks = list(reader.chunks(300, start=a, stop=b))
+                    assert [c.start for c in chunks] == list(range(a, b, 300)), name
+                    got = np.concatenate([c.points for c in chunks]) if chunks else np.zeros((0, 3))
+                    assert np.array_equal(got, whole[a:b]), name
+                    for c in chunks:
+                        w.write(c, c.points * 2 + 1)
+        assert piece.read_bytes() == (tmp_path / f"whole_{name}").read_bytes(), name
+        assert src.read_bytes() == data
+
+
+@pytest.mark.seed(17)
+def test_ranged_access_refusals(tmp_path, rng):
+    _ranged_sources(tmp_path, rng)
+    with mio.open(tmp_path / "p.npy") as reader:
+        with pytest.raises(InputError, match=r"^start, stop: expected 0 <= start <= stop <= 2503"):
+            next(reader.chunks(10, start=10, stop=2_504))
+        with pytest.raises(InputError, match=r"start, stop: expected"):
+            reader.writer_at(None, 5, 4)
+        with open(tmp_path / "p.npy", "r+b") as f:
+            w = reader.writer_at(f, 0, 100)
+            with pytest.raises(InputError, match=r"expected the chunk starting at point 0, got 50"):
+                w.write(next(reader.chunks(50, start=50, stop=100)), np.zeros((50, 3)))
+            with pytest.raises(InputError, match=r"only points 0\.\.-1 of 0\.\.99 written"):
+                w.commit()
+    (tmp_path / "a.ply").write_bytes(ply_bytes("ascii", make_mesh(rng, n=20)))
+    with mio.open(tmp_path / "a.ply") as reader:
+        assert reader.record_span() is None
+        assert sum(len(c) for c in reader.chunks(7, start=0, stop=20)) == 20  # the whole range is fine
+        with pytest.raises(FormatError, match="an ASCII PLY is read from its first vertex to its last"):
+            next(reader.chunks(7, start=3))
+        with pytest.raises(FormatError, match="not fixed-size records"):
+            reader.writer_at(None, 0, 20)
+    for name, ranged in [("b.ply", True), ("p.npy", True), ("a.ply", True), ("f.npy", False)]:
+        if name == "f.npy":
+            np.save(tmp_path / name, np.asfortranarray(np.zeros((4, 3))))  # read whole: no ranged access
+        with mio.open(tmp_path / name) as reader:
+            assert isinstance(reader, RangedReader) == ranged, name
