@@ -291,37 +291,38 @@ def _has_wkt(header: Any) -> bool:
     return any(v.get("WktCoordinateSystemVlr") for v in lists)
 
 
-def read_crs(path: str | os.PathLike) -> FileCrs | None:
-    """The CRS a LAS/LAZ/COPC file records (WKT preferred over GeoTIFF keys), or None when it records
-    none or is not a LAS file.
+def _header(path: str) -> Any:
+    """The laspy header of a LAS/LAZ/COPC file (its VLRs and EVLRs read), or None for another file.
 
     Raises
     ------
     FormatError
-        The file cannot be read, or its CRS record is not a CRS pyproj understands.
+        The header cannot be read.
     """
-    p = os.fspath(path)
-    if not p.lower().endswith(LAS_EXTENSIONS):
+    if not path.lower().endswith(LAS_EXTENSIONS):
         return None
     laspy = require("laspy", "metadeform.crs", _INSTALL)
-    pyproj = _pyproj()
     try:
-        with laspy.open(p) as reader:
-            header = reader.header
+        with laspy.open(path) as reader:
+            return reader.header
     except OSError as exc:
-        raise FormatError(f"{p}: {exc.strerror or _one_line(exc)}") from None
+        raise FormatError(f"{path}: {exc.strerror or _one_line(exc)}") from None
     except Exception as exc:
-        raise FormatError(f"{p}: corrupt LAS header: {_one_line(exc)}") from None
+        raise FormatError(f"{path}: corrupt LAS header: {_one_line(exc)}") from None
+
+
+def _recorded(header: Any, path: str) -> FileCrs | None:
+    """The CRS a LAS header records (see :func:`read_crs`)."""
+    pyproj = _pyproj()
     try:
         crs = header.parse_crs()
     except Exception as exc:
-        raise FormatError(f"{p}: its CRS record is not a CRS pyproj understands: {_one_line(exc)}") from None
-    vcs, vunits = _vertical_keys(header)
+        raise FormatError(f"{path}: its CRS record is not a CRS pyproj understands: {_one_line(exc)}") from None
     if crs is None:
         return None
     if _has_wkt(header):
         return FileCrs.from_crs(crs, "WKT")
-    height = None
+    vcs, vunits = _vertical_keys(header)
     if vcs is not None and not crs.is_compound:
         try:
             vertical = pyproj.CRS.from_epsg(vcs)
@@ -329,23 +330,32 @@ def read_crs(path: str | os.PathLike) -> FileCrs | None:
                 crs = pyproj.crs.CompoundCRS(f"{crs.name} + {vertical.name}", [crs, vertical])
         except pyproj.exceptions.CRSError:
             pass  # an unknown vertical CRS code: the units key, or the horizontal unit
-    if vunits in _EPSG_UNITS:
-        height = _EPSG_UNITS[vunits]
-    return FileCrs.from_crs(crs, "GeoTIFF keys", height_unit=height)
+    return FileCrs.from_crs(crs, "GeoTIFF keys", height_unit=_EPSG_UNITS.get(vunits) if vunits else None)
+
+
+def read_crs(path: str | os.PathLike) -> FileCrs | None:
+    """The CRS a LAS/LAZ/COPC file records (WKT preferred over GeoTIFF keys; GeoTIFF vertical keys
+    included), or None when it records none or is not a LAS file.
+
+    Raises
+    ------
+    FormatError
+        The header cannot be read, or its CRS record is not a CRS pyproj understands.
+    """
+    p = os.fspath(path)
+    header = _header(p)
+    return None if header is None else _recorded(header, p)
+
+
+def _bounds(header: Any) -> np.ndarray:
+    return np.array([header.mins, header.maxs], dtype=np.float64)
 
 
 def file_bounds(path: str | os.PathLike) -> np.ndarray | None:
-    """(2, 3) [mins, maxs] of a LAS file's header, or None for other files."""
+    """(2, 3) [mins, maxs] of a LAS file's header, or None for another file."""
     p = os.fspath(path)
-    if not p.lower().endswith(LAS_EXTENSIONS):
-        return None
-    laspy = require("laspy", "metadeform.crs", _INSTALL)
-    try:
-        with laspy.open(p) as reader:
-            h = reader.header
-            return np.array([h.mins, h.maxs], dtype=np.float64)
-    except Exception as exc:
-        raise FormatError(f"{p}: corrupt LAS header: {_one_line(exc)}") from None
+    header = _header(p)
+    return None if header is None else _bounds(header)
 
 
 def file_crs(path: str | os.PathLike, given: Any = None) -> FileCrs | None:
@@ -566,10 +576,20 @@ def coordinates(path: str | os.PathLike, spec: Any = None, given: Any = None) ->
 
     p = os.fspath(path)
     to = None if spec is None else spec if isinstance(spec, FileCrs) else parse_crs(spec)
-    fc = file_crs(p, given)
+    fc = None if given is None else given if isinstance(given, FileCrs) else parse_crs(given, "--crs", "--crs")
+    try:
+        header = _header(p)
+    except FormatError:  # the file's reader says what is wrong with it, in its own words
+        return Coordinates(fc, to, None, None)
+    if fc is None and header is not None:
+        try:
+            fc = _recorded(header, p)
+        except FormatError as exc:
+            if to is not None:
+                raise FormatError(f"{exc}; pass --crs with the CRS of its coordinates") from None
+            warnings.warn(f"{exc}; taken in the file's own coordinates", MetadeformWarning, stacklevel=2)
     if fc is not None:
-        bounds = file_bounds(p)
-        w = None if bounds is None else fc.warning(bounds)
+        w = None if header is None else fc.warning(_bounds(header))
         if w is not None:
             warnings.warn(f"{p}: {w}", MetadeformWarning, stacklevel=2)
             ignored = f"{fc.label} from {fc.origin}, ignored (the coordinates are not degrees)"

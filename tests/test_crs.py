@@ -535,3 +535,37 @@ def test_coordinates_without_any_crs(tmp_path):
     np.save(tmp_path / "p.npy", np.zeros((3, 3)))
     way = coordinates(tmp_path / "p.npy")
     assert way.transform is None and way.report is None and way.file is None
+
+
+def test_unreadable_crs_record(tmp_path, rng, capsys):
+    from laspy.vlrs.known import WktCoordinateSystemVlr
+
+    h = laspy.LasHeader(version="1.4", point_format=6)
+    h.scales, h.offsets = [SCALE] * 3, [0.0, 0.0, 0.0]
+    h.vlrs.append(WktCoordinateSystemVlr('PROJCS["not a CRS"'))
+    h.global_encoding.wkt = True
+    las = laspy.LasData(h)
+    xyz = tile(rng, (1000.0, 2000.0), 1.0)
+    las.x, las.y, las.z = xyz.T
+    las.write(str(tmp_path / "w.las"))
+    # without "crs": deformed in its own coordinates, said in one line
+    spec = write_spec(tmp_path, point_spec([1000.0, 2000.0, 125.0]))
+    code, out, err = run(["deform", spec, tmp_path / "w.las", "-o", tmp_path / "o.las"], capsys)
+    assert code == 0 and len(err.strip().splitlines()) == 1
+    assert "its CRS record is not a CRS pyproj understands" in err and "own coordinates" in err
+    assert " 0 moved" not in out
+    # with "crs": refused (nothing to transform from), unless --crs says what the coordinates are
+    spec = write_spec(tmp_path, point_spec([1000.0, 2000.0, 125.0], "EPSG:32139"), "crs.json")
+    code, _, err = run(["deform", spec, tmp_path / "w.las", "-o", tmp_path / "o2.las"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "pass --crs" in err
+    assert not (tmp_path / "o2.las").exists()
+    code, _, err = run(["deform", spec, tmp_path / "w.las", "-o", tmp_path / "o2.las", "--crs", "EPSG:32139"], capsys)
+    assert code == 0 and err == ""
+
+
+def test_corrupt_las_is_the_readers_one_line(tmp_path, rng, capsys):
+    src = make_las(tmp_path / "a.las", "EPSG:2277", tile(rng, (3.1e6, 1.008e7), FT_US))
+    (tmp_path / "cut.las").write_bytes(src.read_bytes()[:150])
+    spec = write_spec(tmp_path, point_spec([0.0, 0.0, 0.0], "EPSG:32139"))
+    code, _, err = run(["deform", spec, tmp_path / "cut.las", "-o", tmp_path / "o.las"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "truncated" in err
