@@ -74,6 +74,22 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_info(args: argparse.Namespace) -> int:
+    from .info import describe_all, text
+
+    failed = shown = 0
+    for r in describe_all(args.files):
+        if isinstance(r, Exception):  # one line per bad file; the others are still described
+            print(f"metadeform: error: {r}", file=sys.stderr, flush=True)
+            failed += 1
+        elif args.json:
+            print(json.dumps(r, allow_nan=False), flush=True)
+        else:
+            print(("\n" if shown else "") + text(r), flush=True)
+            shown += 1
+    return 2 if failed else 0
+
+
 def _cmd_solve(args: argparse.Namespace) -> int:
     from .solve import solve_spec
     from .spec import write_spec
@@ -358,6 +374,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _command(sub, "validate", _cmd_validate, "check a spec file", "Check SPEC; print a summary or the first error.")
     p.add_argument("spec", metavar="SPEC")
+
+    p = _command(
+        sub,
+        "info",
+        _cmd_info,
+        "what a scan file holds: format, points, bounds, CRS and units, attributes, header",
+        "Print what each FILE holds: format and version, point count, bounds, coordinate reference "
+        "system and units, every attribute with its type, and the format's header (LAS scales, "
+        "offsets and VLRs; PLY elements and comments; PCD fields; E57 scans and images). Reads "
+        "headers where the format allows. A file that cannot be read is one line on stderr; the "
+        "others are still described, and the exit status is 2.",
+    )
+    p.add_argument("files", nargs="+", metavar="FILE", help="point cloud, mesh or scan files")
+    p.add_argument("--json", action="store_true", help="one JSON object per file and line (JSON Lines)")
 
     _command(sub, "schema", _cmd_schema, "print the JSON Schema of the spec format")
 

@@ -465,6 +465,204 @@ def read(path: str) -> Geometry:
             imf.close()
 
 
+# ----------------------------------------------------------------------------------------- summary
+
+
+def _plain(rd: _Reader, node: Any, depth: int = 0) -> Any:
+    """A node as JSON values, without reading blobs or records: strings, numbers (scaled integers
+    as their scaled value), structures as dicts, vectors as lists, a blob as ``{"blob": bytes}``,
+    a compressed vector as ``{"records": n}``."""
+    lib = rd.lib
+    if isinstance(node, lib.FloatNode | lib.IntegerNode | lib.StringNode):
+        return node.value()
+    if isinstance(node, lib.ScaledIntegerNode):
+        return node.scaledValue()
+    if isinstance(node, lib.BlobNode):
+        return {"blob": int(node.byteCount())}
+    if isinstance(node, lib.CompressedVectorNode):
+        return {"records": int(node.childCount())}
+    if depth > 16:  # pragma: no cover - a metadata tree this deep is not summarised
+        return "..."
+    if isinstance(node, lib.StructureNode):
+        return {c.elementName(): _plain(rd, c, depth + 1) for c in rd.children(node)}
+    if isinstance(node, lib.VectorNode):
+        return [_plain(rd, c, depth + 1) for c in rd.children(node)]
+    return None  # pragma: no cover
+
+
+_IMAGE_KINDS = ("pinholeRepresentation", "sphericalRepresentation", "cylindricalRepresentation")
+
+
+def _image_summary(index: int, image: Any) -> dict[str, Any]:
+    image = image if isinstance(image, dict) else {}
+    out: dict[str, Any] = {"name": image.get("name", f"image {index}"), "guid": image.get("guid")}
+    out["scan_guid"] = image.get("associatedData3DGuid")
+    for kind in (*_IMAGE_KINDS, "visualReferenceRepresentation"):
+        rep = image.get(kind)
+        if isinstance(rep, dict):
+            out["representation"] = kind.removesuffix("Representation")
+            blobs = {k: v["blob"] for k, v in rep.items() if isinstance(v, dict) and "blob" in v}
+            out["image"] = next((k.removesuffix("Image") for k in blobs if k != "imageMask"), None)
+            out["bytes"] = sum(blobs.values())
+            out["width"], out["height"] = rep.get("imageWidth"), rep.get("imageHeight")
+            break
+    return out
+
+
+def describe(path: str) -> dict[str, Any]:
+    """What ``metadeform info`` says of an E57 file, read from its nodes without reading its points
+    but their coordinates (for the world bounds).
+
+    Returns
+    -------
+    dict
+        ``version`` (``"1.0"``), ``points``, ``bounds`` (``[[x, y, z] min, [x, y, z] max]`` of the
+        finite points in world coordinates, None when there are none), ``normals``, ``attributes``
+        (name -> numpy type name, as :func:`read` gives them), ``coordinates`` (the type of the
+        stored coordinates), and ``e57``: ``guid``, ``coordinate_metadata``, ``scans`` (per scan:
+        name, guid, points, pose, coordinates, fields with their E57 types) and ``images``.
+
+    Raises
+    ------
+    FormatError
+        Not an E57 file, or a corrupt one (one line naming the file).
+    """
+    pye57 = _pye57()
+    _check_file(path)
+    try:
+        imf = pye57.libe57.ImageFile(path, "r")
+    except Exception as exc:  # libe57.E57Exception
+        _fail(path, f"corrupt or truncated E57 file ({_first_line(exc)})")
+    try:
+        return _describe(path, pye57, imf)
+    except FormatError as exc:
+        if str(exc).startswith(path):
+            raise
+        _fail(path, str(exc))
+    except Exception as exc:  # libe57.E57Exception
+        _fail(path, f"corrupt or truncated E57 file ({_first_line(exc)})")
+    finally:
+        with contextlib.suppress(Exception):
+            imf.close()
+
+
+def _field_type(leaf: _Leaf) -> str:
+    node = leaf.node
+    if leaf.kind == "float":
+        return "single float" if node[2] else "double float"
+    if leaf.kind == "int":
+        return f"integer [{node[2]}, {node[3]}]"
+    if leaf.kind == "scaled":
+        return f"scaled integer [{node[2]}, {node[3]}] x {node[4]!r} + {node[5]!r}"
+    return leaf.kind
+
+
+def _describe(path: str, pye57: Any, imf: Any) -> dict[str, Any]:
+    rd = _Reader(pye57, imf)
+    lib = rd.lib
+    root = imf.root()
+    top = {c.elementName(): c for c in rd.children(root)}
+    meta = {k: _plain(rd, v) for k, v in top.items() if k not in ("data3D", "images2D")}
+    scans: list[dict[str, Any]] = []
+    attrs: list[dict[str, np.dtype]] = []
+    with_normals: list[bool] = []
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    total = 0
+    coord_types: set[str] = set()
+    data3d = top.get("data3D")
+    for k, node in enumerate(rd.children(data3d) if isinstance(data3d, lib.VectorNode) else []):
+        header = pye57.ScanHeader(node)
+        kids = {c.elementName(): c for c in rd.children(node)}
+        cv = kids.get("points")
+        if not isinstance(cv, lib.CompressedVectorNode):
+            raise FormatError(f"scan {k} has no 'points' compressed vector")
+        proto = rd.snap(rd.cast(cv.prototype()))  # a prototype holds no blobs or records
+        leaves = {leaf.path: leaf for leaf in _leaves(proto)}
+        name = kids["name"].value() if isinstance(kids.get("name"), lib.StringNode) else f"scan {k}"
+        if all(c in leaves and leaves[c].numeric for c in _CART):
+            coords = "cartesian"
+        elif all(c in leaves and leaves[c].numeric for c in _SPH):
+            coords = "spherical"
+        else:
+            raise FormatError(
+                f"scan {k} ({name!r}) has neither cartesianX/Y/Z nor spherical coordinates "
+                f"(fields: {', '.join(leaves)})"
+            )
+        n = int(cv.childCount())
+        names = _CART if coords == "cartesian" else _SPH
+        coord_types.add(", ".join(sorted({_field_type(leaves[c]) for c in names})))
+        posed = bool(header.has_pose())
+        scan = _Scan(
+            k,
+            name,
+            (),
+            total,
+            n,
+            posed,
+            np.asarray(header.rotation_matrix, dtype=np.float64),
+            np.asarray(header.translation, dtype=np.float64).reshape(3),
+            leaves,
+            coords,
+            None,
+        )
+        world = scan.to_world(scan.local(rd.records(cv, [leaves[c] for c in names])))
+        world = world[np.isfinite(world).all(axis=1)]
+        if len(world):
+            lo, hi = np.minimum(lo, world.min(axis=0)), np.maximum(hi, world.max(axis=0))
+        total += n
+        has_nrm = all(c in leaves and leaves[c].kind == "float" for c in _NRM)
+        with_normals.append(has_nrm)
+        skip = set(_CART) | set(_SPH)
+        attrs.append(
+            {
+                p: np.dtype(np.float64) if leaf.kind == "scaled" else leaf.dtype
+                for p, leaf in leaves.items()
+                if leaf.numeric and p not in skip
+            }
+        )
+        pose = _plain(rd, kids["pose"]) if posed else None  # as stored: rotation w x y z, translation x y z
+        info = {k2: _plain(rd, v) for k2, v in kids.items() if k2 not in ("points", "pose", "name", "guid")}
+        scans.append(
+            {
+                "name": name,
+                "guid": kids["guid"].value() if isinstance(kids.get("guid"), lib.StringNode) else None,
+                "points": n,
+                "pose": pose,
+                "coordinates": coords,
+                "fields": {p: _field_type(leaf) for p, leaf in leaves.items()},
+                "metadata": info,
+            }
+        )
+    normals = bool(with_normals) and all(with_normals)
+    attributes: dict[str, np.dtype] = {}
+    for a in attrs:
+        for p, dt in a.items():
+            if normals and p in _NRM:
+                continue
+            attributes[p] = np.result_type(attributes[p], dt) if p in attributes else dt
+    attributes[_SCAN_INDEX if _SCAN_INDEX not in attributes else "e57:" + _SCAN_INDEX] = np.dtype(np.uint32)
+    images = top.get("images2D")
+    image_list = _plain(rd, images) if isinstance(images, lib.VectorNode) else []
+    major, minor = meta.pop("versionMajor", None), meta.pop("versionMinor", None)
+    return {
+        "version": f"{major}.{minor}" if major is not None else None,
+        "points": total,
+        "bounds": [lo.tolist(), hi.tolist()] if total and np.isfinite(lo).all() else None,
+        "normals": normals,
+        "coordinates": "; ".join(sorted(coord_types)) or None,
+        "attributes": attributes,
+        "e57": {
+            "guid": meta.pop("guid", None),
+            "coordinate_metadata": meta.pop("coordinateMetadata", None) or None,
+            "extensions": {imf.extensionsPrefix(i): imf.extensionsUri(i) for i in range(imf.extensionsCount())},
+            "scans": scans,
+            "images": [_image_summary(i, im) for i, im in enumerate(image_list)],
+            "metadata": meta,
+        },
+    }
+
+
 # ---------------------------------------------------------------------------------- writing nodes
 
 
