@@ -50,7 +50,10 @@ import numpy as np
 
 from .errors import FormatError, MetadeformError, require
 
-__all__ = ["describe", "text"]
+__all__ = ["describe", "describe_all", "text"]
+
+#: The formats read by laspy (their header is the LAS header).
+_LAS = ("las", "copc")
 
 
 def _type(dtype: np.dtype, shape: tuple[int, ...] = ()) -> str:
@@ -118,7 +121,7 @@ def _crs(path: str, bounds: dict[str, Any] | None) -> dict[str, Any] | None:
 
 
 def _las(path: str, out: dict[str, Any]) -> None:
-    laspy = require("laspy", "metadeform info on LAS files", "pip install 'laspy[lazrs]'")
+    laspy = require("laspy", "metadeform info on LAS files", "pip install 'metadeform[scans]'")
     try:
         with laspy.open(path) as reader:
             h = reader.header
@@ -161,6 +164,21 @@ def _las(path: str, out: dict[str, Any]) -> None:
         "vlrs": vlrs,
         "evlrs": records(evlrs),
     }
+    if copc:  # the octree, as laspy's COPC reader sees it
+        try:
+            with laspy.CopcReader.open(path) as r:
+                ci = r.copc_info
+                nodes = r.root_page.entries
+                out["las"]["copc_info"] = {
+                    "center": [float(v) for v in ci.center],
+                    "halfsize": float(ci.halfsize),
+                    "spacing": float(ci.spacing),
+                    "root_page_nodes": len(nodes),
+                    "root_page_points": int(sum(e.point_count for e in nodes.values())),
+                    "depth": int(max((k.level for k in nodes), default=0)),
+                }
+        except Exception as exc:
+            out["las"]["copc_info"] = {"error": f"laspy's COPC reader cannot read it: {' '.join(str(exc).split())}"}
 
 
 def _ply(path: str, out: dict[str, Any]) -> None:
@@ -304,7 +322,7 @@ def describe(path: str | os.PathLike) -> dict[str, Any]:
     with io.open(p) as reader:
         out["points"] = int(reader.n_points)
         out["normals"] = bool(reader.has_normals)
-        if fmt.name == "las":
+        if fmt.name in _LAS:
             _las(p, out)
             first = next(iter(reader.chunks(1)), None) if reader.n_points else None
         else:
@@ -315,7 +333,7 @@ def describe(path: str | os.PathLike) -> dict[str, Any]:
             out["faces"] = int(len(geometry.faces))
         if fmt.name == "xyz":
             _xyz(reader, out)
-    if fmt.name == "las":
+    if fmt.name in _LAS:
         out["crs"] = _crs(p, out["bounds"])
     elif fmt.name == "ply":
         _ply(p, out)
@@ -329,7 +347,16 @@ def describe(path: str | os.PathLike) -> dict[str, Any]:
 # -- text -------------------------------------------------------------------------------------
 
 _WIDTH = 100
-_NAMES = {"las": "LAS", "ply": "PLY", "pcd": "PCD", "e57": "E57", "npz": "npz", "npy": "npy", "xyz": "text"}
+_NAMES = {
+    "las": "LAS",
+    "copc": "LAS",
+    "ply": "PLY",
+    "pcd": "PCD",
+    "e57": "E57",
+    "npz": "npz",
+    "npy": "npy",
+    "xyz": "text",
+}
 _KEY = 13  # width of the key column
 
 
@@ -366,7 +393,7 @@ def _lines(key: str, items: list[str], sep: str = ", ") -> list[str]:
 
 def _crs_text(c: dict[str, Any] | None, fmt: str) -> list[str]:
     if c is None:
-        if fmt == "las":
+        if fmt in _LAS:
             return _lines("crs", ["none recorded (deform and batch take --crs where you know it)"])
         return _lines(
             "crs", [f"none ({_NAMES.get(fmt, fmt)} files record none; deform and batch take --crs where you know it)"]
@@ -442,6 +469,20 @@ def text(info: dict[str, Any]) -> str:
         bits = ", ".join(v for k, v in _ENCODING_BITS.items() if ge & k)
         bits = f" ({bits})" if bits else ""
         out += _lines("encoding", [f"global encoding {ge}{bits}, file source id {las['file_source_id']}"], "")
+        ci = las.get("copc_info")
+        if ci is not None and "error" in ci:
+            out += _lines("copc", [ci["error"]], "")
+        elif ci is not None:
+            c = " ".join(_num(v) for v in ci["center"])
+            out += _lines(
+                "copc",
+                [
+                    f"octree center {c}, halfsize {_num(ci['halfsize'])}, spacing {_num(ci['spacing'])}; "
+                    f"root page: {ci['root_page_nodes']:,} nodes, {ci['root_page_points']:,} points, "
+                    f"depth {ci['depth']}"
+                ],
+                "",
+            )
         for key in ("vlrs", "evlrs"):
             rows = [
                 f"{v['user_id']}/{v['record_id']}"

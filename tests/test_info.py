@@ -94,6 +94,19 @@ def test_a_mislabelled_crs_is_warned_and_a_missing_one_said(tmp_path, rng):
     assert d["crs"] is None and "none recorded" in info.text(d)
 
 
+def test_a_copc_file_shows_its_octree(tmp_path, rng):
+    pytest.importorskip("copclib")
+    las_file(tmp_path / "utm.las", rng, epsg=32615, n=5000)
+    mio.write(mio.read(tmp_path / "utm.las"), tmp_path / "utm.copc.laz")  # copclib's octree
+    d = info.describe(tmp_path / "utm.copc.laz")
+    assert d["format"] == "copc" and d["las"]["copc"] and d["crs"]["epsg"] == 32615
+    ci = d["las"]["copc_info"]
+    with laspy.CopcReader.open(str(tmp_path / "utm.copc.laz")) as r:
+        assert ci["center"] == list(r.copc_info.center) and ci["halfsize"] == r.copc_info.halfsize
+    assert ci["root_page_points"] == 5000
+    assert "copc         octree center" in info.text(d)
+
+
 def test_copc_is_named(tmp_path, rng):
     h = laspy.LasHeader(version="1.4", point_format=6)
     h.vlrs.append(laspy.VLR("copc", 1, "copc info", bytes(160)))

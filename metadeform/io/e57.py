@@ -21,8 +21,14 @@ Every scan of ``data3D`` is read whole, every point field of its prototype with 
   uint16, int16, uint32, int32 and int64 that holds its declared range. A field some scans lack is
   0 for their points. ``scan_index`` (uint32) tells which scan each point comes from. Points whose
   ``cartesianInvalidState`` is not 0 are read like the others (their state is an attribute).
-* ``extras``: what has no per-point form: the ``images2D`` entries, each scan's
-  ``pointGroupingSchemes``, and point fields that pye57's buffers cannot hold (strings).
+* ``metadata``: the file's structure, so that a conversion to npz and back gives the same file
+  (:attr:`Geometry.metadata`): ``e57/structure``, every node but the points' records as JSON (the
+  extensions, the root's nodes with ``images2D``, and each scan's name, GUID, pose, bounds, sensor
+  and acquisition data, ``pointGroupingSchemes``, the points' prototype and codecs), and each
+  blob's bytes (an image's JPEG or PNG) as ``e57/blob<node path>``
+  (``e57/blob/images2D/0/pinholeRepresentation/jpegImage``). Other formats cannot hold them: a
+  conversion to PLY, LAS, ... lists them (under ``--drop-attributes``: drops them).
+* ``extras``: point fields that pye57's buffers cannot hold (strings).
 
 Writing back (same format)
 --------------------------
@@ -46,7 +52,14 @@ field).
 
 Writing fresh (a conversion)
 ----------------------------
-One scan with the identity pose: ``cartesianX/Y/Z`` in the points' precision (float32 as single,
+A geometry with an ``e57/structure`` that fits its points (as many as its scans, ``scan_index``
+numbering them in scan order: an E57 file's read through npz) is written as that file: every
+node of the structure with its type and value, each scan's points brought back to its frame (the
+pose undone) and stored in its fields' types, every other field from the attribute of its name.
+A point whose stored values give back its world position exactly is stored as it was read (so
+E57 -> npz -> E57 keeps the stored values and the bounds); the others are stored as a same-format
+write stores moved points, and their scans' bounds are recomputed. Any other geometry is written as
+one scan with the identity pose: ``cartesianX/Y/Z`` in the points' precision (float32 as single,
 float64 as double floats), ``nor:normalX/Y/Z`` for normals, and the attributes named like the
 standard's point fields (``intensity``, ``colorRed``, ``colorGreen``, ``colorBlue``, ``rowIndex``,
 ``columnIndex``, ``returnIndex``, ``returnCount``, ``timeStamp``, ``cartesianInvalidState``,
@@ -64,8 +77,8 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import json
 import os
-import re
 import struct
 import uuid
 from dataclasses import dataclass
@@ -74,11 +87,12 @@ from typing import Any, NoReturn
 import numpy as np
 
 from ..errors import FormatError, InputError, require
-from ._format import Format
+from ._atomic import target_of
+from ._format import Format, lost_metadata
 from ._geometry import Geometry
 from ._store import store
 
-__all__ = ["FORMAT", "lost", "read", "write"]
+__all__ = ["FORMAT", "describe", "lost", "read", "write", "write_same", "write_fresh"]
 
 _NOR_URI = "http://libe57.org/E57_NOR_surface_normals.txt"
 _CART = ("cartesianX", "cartesianY", "cartesianZ")
@@ -108,7 +122,7 @@ _INT_TYPES = tuple(np.dtype(t) for t in ("u1", "i1", "u2", "i2", "u4", "i4"))
 
 
 def _pye57() -> Any:
-    return require("pye57", "metadeform.io.e57", "pip install pye57")
+    return require("pye57", "metadeform.io.e57", "pip install 'metadeform[scans]'")
 
 
 def _fail(path: str, msg: str) -> NoReturn:
@@ -117,9 +131,7 @@ def _fail(path: str, msg: str) -> NoReturn:
 
 def _target(path: str) -> str:
     """The target of a temporary path from :func:`metadeform.io.atomic_path`, for messages."""
-    head, base = os.path.split(path)
-    m = re.fullmatch(r"\.(.+)\.[0-9a-f]{12}\.tmp(\.[^.]*)?", base)
-    return os.path.join(head, m.group(1)) if m else path
+    return target_of(path) or path
 
 
 def _first_line(exc: BaseException) -> str:
@@ -381,8 +393,6 @@ def _read_scan(rd: _Reader, pye57: Any, node: Any, index: int, start: int) -> tu
     skip = set(_CART) | set(_SPH) | set(normals or ())
     attrs = {p: leaf.values(records[p]) for p, leaf in leaves.items() if leaf.numeric and p not in skip}
     extras = [f"scan {index} field {p!r} ({leaf.kind})" for p, leaf in leaves.items() if not leaf.numeric]
-    if "pointGroupingSchemes" in kids:
-        extras.append(f"scan {index} pointGroupingSchemes")
     return scan, local, nrm, attrs, extras
 
 
@@ -405,10 +415,7 @@ def _read(path: str, pye57: Any, imf: Any) -> Geometry:
                 extras += x
                 start += scan.n
         else:
-            node = rd.snap(child)
-            root.append((name, node))
-            if name == "images2D" and node[0] == "vector" and node[2]:
-                extras.insert(0, f"images2D ({len(node[2])} images)")
+            root.append((name, rd.snap(child)))
     n = start
     world = np.concatenate(locals_) if locals_ else np.zeros((0, 3))
     world_normals: np.ndarray | None = None
@@ -438,6 +445,7 @@ def _read(path: str, pye57: Any, imf: Any) -> Geometry:
         None if world_normals is None else world_normals.copy(),
         attributes=attributes,
         extras=extras,
+        metadata=_metadata(state),
         format="e57",
         source=path,
         _state=state,
@@ -663,6 +671,88 @@ def _describe(path: str, pye57: Any, imf: Any) -> dict[str, Any]:
     }
 
 
+# ------------------------------------------------------------- metadata (E57 -> npz -> E57 keeps it)
+#
+# Geometry.metadata["e57/structure"] is the file's node tree as JSON: the extensions, the root's
+# nodes (images2D among them) and each scan's (name, guid, pose, bounds, sensor data, grouping
+# schemes, the points' prototype and codecs), every node with its type, value and bounds, in order;
+# what a scan's points hold per point is in the geometry (points, normals, attributes,
+# scan_index). Each blob's bytes (an image's JPEG or PNG) are the item "e57/blob<node path>"
+# ("e57/blob/images2D/0/pinholeRepresentation/jpegImage"). A fresh E57 write of a geometry with
+# them rebuilds the same scans (see _write_structured).
+
+_STRUCTURE = "e57/structure"
+_BLOB = "e57/blob"
+
+
+def _to_json(snap: tuple, path: str, blobs: dict[str, bytes], points: bool = False) -> list:
+    """A node snapshot as JSON values (blob bytes into ``blobs`` by key; a scan's ``points``
+    compressed vector without its records, which the geometry holds)."""
+    tag = snap[0]
+    if tag == "blob":
+        key = _BLOB + path
+        blobs[key] = snap[1].tobytes()
+        return ["blob", key, len(snap[1])]
+    if tag == "struct":
+        return [
+            "struct",
+            [
+                [name, _to_json(c, f"{path}/{name}", blobs, path.count("/") == 2 and name == "points")]
+                for name, c in snap[1]
+            ],
+        ]
+    if tag == "vector":
+        return ["vector", snap[1], [_to_json(c, f"{path}/{i}", blobs) for i, c in enumerate(snap[2])]]
+    if tag == "cv":
+        _, proto, codecs, records, n = snap
+        recs = None if points else {k: v.tolist() for k, v in records.items()}
+        return ["cv", _to_json(proto, path + "/prototype", blobs), _to_json(codecs, path + "/codecs", blobs), recs, n]
+    return [tag, *snap[1:]]
+
+
+def _from_json(j: list, metadata: dict[str, bytes]) -> tuple:
+    """The node snapshot of :func:`_to_json`'s JSON (a ``points`` vector's records: None)."""
+    tag = j[0]
+    if tag == "float":
+        return ("float", float(j[1]), bool(j[2]), float(j[3]), float(j[4]))
+    if tag == "int":
+        return ("int", int(j[1]), int(j[2]), int(j[3]))
+    if tag == "scaled":
+        return ("scaled", int(j[1]), int(j[2]), int(j[3]), float(j[4]), float(j[5]))
+    if tag == "string":
+        return ("string", str(j[1]))
+    if tag == "blob":
+        if j[1] not in metadata:
+            raise FormatError(f"metadata {j[1]!r}: missing (the bytes of a blob {_STRUCTURE} names)")
+        data = np.frombuffer(metadata[j[1]], dtype=np.uint8).copy()
+        if len(data) != int(j[2]):
+            raise FormatError(f"metadata {j[1]!r}: {len(data)} bytes, {_STRUCTURE} says {j[2]}")
+        return ("blob", data)
+    if tag == "struct":
+        return ("struct", tuple((str(name), _from_json(c, metadata)) for name, c in j[1]))
+    if tag == "vector":
+        return ("vector", bool(j[1]), tuple(_from_json(c, metadata) for c in j[2]))
+    if tag == "cv":
+        proto, codecs = _from_json(j[1], metadata), _from_json(j[2], metadata)
+        records = None
+        if j[3] is not None:
+            dtypes = {leaf.path: leaf.dtype for leaf in _leaves(proto) if leaf.numeric}
+            records = {k: np.asarray(v, dtype=dtypes[k]) for k, v in j[3].items() if k in dtypes}
+        return ("cv", proto, codecs, records, int(j[4]))
+    raise FormatError(f"metadata {_STRUCTURE!r}: unknown node {tag!r}")
+
+
+def _metadata(state: _E57State) -> dict[str, bytes]:
+    """Geometry.metadata of a file read: its structure and its blobs."""
+    blobs: dict[str, bytes] = {}
+    root = []
+    for name, node in state.root:
+        root.append([name, ["data3D", node[1]] if node[0] == "data3D" else _to_json(node, f"/{name}", blobs)])
+    scans = [_to_json(("struct", scan.children), f"/data3D/{scan.index}", blobs)[1] for scan in state.scans]
+    doc = {"extensions": [list(e) for e in state.extensions], "root": root, "scans": scans}
+    return {_STRUCTURE: json.dumps(doc, separators=(",", ":")).encode("utf-8"), **blobs}
+
+
 # ---------------------------------------------------------------------------------- writing nodes
 
 
@@ -867,8 +957,6 @@ def _unwritable(state: _E57State) -> list:
 
 
 def _write_same(geometry: Geometry, state: _E57State, path: str) -> None:
-    pye57 = _pye57()
-    lib = pye57.libe57
     n = state.n
     if geometry.points.shape[0] != n:
         raise InputError(f"geometry.points: expected {n} rows (the file's points), got {geometry.points.shape[0]}")
@@ -898,16 +986,23 @@ def _write_same(geometry: Geometry, state: _E57State, path: str) -> None:
                 None if nmoved is None else nmoved[rows],
             )
         )
+    _write_nodes(path, state.extensions, state.root, scans)
+
+
+def _write_nodes(path: str, extensions: Any, root_nodes: Any, scans: list) -> None:
+    """Write an E57 file of these extensions, root nodes (``("data3D", allow_hetero)`` for the
+    scans' vector) and scans (each its children, snapshots)."""
+    lib = _pye57().libe57
     imf = lib.ImageFile(path, "w")
     try:
-        prefixes = {p for p, _ in state.extensions}
+        prefixes = {p for p, _ in extensions}
         if "" not in prefixes:
             imf.extensionsAdd("", lib.E57_V1_0_URI)
-        for prefix, uri in state.extensions:
+        for prefix, uri in extensions:
             imf.extensionsAdd(prefix, uri)
         builder = _Builder(lib, imf)
         root = imf.root()
-        for name, node in state.root:
+        for name, node in root_nodes:
             if node[0] == "data3D":
                 vec = lib.VectorNode(imf, node[1])
                 for children in scans:
@@ -921,6 +1016,138 @@ def _write_same(geometry: Geometry, state: _E57State, path: str) -> None:
         with contextlib.suppress(Exception):
             imf.cancel()
         raise
+
+
+# ------------------------------------------------------------------- fresh writing with a structure
+
+
+def _structure(geometry: Geometry) -> dict | None:
+    """The ``e57/structure`` of a geometry when it still fits its points (as many points as its
+    scans, ``scan_index`` telling them in scan order), else None."""
+    raw = geometry.metadata.get(_STRUCTURE)
+    if raw is None:
+        return None
+    try:
+        doc = json.loads(raw)
+        counts = [int(dict(kids)["points"][4]) for kids in doc["scans"]]
+        if not isinstance(doc["extensions"], list) or not isinstance(doc["root"], list):
+            return None
+    except (ValueError, KeyError, TypeError, IndexError):
+        return None
+    index = geometry.attributes.get("e57:" + _SCAN_INDEX, geometry.attributes.get(_SCAN_INDEX))
+    expected = np.repeat(np.arange(len(counts)), counts)
+    if index is None or index.ndim != 1 or not np.array_equal(index, expected):
+        return None
+    return doc
+
+
+def _structure_fields(doc: dict) -> set:
+    """The point fields of every scan of a structure (attribute names)."""
+    out = set()
+    for kids in doc["scans"]:
+        node = dict(kids)["points"]
+        out |= set(_json_leaves(node[1]))
+    return out
+
+
+def _json_leaves(proto: list, prefix: str = "") -> list:
+    out = []
+    for name, node in proto[1]:
+        out += _json_leaves(node, f"{prefix}{name}/") if node[0] == "struct" else [prefix + name]
+    return out
+
+
+def _field_values(leaf: _Leaf, values: np.ndarray, start: int) -> np.ndarray:
+    """An attribute's values as the field stores them (a scaled integer's raw value), checked."""
+    if leaf.kind == "scaled":
+        with np.errstate(invalid="ignore", over="ignore"):
+            raw = (np.asarray(values, dtype=np.float64) - leaf.node[5]) / leaf.node[4]
+        return store(raw, np.int64, start, leaf.path)
+    if leaf.kind == "int" and values.dtype.kind in "iu":
+        lo, hi = leaf.node[2], leaf.node[3]
+        bad = np.flatnonzero((values < lo) | (values > hi))
+        if len(bad):
+            k = int(bad[0])
+            raise InputError(f"{leaf.path}[{start + k}]: {values[k]} is outside the field's bounds [{lo}, {hi}]")
+        return values.astype(leaf.dtype)
+    return store(values, leaf.dtype, start, leaf.path)
+
+
+def _write_structured(geometry: Geometry, doc: dict, path: str) -> None:
+    """Rebuild the scans of ``doc`` (an ``e57/structure``) from the geometry's points and
+    attributes: every node as it was, each scan's points brought back to its frame and stored in
+    its fields' types, its bounds recomputed (as a same-format write does for moved points)."""
+    from pyquaternion import Quaternion  # pye57's own (its ScanHeader's rotation matrix)
+
+    md = geometry.metadata
+    extensions = [tuple(e) for e in doc["extensions"]]
+    root = [
+        (str(name), ("data3D", bool(node[1])) if node[0] == "data3D" else _from_json(node, md))
+        for name, node in doc["root"]
+    ]
+    points = np.asarray(geometry.points, dtype=np.float64)
+    normals = None if geometry.normals is None else np.asarray(geometry.normals, dtype=np.float64)
+    scans = []
+    start = 0
+    for k, kids_json in enumerate(doc["scans"]):
+        children = tuple((str(name), _from_json(node, md)) for name, node in kids_json)
+        kids = dict(children)
+        _, proto, codecs, _, n = kids["points"]
+        leaves = {leaf.path: leaf for leaf in _leaves(proto)}
+        strings = [p for p, leaf in leaves.items() if not leaf.numeric]
+        if strings:
+            raise FormatError(
+                f"{_target(path)}: cannot write scan {k}'s fields {', '.join(strings)}: pye57's buffers "
+                "hold numbers only"
+            )
+        cart = all(c in leaves for c in _CART)
+        nrm = _NRM if normals is not None and all(c in leaves and leaves[c].kind == "float" for c in _NRM) else None
+        own = set(_CART) | set(_SPH) | set(nrm or ())
+        rows = slice(start, start + n)
+        records = {}
+        for p, leaf in leaves.items():
+            v = geometry.attributes.get(p)
+            if p in own or v is None or v.ndim != 1:
+                records[p] = np.zeros(n, dtype=leaf.dtype)
+            else:
+                records[p] = _field_values(leaf, v[rows], start)
+        pose = kids.get("pose")
+        posed = pose is not None and pose[0] == "struct"
+        rotation, translation = np.eye(3), np.zeros(3)
+        if pose is not None and posed:
+            parts = {name: dict(node[1]) for name, node in pose[1] if node[0] == "struct"}
+            q = [parts.get("rotation", {}).get(a, ("float", 1.0 if a == "w" else 0.0))[1] for a in "wxyz"]
+            rotation = np.asarray(Quaternion(q).rotation_matrix, dtype=np.float64)
+            translation = np.array([parts.get("translation", {}).get(a, ("float", 0.0))[1] for a in "xyz"], float)
+        name = kids["name"][1] if kids.get("name", ("",))[0] == "string" else f"scan {k}"
+        scan = _Scan(
+            k, name, children, start, n, posed, rotation, translation, leaves, "cartesian" if cart else "spherical", nrm
+        )
+        # The stored values the points' world positions give (the pose undone); a point whose
+        # stored values map back to its position exactly is as read, the others are "moved" and
+        # _rewrite_scan stores them and recomputes the scan's bounds, as a same-format write does.
+        local = scan.to_local(points[rows])
+        if cart:
+            for j, c in enumerate(_CART):
+                records[c] = _field_values(leaves[c], local[:, j], start)
+        else:
+            r = np.sqrt((local**2).sum(axis=1))
+            rae = (r, np.arctan2(local[:, 1], local[:, 0]), np.arctan2(local[:, 2], np.hypot(local[:, 0], local[:, 1])))
+            for c, v in zip(_SPH, rae):
+                records[c] = _field_values(leaves[c], v, start)
+        moved = _moved_rows(scan.to_world(scan.local(records)), points[rows])
+        nmoved = None
+        if nrm is not None and normals is not None:
+            nl = scan.to_local(normals[rows], vectors=True)
+            for j, c in enumerate(nrm):
+                records[c] = _field_values(leaves[c], nl[:, j], start)
+            back = scan.to_world(np.stack([records[c] for c in nrm], axis=1).astype(np.float64), vectors=True)
+            nmoved = _moved_rows(back, normals[rows])
+        scan.children = tuple((c, ("cv", proto, codecs, records, n) if c == "points" else v) for c, v in children)
+        scan_normals = None if nrm is None or normals is None else normals[rows]
+        scans.append(_rewrite_scan(scan, points[rows], moved, scan_normals, nmoved))
+        start += n
+    _write_nodes(path, extensions, root, scans)
 
 
 # ------------------------------------------------------------------------------------ fresh writing
@@ -1027,8 +1254,18 @@ def _write_fresh(geometry: Geometry, path: str) -> None:
         raise
 
 
-def write(geometry: Geometry, path: str) -> None:
-    """Write ``geometry`` to an E57 file at ``path`` (see the module docstring).
+def _guard(fn: Any, geometry: Geometry, path: str, *args: Any) -> None:
+    try:
+        fn(geometry, *args, path)
+    except (FormatError, InputError):
+        raise
+    except Exception as exc:  # libe57.E57Exception
+        raise FormatError(f"{_target(path)}: cannot write the E57 file ({_first_line(exc)})") from None
+
+
+def write_same(geometry: Geometry, path: str) -> None:
+    """Write back a geometry read from an E57 file: every node kept, the moved points stored in
+    their scans' frames (see the module docstring).
 
     Raises
     ------
@@ -1038,33 +1275,55 @@ def write(geometry: Geometry, path: str) -> None:
     FormatError
         A file read with fields pye57 cannot write back (strings in a compressed vector).
     """
-    state = geometry._state if isinstance(geometry._state, _E57State) else None
-    try:
-        if state is None:
-            _write_fresh(geometry, path)
-        else:
-            _write_same(geometry, state, path)
-    except (FormatError, InputError):
-        raise
-    except Exception as exc:  # libe57.E57Exception
-        raise FormatError(f"{_target(path)}: cannot write the E57 file ({_first_line(exc)})") from None
+    state = geometry._state
+    assert isinstance(state, _E57State)  # io.write calls this for a geometry read from E57
+    _guard(_write_same, geometry, path, state)
+
+
+def write_fresh(geometry: Geometry, path: str) -> None:
+    """Write any other geometry: the scans of its ``e57/structure`` (an E57 file's, through npz)
+    when it fits the points, else one scan with the identity pose (see the module docstring)."""
+    doc = _structure(geometry)
+    if doc is not None:
+        _guard(_write_structured, geometry, path, doc)
+    else:
+        _guard(_write_fresh, geometry, path)
+
+
+def write(geometry: Geometry, path: str) -> None:
+    """:func:`write_same` for a geometry read from an E57 file, else :func:`write_fresh`."""
+    (write_same if isinstance(geometry._state, _E57State) else write_fresh)(geometry, path)
 
 
 def lost(geometry: Geometry) -> list[str]:
-    """What a fresh E57 write of ``geometry`` cannot hold: faces, and the attributes that are not
-    E57 point fields (or not of a type E57 fields hold)."""
+    """What a fresh E57 write of ``geometry`` cannot hold: faces, the attributes that are not E57
+    point fields (or not of a type E57 fields hold; with an ``e57/structure``: not fields of its
+    scans), and the metadata of other formats (and an ``e57/structure`` that no longer fits the
+    points, with its blobs)."""
+    out = [] if geometry.faces is None else ["faces"]
+    doc = _structure(geometry)
+    if doc is not None:
+        fields = _structure_fields(doc)
+        if geometry.normals is not None and not set(_NRM) <= fields:
+            out.append("normals")
+        index = {_SCAN_INDEX, "e57:" + _SCAN_INDEX}
+        for name, v in geometry.attributes.items():
+            if name not in index and not (name in fields and v.ndim == 1 and v.dtype.kind in "iuf"):
+                out.append(name)
+        return out + lost_metadata(geometry, ("e57/",))
     keep = _fresh_fields(geometry)
     kept = {name for name, values in geometry.attributes.items() if keep.get(_ALIASES.get(name, name)) is values}
-    out = [] if geometry.faces is None else ["faces"]
-    return out + [k for k in geometry.attributes if k not in kept]
+    return out + [k for k in geometry.attributes if k not in kept] + lost_metadata(geometry)
 
 
 FORMAT = Format(
     "e57",
     (".e57",),
     read,
-    write,
+    None,
     lost,
     None,
     "ASTM E57 scans: every scan in world coordinates, poses, fields and metadata kept (read whole)",
+    write_same=write_same,
+    write_fresh=write_fresh,
 )

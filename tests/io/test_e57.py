@@ -292,8 +292,10 @@ def test_scaled_and_spherical_scans_and_images(tmp_path, rng):
     assert g.attributes["returnIndex"].dtype == np.uint8 and g.attributes["timeStamp"].dtype == np.float64
     assert np.array_equal(g.attributes["returnIndex"][:n], values[0]["returnIndex"])
     assert not g.attributes["returnIndex"][n:].any()  # the spherical scan has none: 0
-    assert g.extras == ("images2D (1 images)",)
-    with pytest.raises(FormatError, match="cannot hold images2D"):
+    assert g.extras == ()  # the image is metadata: its structure and its bytes
+    blob = "e57/blob/images2D/0/pinholeRepresentation/jpegImage"
+    assert set(g.metadata) == {"e57/structure", blob} and g.metadata[blob] == jpeg.tobytes()
+    with pytest.raises(FormatError, match=f"cannot hold e57/structure, {blob} of .*hand.e57; write a format"):
         mio.write(g, tmp_path / "c.ply")
     # Moved: scaled integers quantized to 0.001, unchanged points keep their raw values, spherical
     # fields recomputed, the image blob copied.
@@ -390,7 +392,14 @@ def test_e57_to_ply_and_back(tmp_path, rng):
     two_scans(src, rng)
     g = mio.read(src)
     ply = tmp_path / "c.ply"
-    mio.write(g, ply)
+    with pytest.raises(
+        FormatError,
+        match=r"the ply format cannot hold e57/structure of .*two\.e57; write a format "
+        r"that holds them \(e57, npz\)",
+    ):
+        mio.write(g, ply)
+    with pytest.warns(MetadeformWarning, match="dropped e57/structure"):
+        assert mio.write(g, ply, drop_attributes=True) == ["e57/structure"]
     p = mio.read(ply)
     assert bits_equal(p.points, g.points)
     for name in (*FIELDS, "scan_index"):
@@ -447,3 +456,83 @@ def test_truncated_and_corrupt_files_give_one_line(tmp_path, rng):
 
 def test_e57_is_in_the_format_table():
     assert mio.EXTENSIONS[".e57"] == "e57" and mio.FORMATS["e57"].open is None
+
+
+# ------------------------------------------------------------------------- E57 -> npz -> E57 (metadata)
+
+
+def tree(path):
+    """Every node of an E57 file but the points' records and the blobs' bytes, as plain values."""
+    from metadeform.io import e57
+
+    imf = libe57.ImageFile(str(path), "r")
+    try:
+        rd = e57._Reader(pye57, imf)
+        return {c.elementName(): e57._plain(rd, c) for c in rd.children(imf.root())}
+    finally:
+        imf.close()
+
+
+@pytest.mark.seed(12)
+def test_e57_npz_e57_keeps_scans_poses_nodes_and_images(tmp_path, rng):
+    src = tmp_path / "hand.e57"
+    values, jpeg = hand_built(src, rng)
+    two = tmp_path / "two.e57"
+    two_scans(two, rng)
+    for source in (src, two):
+        g = mio.read(source)
+        npz = tmp_path / (source.stem + ".npz")
+        assert mio.write(g, npz) == []  # npz holds the structure and the image bytes
+        back = tmp_path / (source.stem + ".back.e57")
+        h = mio.read(npz)
+        assert h.metadata == g.metadata
+        assert mio.write(h, back) == []
+        r = mio.read(back)
+        assert tree(back) == tree(source), source.name  # names, GUIDs, poses, bounds, prototypes, image nodes
+        assert np.allclose(r.points, g.points, rtol=0, atol=1e-9)
+        for name, v in g.attributes.items():
+            assert bits_equal(r.attributes[name], v), name
+        assert r.metadata == g.metadata
+    # the stored values: scaled integers and single floats exactly as in the file (poses undone)
+    got = read_fields(tmp_path / "hand.back.e57", 0, CART + ("returnIndex",))
+    for c in CART:
+        assert bits_equal(got[c], values[0][c])
+    for k in range(2):
+        a, _ = raw_scan(two, k)
+        b, _ = raw_scan(tmp_path / "two.back.e57", k)
+        assert list(a) == list(b) and all(bits_equal(a[c], b[c]) for c in a), k
+    with pye57.E57(str(tmp_path / "hand.back.e57")) as e:
+        blob = e.root["images2D"][0]["pinholeRepresentation"]["jpegImage"]
+        data = np.zeros(blob.byteCount(), np.uint8)
+        blob.read(data, 0, len(data))
+        assert bits_equal(data, jpeg)
+
+
+@pytest.mark.seed(13)
+def test_a_structure_that_no_longer_fits_is_not_used(tmp_path, rng):
+    src = tmp_path / "two.e57"
+    two_scans(src, rng)
+    g = mio.read(src)
+    fewer = mio.Geometry(g.points[:100], attributes={k: v[:100] for k, v in g.attributes.items()}, metadata=g.metadata)
+    with pytest.raises(
+        FormatError,
+        match="the e57 format cannot hold scan_index, e57/structure; write a format that holds them \\(npz\\)",
+    ):
+        mio.write(fewer, tmp_path / "f.e57")
+    with pytest.warns(MetadeformWarning):
+        mio.write(fewer, tmp_path / "f.e57", drop_attributes=True)
+    r = mio.read(tmp_path / "f.e57")  # one scan, identity pose: what a fresh write makes
+    assert np.allclose(r.points, g.points[:100], rtol=0, atol=1e-6)
+    with pye57.E57(str(tmp_path / "f.e57")) as e:
+        assert e.scan_count == 1
+    # a deformed geometry keeps its structure: the moved points in their scans' frames, bounds new
+    moved = g.with_points(g.points + [0.0, 0.0, 1.0])
+    mio.write(moved, tmp_path / "m.npz")
+    mio.write(mio.read(tmp_path / "m.npz"), tmp_path / "m.e57")
+    r = mio.read(tmp_path / "m.e57")
+    assert np.allclose(r.points, moved.points, rtol=0, atol=1e-5)
+    for k in range(2):
+        _, head = raw_scan(tmp_path / "m.e57", k)
+        a, _ = raw_scan(tmp_path / "m.e57", k)
+        local = np.stack([a[c] for c in CART], axis=1).astype(np.float64)
+        assert np.allclose(head["min"], local.min(axis=0)) and np.allclose(head["max"], local.max(axis=0))
