@@ -11,7 +11,9 @@
   failures`` times, 3 by default, then the file is reported failed with ``KilledWorker``). Outputs
   are written to temporary files and renamed, so a task killed half-way leaves only a hidden
   temporary file, which the batch removes when it ends; report lines are written by the client,
-  one per file, whatever the number of attempts.
+  one per file, whatever the number of attempts. Each task, as it starts on a worker, logs an event
+  with its key (``Worker.log_event``) to a topic the client subscribes to: the client counts the
+  starts of each task, its line's ``attempts``.
 * Abandoning the batch (a signal) sets a :class:`distributed.Event` that running tasks look at
   before each chunk (they stop and remove their temporary file), and cancels the tasks not
   started.
@@ -22,6 +24,7 @@ runs N files at a time).
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import os
 import queue
@@ -134,7 +137,12 @@ def check_workers(client: Any, paths: list[str], out_dir: str) -> None:
             )
 
 
-def _worker_task(kind: str, ctx: Context, *args: Any) -> dict[str, Any]:
+def _worker_task(topic: str, kind: str, ctx: Context, *args: Any) -> dict[str, Any]:
+    with contextlib.suppress(Exception):  # counting the attempts never fails a task
+        from distributed import get_worker
+
+        w = get_worker()
+        w.log_event(topic, w.get_current_task())
     return tasks.run_task(kind, ctx, *args)
 
 
@@ -166,31 +174,42 @@ class DaskRunner:
         self._done: queue.Queue[Any] = queue.Queue()
         self._count = 0
         self._futures: set[Any] = set()
+        #: task key -> times it started on a worker (events of :func:`_worker_task`)
+        self._starts: collections.Counter[str] = collections.Counter()
+        self._topic = f"metadeform-batch-{self._token}-starts"
+        client.subscribe_topic(self._topic, self._started)
+
+    def _started(self, event: tuple[float, Any]) -> None:
+        """An event of the topic (on the client's event loop): a task started on a worker."""
+        self._starts[str(event[1])] += 1
 
     def submit(self, kind: str, *args: Any) -> Any:
         """Submit one task; returns its future."""
         self._count += 1
         key = f"metadeform-{kind}-{self._count}-{self._token}"
-        f = self.client.submit(_worker_task, kind, self._ctx_future, *args, key=key, pure=False)
+        f = self.client.submit(_worker_task, self._topic, kind, self._ctx_future, *args, key=key, pure=False)
         self._futures.add(f)
         f.add_done_callback(self._done.put)
         return f
 
     def _outcome(self, f: Any) -> Outcome:
         self._futures.discard(f)
+        # the start events came before the result, on the same streams (worker -> scheduler ->
+        # client); a start whose event was lost with its worker is not counted
+        n = max(1, self._starts.pop(str(f.key), 0))
         if f.status == "finished":
             try:
-                return Outcome(f, f.result(timeout=60), None)
+                return Outcome(f, f.result(timeout=60), None, attempts=n)
             except Exception as exc:  # the result was lost with its worker
-                return Outcome(f, None, exc, lost=True)
+                return Outcome(f, None, exc, lost=True, attempts=n)
         if f.status == "cancelled":
-            return Outcome(f, None, None, lost=True)
+            return Outcome(f, None, None, lost=True, attempts=n)
         error: BaseException | None
         try:
             error = f.exception(timeout=60)
         except Exception as e:
             error = e
-        return Outcome(f, None, error, lost=False)
+        return Outcome(f, None, error, lost=False, attempts=n)
 
     def wait(self, timeout: float) -> list[Outcome]:
         """The tasks finished since the last call, waiting up to ``timeout`` seconds for one."""
@@ -220,6 +239,8 @@ class DaskRunner:
             self.client.cancel([self._ctx_future])
         with contextlib.suppress(Exception):
             self._event.clear()
+        with contextlib.suppress(Exception):
+            self.client.unsubscribe_topic(self._topic)
         if self._own:
             with contextlib.suppress(Exception):
                 self.client.close()

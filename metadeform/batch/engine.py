@@ -3,7 +3,9 @@
 The engine keeps at most ``runner.window`` tasks in flight, records each file's report line as
 its task (or, for a split file, its last piece's finishing task) ends, and on an interrupt
 abandons the tasks in flight (:meth:`Engine.abandon`) after recording the files that finished.
-A task whose worker died is submitted again (up to :data:`MAX_LOST` times).
+A task whose worker died is submitted again (up to :data:`MAX_LOST` times); a file's report line
+counts its task's runs in ``attempts`` (those the engine submitted, and those a Dask scheduler
+ran again by itself, :attr:`~metadeform.batch.local.Outcome.attempts`).
 """
 
 from __future__ import annotations
@@ -56,7 +58,8 @@ class Runner(Protocol):
 @dataclass
 class _File:
     task: FileTask
-    attempts: int = 0
+    lost: int = 0  # times submitted again after its worker died
+    tries: int = 0  # runs of the task, over every submission
 
 
 @dataclass
@@ -66,8 +69,16 @@ class _Split:
     left: set[int] = field(default_factory=set)
     failed: str | None = None
     done: bool = False
+    reruns: int = 0  # runs of its pieces and finish beyond the first of each
     counts: dict[str, Any] = field(
-        default_factory=lambda: {"points": 0, "moved": 0, "nonfinite": 0, "min_det": None, "folded": None}
+        default_factory=lambda: {
+            "points": 0,
+            "moved": 0,
+            "displaced": 0,
+            "nonfinite": 0,
+            "min_det": None,
+            "folded": None,
+        }
     )
 
 
@@ -80,13 +91,15 @@ class _Start:
 class _Piece:
     state: _Split
     k: int
-    attempts: int = 0
+    lost: int = 0
+    tries: int = 0
 
 
 @dataclass
 class _Finish:
     state: _Split
-    attempts: int = 0
+    lost: int = 0
+    tries: int = 0
 
 
 _Unit = _File | _Start | _Piece | _Finish
@@ -160,7 +173,7 @@ class Engine:
             return
         if isinstance(u, _File):
             h = self.runner.submit("file", u.task)
-            if u.attempts == 0:
+            if u.lost == 0:
                 self.display.begin(u.task.index, u.task.source)
         elif isinstance(u, _Piece):
             if u.state.failed is not None:  # another piece failed: this one is not needed
@@ -183,9 +196,10 @@ class Engine:
 
     def _apply(self, o: Outcome, u: _File | _Piece | _Finish, queue: deque[_Unit]) -> None:
         result = o.result
+        u.tries += o.attempts
         if result is None:
-            if o.lost and u.attempts < MAX_LOST:
-                u.attempts += 1
+            if o.lost and u.lost < MAX_LOST:
+                u.lost += 1
                 queue.appendleft(u)
                 return
             source = u.task.source if isinstance(u, _File) else u.state.plan.source
@@ -199,15 +213,17 @@ class Engine:
             result = {"status": "failed", "error": f"{source}: stopped by a signal sent to its worker process"}
         if isinstance(u, _File):
             if "input" in result:
-                self._record(u.task.index, result)
+                self._record(u.task.index, dict(result, attempts=u.tries))
             else:
-                self._fail(u.task.index, str(result.get("error")))
+                self._fail(u.task.index, str(result.get("error")), u.tries)
         elif isinstance(u, _Piece):
             s = u.state
+            s.reruns += u.tries - 1
             if result.get("status") == "ok":
                 c = s.counts
                 for k in ("points", "moved", "nonfinite"):
                     c[k] += int(result[k])
+                c["displaced"] += int(result.get("displaced", result["moved"]))  # (float coordinates)
                 if result.get("min_det") is not None:
                     c["min_det"] = min(result["min_det"], c["min_det"] if c["min_det"] is not None else 1.0)
                     c["folded"] = int(c["folded"] or 0) + int(result["folded"] or 0)
@@ -218,20 +234,25 @@ class Engine:
         else:
             s = u.state
             s.done = True
+            s.reruns += u.tries - 1
             if result.get("status") != "ok":
                 split.discard(s.plan)
-                self._fail(s.plan.index, str(result.get("error")))
+                self._fail(s.plan.index, str(result.get("error")), 1 + s.reruns)
                 return
-            p = s.plan
-            row = new_row(p.source, p.rel, self.spec_sha256)
-            row.update(s.counts)
-            row.update(
-                status="ok",
-                seconds=time.perf_counter() - s.t0,
-                input_sha256=result["input_sha256"],
-                output_sha256=result["output_sha256"],
-            )
-            self._record(p.index, row, counted=True)
+            self._record_split(s, result)
+
+    def _record_split(self, s: _Split, result: dict[str, Any]) -> None:
+        p = s.plan
+        row = new_row(p.source, p.rel, self.spec_sha256)
+        row.update(s.counts)
+        row.update(
+            status="ok",
+            seconds=time.perf_counter() - s.t0,
+            attempts=1 + s.reruns,
+            input_sha256=result["input_sha256"],
+            output_sha256=result["output_sha256"],
+        )
+        self._record(p.index, row, counted=True)
 
     def _piece_done(self, s: _Split, k: int, queue: deque[_Unit]) -> None:
         s.left.discard(k)
@@ -240,15 +261,15 @@ class Engine:
         if s.failed is not None:
             s.done = True
             split.discard(s.plan)
-            self._fail(s.plan.index, s.failed)
+            self._fail(s.plan.index, s.failed, 1 + s.reruns)
         else:
             queue.appendleft(_Finish(s))
 
     # -- rows -----------------------------------------------------------------------------------
-    def _fail(self, index: int, error: str) -> None:
+    def _fail(self, index: int, error: str, attempts: int = 1) -> None:
         it = self.items[index]
         row = new_row(it.source, it.rel, self.spec_sha256)
-        row.update(status="failed", error=error)
+        row.update(status="failed", error=error, attempts=max(1, attempts))
         self._record(index, row)
 
     def _record(self, index: int, row: dict[str, Any], counted: bool = False) -> None:
@@ -280,18 +301,11 @@ class Engine:
             if r is None or r.get("status") not in ("ok", "failed"):
                 continue
             if isinstance(u, _File) and "input" in r:
-                self._record(u.task.index, r)
+                self._record(u.task.index, dict(r, attempts=u.tries + o.attempts))
             elif isinstance(u, _Finish) and r.get("status") == "ok":
                 u.state.done = True
-                row = new_row(u.state.plan.source, u.state.plan.rel, self.spec_sha256)
-                row.update(u.state.counts)
-                row.update(
-                    status="ok",
-                    seconds=time.perf_counter() - u.state.t0,
-                    input_sha256=r["input_sha256"],
-                    output_sha256=r["output_sha256"],
-                )
-                self._record(u.state.plan.index, row, counted=True)
+                u.state.reruns += u.tries + o.attempts - 1
+                self._record_split(u.state, r)
         for s in self.splits:
             if not s.done:
                 split.discard(s.plan)

@@ -14,7 +14,8 @@ the whole process group; the parent decides) and stop their task on SIGTERM or S
 abandoned: the task's temporary output is removed as the exception goes through its writer.
 
 A worker that dies (killed, out of memory) breaks the pool; the pool is started again and the
-tasks that were in it are submitted once more (:class:`Outcome` ``lost``).
+tasks that were in it are submitted once more (:class:`Outcome` ``lost``), each submission an
+attempt in the file's report line.
 """
 
 from __future__ import annotations
@@ -88,12 +89,16 @@ def drain(done: queue.Queue, timeout: float) -> list[Any]:
 
 class Outcome:
     """What became of a task: ``result`` (its dict), or ``error`` (the exception that the runner,
-    not the task, raised), with ``lost`` True when the worker running it died."""
+    not the task, raised), with ``lost`` True when the worker running it died, and ``attempts``
+    the times it ran (more than 1 where a Dask scheduler ran it again after a worker died; the
+    local pool runs a task once per submission)."""
 
-    __slots__ = ("handle", "result", "error", "lost")
+    __slots__ = ("handle", "result", "error", "lost", "attempts")
 
-    def __init__(self, handle: Any, result: dict | None, error: BaseException | None, lost: bool = False):
-        self.handle, self.result, self.error, self.lost = handle, result, error, lost
+    def __init__(
+        self, handle: Any, result: dict | None, error: BaseException | None, lost: bool = False, attempts: int = 1
+    ):
+        self.handle, self.result, self.error, self.lost, self.attempts = handle, result, error, lost, attempts
 
 
 class LocalRunner:

@@ -6,9 +6,14 @@ One JSON object per line and per input file, in the order of the inputs, with th
 =================  ============================================================================
 ``input``          the input, as named (given, or found in a folder or by a pattern)
 ``output``         the output's path relative to OUTDIR (``/`` separators)
-``status``         ``"ok"``, ``"failed"`` or ``"skipped"`` (done by an earlier run, ``--resume``)
+``status``         ``"ok"``, ``"failed"`` or ``"skipped"`` (a file the batch does not deform)
+``resumed``        true for the line of a file an earlier run finished, carried over by
+                   ``--resume`` with that run's figures (else false)
 ``points``         points (vertices) in the file
-``moved``          finite points whose position changed
+``moved``          finite points whose stored coordinates changed (a LAS/LAZ file's scaled
+                   integers; float coordinates' stored values)
+``displaced``      finite points given a non-zero displacement, before it is stored: more than
+                   ``moved`` where displacements are below the coordinates' step (LAS scale)
 ``nonfinite``      points with a NaN or infinite coordinate (passed through unchanged)
 ``min_det``        smallest det J over the points (with ``check``; else null)
 ``folded``         points where det J <= 0 (with ``check``; else null)
@@ -16,10 +21,13 @@ One JSON object per line and per input file, in the order of the inputs, with th
 ``crs``            the CRS of the file's coordinates and where it comes from, and the spec's
                    where they were transformed into it (:func:`metadeform.crs.coordinates`);
                    null when neither has one
-``seconds``        time spent on the file (wall clock, seconds; 0 when skipped)
+``seconds``        time spent on the file (wall clock, seconds; the earlier run's when resumed)
+``attempts``       times the file's task ran: more than 1 where the worker process (local or
+                   Dask) running it died and it was run again; for a split file, 1 plus the
+                   reruns of its pieces
 ``error``          the one-line reason of a failure (else null)
 ``input_sha256``   sha256 of the input's bytes (hex)
-``output_sha256``  sha256 of the output's bytes (hex; null unless ok or skipped)
+``output_sha256``  sha256 of the output's bytes (hex; null unless ok)
 ``spec_sha256``    sha256 of the spec as the workers ran it and of the options that change
                    outputs (see :func:`metadeform.batch.cache.spec_sha256`)
 =================  ============================================================================
@@ -28,10 +36,11 @@ Counts of a failed file are null. The report is rewritten whole, atomically (a t
 and a rename), at most once a second while the batch runs and when it ends or is interrupted, so
 it always lists the files finished so far and never a partial line.
 
-``--resume`` skips a file when the previous report has a line for its output with status ``ok``
-or ``skipped``, the same ``spec_sha256``, an ``input_sha256`` equal to the input's current hash
-and an ``output_sha256`` equal to the output's (the output exists and is unchanged); the line is
-carried over with status ``skipped``. Every other file is done again.
+``--resume`` skips a file when the previous report has a line for its output with status ``ok``,
+the same ``spec_sha256``, an ``input_sha256`` equal to the input's current hash and an
+``output_sha256`` equal to the output's (the output exists and is unchanged); that line is kept,
+its figures (points, moved, seconds, attempts, ...) those of the run that made the output, with
+``resumed`` true. Every other file is done again.
 """
 
 from __future__ import annotations
@@ -47,21 +56,24 @@ from ..errors import InputError
 from . import storage
 from .inputs import Item
 
-__all__ = ["KEYS", "REPORT_NAME", "new_row", "Report", "load", "resumable", "summary_lines", "totals"]
+__all__ = ["KEYS", "KINDS", "REPORT_NAME", "new_row", "Report", "load", "resumable", "summary_lines", "totals"]
 
 #: Keys of every report line, in order.
 KEYS = (
     "input",
     "output",
     "status",
+    "resumed",
     "points",
     "moved",
+    "displaced",
     "nonfinite",
     "min_det",
     "folded",
     "dropped",
     "crs",
     "seconds",
+    "attempts",
     "error",
     "input_sha256",
     "output_sha256",
@@ -73,9 +85,18 @@ REPORT_NAME = "report.jsonl"
 
 
 def new_row(source: str, rel: str, spec_sha256: str) -> dict[str, Any]:
-    """A report line with every key, nothing done yet (status ``failed``, counts null)."""
+    """A report line with every key, nothing done yet (status ``failed``, counts null, one attempt)."""
     row: dict[str, Any] = dict.fromkeys(KEYS)
-    row.update(input=source, output=rel, status="failed", dropped=[], seconds=0.0, spec_sha256=spec_sha256)
+    row.update(
+        input=source,
+        output=rel,
+        status="failed",
+        resumed=False,
+        dropped=[],
+        seconds=0.0,
+        attempts=1,
+        spec_sha256=spec_sha256,
+    )
     return row
 
 
@@ -183,8 +204,10 @@ def resumable(
     Returns
     -------
     dict
-        Input index -> its line, carried over with status ``skipped`` and 0 seconds.
+        Input index -> its earlier line, with ``resumed`` true and ``input`` as this batch
+        names it (keys the earlier report lacks are null).
     """
+    # ("skipped" with an output hash: a line carried over by a version that rewrote them so)
     by_rel = {r.get("output"): r for r in previous if r.get("status") in ("ok", "skipped")}
     candidates = [
         (i, it, by_rel[it.rel])
@@ -212,20 +235,36 @@ def resumable(
     for (i, it, row), good in zip(candidates, ok):
         if good:
             keep = {k: row.get(k) for k in KEYS}
-            keep.update(input=it.source, status="skipped", seconds=0.0, error=None)
+            keep.update(input=it.source, status="ok", resumed=True, error=None)
             out[i] = keep
     return out
 
 
+#: The kinds of lines of the summary: this run's ``ok``, the earlier run's (``resumed``), ...
+KINDS = ("ok", "resumed", "failed", "skipped")
+
+
+def _kind(row: dict[str, Any]) -> str:
+    return "resumed" if row.get("resumed") and row.get("status") == "ok" else str(row.get("status"))
+
+
+def _displaced(row: dict[str, Any]) -> int:
+    d = row.get("displaced")
+    return int(d if d is not None else row.get("moved") or 0)
+
+
 def totals(rows: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """Per status (``ok``, ``failed``, ``skipped``, ``total``): files, points, moved, seconds."""
+    """Per kind of line (:data:`KINDS`: ``ok`` for the files done by this run, ``resumed`` for
+    those an earlier run did, ``failed``, ``skipped``) and ``total``: files, points, moved,
+    displaced (``moved`` where a line has none), seconds."""
     out: dict[str, dict[str, float]] = {}
-    for status in ("ok", "failed", "skipped", "total"):
-        sel = [r for r in rows if status == "total" or r.get("status") == status]
-        out[status] = {
+    for kind in (*KINDS, "total"):
+        sel = [r for r in rows if kind == "total" or _kind(r) == kind]
+        out[kind] = {
             "files": len(sel),
             "points": sum(int(r.get("points") or 0) for r in sel),
             "moved": sum(int(r.get("moved") or 0) for r in sel),
+            "displaced": sum(_displaced(r) for r in sel),
             "seconds": sum(float(r.get("seconds") or 0.0) for r in sel),
         }
     return out
@@ -236,29 +275,26 @@ def summary_lines(
 ) -> tuple[list[str], list[list[str]], list[str]]:
     """The summary table of a batch: (header, table rows, lines after the table).
 
-    The table has one row per status and a total: files, points, moved points, the seconds spent
-    on the files (summed over the workers) and, for the total, the wall time and points per
-    second. The lines after it list the failed files with their reasons (at most
-    ``max_failures``) and the report's path.
+    The table has one row per kind of line (:func:`totals`; ``ok`` always, the others where there
+    are some) and a total: files, points, moved points, displaced points (a column only where they
+    differ from the moved ones somewhere), the seconds spent on the files (summed over the workers;
+    a resumed file's are the earlier run's) and, for the total, the wall time and the points per
+    second of this run. The lines after it list the failed files with their reasons (at most
+    ``max_failures``), the files run again after a worker died, and the report's path.
     """
     t = totals(rows)
-    header = ["status", "files", "points", "moved", "seconds"]
+    shy = any(s["displaced"] != s["moved"] for s in t.values())
+
+    def counts(s: dict[str, float]) -> list[str]:
+        return [f"{s['files']:,}", f"{s['points']:,}", f"{s['moved']:,}"] + ([f"{s['displaced']:,}"] if shy else [])
+
+    header = ["status", "files", "points", "moved", *(["displaced"] if shy else []), "seconds"]
     table = []
-    for status in ("ok", "failed", "skipped"):
-        if t[status]["files"] or status == "ok":
-            s = t[status]
-            table.append([status, f"{s['files']:,}", f"{s['points']:,}", f"{s['moved']:,}", f"{s['seconds']:.2f}"])
-    tot = t["total"]
+    for kind in KINDS:
+        if t[kind]["files"] or kind == "ok":
+            table.append([kind, *counts(t[kind]), f"{t[kind]['seconds']:.2f}"])
     rate = t["ok"]["points"] / wall if wall > 0 else 0.0
-    table.append(
-        [
-            "total",
-            f"{tot['files']:,}",
-            f"{tot['points']:,}",
-            f"{tot['moved']:,}",
-            f"{wall:.2f} wall, {rate / 1e6:.3g} Mpoints/s",
-        ]
-    )
+    table.append(["total", *counts(t["total"]), f"{wall:.2f} wall, {rate / 1e6:.3g} Mpoints/s"])
     after = []
     failed = [r for r in rows if r.get("status") == "failed"]
     for r in failed[:max_failures]:
@@ -270,5 +306,10 @@ def summary_lines(
         after.append(f"skipped: {r['error']}")
     if len(skipped) > max_failures:
         after.append(f"... and {len(skipped) - max_failures} more skipped files (see the report)")
+    rerun = [r for r in rows if not r.get("resumed") and int(r.get("attempts") or 1) > 1]
+    if rerun:
+        names = ", ".join(f"{r.get('input')} ({r.get('attempts')} attempts)" for r in rerun[:max_failures])
+        more = f" and {len(rerun) - max_failures} more" if len(rerun) > max_failures else ""
+        after.append(f"run again after the worker running them died: {names}{more}")
     after.append(f"report: {report_path}")
     return header, table, after

@@ -280,6 +280,7 @@ def process_file(ctx: Context, task: FileTask) -> dict[str, Any]:
                 status="ok",
                 points=r.points,
                 moved=r.moved,
+                displaced=r.displaced,
                 nonfinite=r.nonfinite,
                 min_det=r.min_det,
                 folded=r.folded,

@@ -146,13 +146,22 @@ def test_worker_killed_mid_batch(cluster, job, local_run, tmp_path):
             assert victim is not None, busy
             os.kill(pids[victim], signal.SIGKILL)  # a worker that holds tasks
             break
-    _, stderr = p.communicate(timeout=120)
+    rest, stderr = p.communicate(timeout=120)
+    stdout = line + rest
     assert p.returncode == 0, stderr
     assert busy[victim], busy  # the killed worker had tasks, which ran again elsewhere
     rows = report_rows(out)
     assert len(rows) == 16 and {r["status"] for r in rows} == {"ok"}  # one line per file
     assert outputs(out) == outputs(local_run)
     assert temporaries(out) == []
+    # the file the killed worker was deforming ran twice, and its line says so; a task it held
+    # without having started it ran once (keys: metadeform-file-<n>-<token>, n-th file from 1)
+    held = {f"s{int(str(k).split('-')[2]) - 1:02d}.ply" for k in busy[victim]}
+    again = {r["output"]: r["attempts"] for r in rows if r["attempts"] != 1}
+    assert again and set(again.values()) == {2} and set(again) <= held, (again, held)
+    for r in rows:
+        said = re.search(rf"\] ok {re.escape(r['input'])}: .*, 2 attempts \(run again after its worker died\);", stdout)
+        assert (said is not None) == (r["output"] in again), stdout
     client.wait_for_workers(2, timeout=60)  # the nanny restarts it
 
 
@@ -178,7 +187,7 @@ def test_resume_after_sigterm_redoes_only_unfinished_files(cluster, job, local_r
     r = cli(*_args(job, out, address, "--resume"))
     assert r.returncode == 0, r.stderr
     rows = report_rows(out)
-    assert {x["output"] for x in rows if x["status"] == "skipped"} == done
+    assert {x["output"] for x in rows if x["resumed"]} == done and all(x["status"] == "ok" for x in rows)
     assert {x["status"] for x in rows if x["output"] not in done} == {"ok"} and len(rows) == 16
     assert {f: os.stat(out / f).st_mtime_ns for f in done} == mtimes
     assert outputs(out) == outputs(local_run)

@@ -2,6 +2,7 @@
 while finished tasks are being applied must not lose their report lines."""
 
 from concurrent.futures import Future
+from concurrent.futures.process import BrokenProcessPool
 
 import pytest
 
@@ -73,3 +74,35 @@ def test_a_signal_while_applying_finished_tasks_loses_no_report_line(tmp_path):
     assert [r["output"] for r in report.rows if r is not None] == [f"in{i}.ply" for i in range(4)]
     assert all(r["status"] == "ok" for r in report.rows if r is not None)
     assert engine.in_flight == {}
+
+
+class _LosingRunner(_Runner):
+    """Task 1's first submission is lost with its worker; task 2 ran three times on the cluster
+    (its scheduler ran it again twice, as Dask does after a worker dies)."""
+
+    def __init__(self):
+        super().__init__()
+        self.submitted = []
+
+    def submit(self, kind, task):
+        self.submitted.append(task.index)
+        f = super().submit(kind, task)
+        if task.index == 1 and self.submitted.count(1) == 1:
+            f = Future()
+            f.set_exception(BrokenProcessPool("a worker died"))
+            self.finished[-1] = f
+        return f
+
+    def _outcome(self, f):
+        if f.exception() is not None:
+            return Outcome(f, None, f.exception(), lost=True)
+        return Outcome(f, f.result(), None, attempts=3 if f.result()["output"] == "in2.ply" else 1)
+
+
+def test_attempts_count_every_run_of_a_file(tmp_path):
+    items = [Item(f"in{i}.ply", f"/in{i}.ply", f"in{i}.ply", str(tmp_path / f"in{i}.ply")) for i in range(3)]
+    runner = _LosingRunner()
+    report = Report(str(tmp_path / "report.jsonl"), len(items))
+    Engine(items, runner, report, Display(), "s").run(range(3))
+    assert sorted(runner.submitted) == [0, 1, 1, 2]
+    assert [(r["status"], r["attempts"]) for r in report.rows] == [("ok", 1), ("ok", 2), ("ok", 3)]

@@ -257,12 +257,54 @@ def test_signal_abandons_cleanly_and_resume_finishes(tmp_path, rng, signum):
     assert r.returncode == 0, r.stderr
     rows = report_rows(out)
     assert len(rows) == 16
-    assert {x["output"] for x in rows if x["status"] == "skipped"} == done
+    assert {x["output"] for x in rows if x["resumed"]} == done and all(x["status"] == "ok" for x in rows)
     assert all(x["status"] == "ok" for x in rows if x["output"] not in done)
     assert {f: os.stat(out / f).st_mtime_ns for f in done} == mtimes
     assert {x["output"]: x["output_sha256"] for x in rows if x["output"] in done} == {
         x["output"]: x["output_sha256"] for x in first
     }
+
+
+def _pool_workers(pid):
+    """The pids of the local pool's workers under the CLI process ``pid``: the children of its
+    children (the fork server's, which forks them)."""
+
+    def children(p):
+        out = []
+        for task in os.listdir(f"/proc/{p}/task"):
+            with open(f"/proc/{p}/task/{task}/children") as f:
+                out += [int(c) for c in f.read().split()]
+        return out
+
+    return [w for c in children(pid) for w in children(c)]
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="needs /proc to find the pool's workers")
+def test_a_killed_worker_has_its_file_run_again_and_recorded(tmp_path, rng):
+    """The worker is killed (SIGKILL) while it writes the file's output: the file is run again, and
+    its report line and progress line say so (attempts 2)."""
+    folder = tmp_path / "in"
+    folder.mkdir()
+    write_ply(folder / "scan.ply", 500_000, rng)
+    spec = write_spec(tmp_path, mesh_spec(tmp_path, voxel_size=0.02))  # about 0.15 s with its baked grid
+    out = tmp_path / "out"
+    p = start_cli("batch", spec, folder, "-o", out, "--jobs", "1")
+    killed = []
+    deadline = time.monotonic() + 60
+    while not killed and p.poll() is None and time.monotonic() < deadline:
+        if temporaries(out):  # the worker is deforming the file into its temporary output
+            killed = _pool_workers(p.pid)
+            for w in killed:
+                os.kill(w, signal.SIGKILL)
+        time.sleep(0.001)
+    stdout, err = p.communicate(timeout=120)
+    assert p.returncode == 0, err
+    assert len(killed) == 1
+    (row,) = report_rows(out)
+    assert (row["status"], row["attempts"]) == ("ok", 2)
+    assert row["output_sha256"] == sha(out / "scan.ply") and temporaries(out) == []
+    assert ", 2 attempts (run again after its worker died); " in stdout
+    assert f"run again after the worker running them died: {folder / 'scan.ply'} (2 attempts)" in stdout
 
 
 def test_workers_remove_their_temporary_files_themselves(tmp_path, rng, monkeypatch):
@@ -313,7 +355,7 @@ def test_fsspec_urls_in_and_out(scans, tmp_path):
     again = batch.run(
         spec, ["file://" + str(scans)], "file://" + str(tmp_path / "url"), recursive=True, resume=True, progress=False
     )
-    assert {r["status"] for r in again} == {"skipped"}
+    assert {(r["status"], r["resumed"]) for r in again} == {("ok", True)}
 
 
 def test_workers_get_the_environment_of_the_batch_not_of_the_fork_server(monkeypatch):

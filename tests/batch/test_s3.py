@@ -79,7 +79,7 @@ def test_s3_inputs_and_outdir_equal_the_local_run(scans, tmp_path, s3):
         rel = r["input"][len(f"s3://{BUCKET}/scans/") :]
         assert s3.cat_file(f"{BUCKET}/scans/{rel}") == (scans / rel).read_bytes()
     again = batch.run(spec, [f"s3://{BUCKET}/scans"], f"s3://{BUCKET}/out", recursive=True, resume=True, progress=False)
-    assert {r["status"] for r in again} == {"skipped"}
+    assert {(r["status"], r["resumed"]) for r in again} == {("ok", True)}
 
 
 def test_s3_missing_inputs_are_one_line(tmp_path, s3):
