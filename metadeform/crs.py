@@ -27,6 +27,7 @@ pyproj is imported on first use (``pip install 'metadeform[scans]'``).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass, field
 from typing import Any
@@ -380,6 +381,12 @@ class CrsTransform:
     _forward: Any = field(repr=False, compare=False)  # pyproj Transformer file -> spec (None: identity)
     _inverse: Any = field(repr=False, compare=False)
     _z: float = 1.0  # spec height units per file height unit
+    #: threads of a transform over many points (None: all cores)
+    threads: int | None = None
+
+    def with_threads(self, threads: int | None) -> CrsTransform:
+        """The same transform run on ``threads`` threads (None: all cores)."""
+        return dataclasses.replace(self, threads=threads)
 
     @property
     def identity(self) -> bool:
@@ -394,8 +401,15 @@ class CrsTransform:
         if tr is None:
             out[:, :2] = p[:, :2]
         else:
-            x, y = tr.transform(p[:, 0], p[:, 1], errcheck=False)
-            out[:, 0], out[:, 1] = x, y
+            units = self.spec if tr is self._forward else self.file  # of the output
+            fit = _affine(tr, p, _TOLERANCE / _metres(units)) if len(p) >= _AFFINE else None
+            if fit is not None:
+                lo, a, q0 = fit
+                dx, dy = p[:, 0] - lo[0], p[:, 1] - lo[1]
+                out[:, 0] = a[0, 0] * dx + a[0, 1] * dy + q0[0]
+                out[:, 1] = a[1, 0] * dx + a[1, 1] * dy + q0[1]
+            else:
+                out[:, 0], out[:, 1] = _transform(tr, p[:, 0], p[:, 1], self.threads)
             bad = np.isfinite(p[:, :2]).all(axis=1) & ~np.isfinite(out[:, :2]).all(axis=1)
             if bad.any():
                 i = int(np.flatnonzero(bad)[0])
@@ -421,10 +435,15 @@ class CrsTransform:
 
         Parameters
         ----------
-        old_file : (N, 3) float64
+        old_file : (N, 3) float32 or float64 ndarray
             The points as the file has them.
-        old_spec, new_spec : (N, 3) float64
+        old_spec, new_spec : (N, 3) float64 ndarray
             The points in the spec's CRS, before and after the deformation.
+
+        Returns
+        -------
+        (N, 3) ndarray
+            Of ``old_file``'s dtype.
         """
         ne = new_spec != old_spec
         moved = ne[:, 0] | ne[:, 1] | ne[:, 2]
@@ -468,13 +487,113 @@ class CrsTransform:
         return _keep_length(np.matmul(np.swapaxes(jac, 1, 2), _vectors(normals))[..., 0], normals)
 
     def bounds_to_spec(self, bounds: Any) -> np.ndarray:
-        """(2, 3) [lo, hi] in the spec's CRS of a box in the file's (of its corners and edge
-        midpoints: a box's image bends little over a tile)."""
-        b = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
-        t = np.array([0.0, 0.5, 1.0])
-        g = np.stack(np.meshgrid(t, t, t, indexing="ij"), axis=-1).reshape(-1, 3)
-        q = self.to_spec(b[0] + g * (b[1] - b[0]))
-        return np.stack([q.min(axis=0), q.max(axis=0)])
+        """A box containing the image in the spec's CRS of a box in the file's: ``(2, 3)`` [lo, hi]
+        (see :meth:`bounds_to_file`)."""
+        return _image(bounds, self.to_spec)
+
+    def bounds_to_file(self, bounds: Any) -> np.ndarray:
+        """A box containing the image in the file's CRS of a box in the spec's: ``(2, 3)`` [lo, hi];
+        infinite where the box is, or cannot be converted.
+
+        The transforms are smooth and one-to-one, so the image of a box is bounded by the image
+        of its boundary: its four sides are sampled at 64 intervals each, and the box of their
+        images widened by 1% of its size on every side (far more than the image of a side
+        bends between two samples).
+        """
+        return _image(bounds, self.to_file)
+
+
+def _image(bounds: Any, fn: Any) -> np.ndarray:
+    b = np.asarray(bounds, dtype=np.float64).reshape(2, 3)
+    everywhere = np.array([[-np.inf] * 3, [np.inf] * 3])
+    if not np.isfinite(b).all():
+        return everywhere
+    s = np.linspace(0.0, 1.0, 65)
+    x = b[0, 0] + s * (b[1, 0] - b[0, 0])
+    y = b[0, 1] + s * (b[1, 1] - b[0, 1])
+    xy = np.concatenate(
+        [np.column_stack([x, np.full_like(x, b[k, 1])]) for k in (0, 1)]
+        + [np.column_stack([np.full_like(y, b[k, 0]), y]) for k in (0, 1)]
+    )
+    pts = np.concatenate([np.column_stack([xy, np.full(len(xy), z)]) for z in b[:, 2]])
+    try:
+        q = fn(pts)
+    except InputError:  # a side beyond the CRS's area
+        return everywhere
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    pad = 0.01 * (hi - lo) + 1e-9 * np.maximum(np.abs(lo), np.abs(hi))
+    return np.stack([lo - pad, hi + pad])
+
+
+#: Points below which a transform runs on one thread.
+_PARALLEL = 1 << 16
+#: Points from which a transform is tried as an affine map over their bounds (see _affine).
+_AFFINE = 1 << 12
+#: Largest difference (metres) between pyproj and the affine map for that map to be used: about
+#: the rounding of pyproj's own arithmetic on projected coordinates (1e7 m * 2.2e-16 * a few).
+_TOLERANCE = 1e-8
+
+
+def _metres(crs: FileCrs) -> float:
+    """Metres per horizontal unit (a degree of latitude for degrees)."""
+    return crs.factors[0] * (6_371_000.0 if crs.geographic else 1.0)
+
+
+def _affine(tr: Any, p: np.ndarray, tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The transform over the bounds of ``p``'s x, y as an affine map, (lo, A, q0) with
+    ``q = A (p - lo) + q0``, where it is one to ``tol`` (output units), else None.
+
+    Over a tile, a change of units or of projection differs from an affine map by far less than
+    the rounding of the coordinates; where it does (longitude/latitude, continents), pyproj
+    transforms every point. The map is fitted at the 9 x 9 nodes of a grid over the bounds and
+    checked there and at the 8 x 8 cell centres against pyproj (the deviation of a smooth map
+    from its affine fit is largest at the corners, edges and centres of the cells).
+    """
+    x, y = p[:, 0], p[:, 1]
+    lo = np.array([np.fmin.reduce(x), np.fmin.reduce(y)])
+    hi = np.array([np.fmax.reduce(x), np.fmax.reduce(y)])
+    if not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+        return None
+    s = np.linspace(0.0, 1.0, 9)
+    c = (s[:-1] + s[1:]) / 2
+    gx, gy = np.meshgrid(s, s)
+    cx, cy = np.meshgrid(c, c)
+    u = np.concatenate([gx.ravel(), cx.ravel()]) * (hi[0] - lo[0])
+    v = np.concatenate([gy.ravel(), cy.ravel()]) * (hi[1] - lo[1])
+    qx, qy = tr.transform(u + lo[0], v + lo[1], errcheck=False)
+    q = np.column_stack([qx, qy])
+    if not np.isfinite(q).all():
+        return None
+    nodes = slice(0, 81)
+    m = np.column_stack([u, v, np.ones_like(u)])
+    coef, *_ = np.linalg.lstsq(m[nodes], q[nodes] - q[0], rcond=None)
+    if np.abs(m @ coef + q[0] - q).max() > tol:
+        return None
+    return lo, coef[:2].T.copy(), coef[2] + q[0]
+
+
+def _transform(tr: Any, x: np.ndarray, y: np.ndarray, threads: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """``tr.transform`` of whole arrays, in contiguous slices on several threads (pyproj's
+    Transformer is thread-safe and releases the GIL)."""
+    ox, oy = np.array(x, dtype=np.float64), np.array(y, dtype=np.float64)  # contiguous copies
+    n = len(ox)
+    if threads is None:
+        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    k = max(1, min(int(threads), n // _PARALLEL))
+    if k == 1:
+        tr.transform(ox, oy, errcheck=False, inplace=True)
+        return ox, oy
+    from concurrent.futures import ThreadPoolExecutor
+
+    cuts = np.linspace(0, n, k + 1).astype(np.int64)
+
+    def part(i: int) -> None:
+        a, b = int(cuts[i]), int(cuts[i + 1])
+        tr.transform(ox[a:b], oy[a:b], errcheck=False, inplace=True)
+
+    with ThreadPoolExecutor(k) as pool:
+        list(pool.map(part, range(k)))
+    return ox, oy
 
 
 def _vectors(normals: Any) -> np.ndarray:

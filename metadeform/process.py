@@ -89,19 +89,20 @@ class Tally:
         self.r, self.d, self.check, self.fail = report, deformer, check or fail_on_fold, fail_on_fold
         if self.check:
             self.r.min_det, self.r.folded = 1.0, 0
-        #: (2, 3) [lo, hi] of the finite points seen in the spec's CRS (kept by :func:`deform_chunk`
-        #: where a CRS transform runs; None before any)
-        self.spec_bounds: np.ndarray | None = None
+        #: (2, 3) [lo, hi] of the finite points seen, in the file's coordinates (kept by
+        #: :func:`deform_chunk` where a CRS transform runs; None before any)
+        self.bounds: np.ndarray | None = None
 
     def extent(self, points: np.ndarray) -> None:
-        """Widen :attr:`spec_bounds` to the finite points of ``points`` (N, 3)."""
-        fin = np.isfinite(points).all(axis=1)
-        if fin.any():
-            p = points[fin] if not fin.all() else points
-            b = np.stack([p.min(axis=0), p.max(axis=0)]).astype(np.float64)
-            if self.spec_bounds is not None:
-                b = np.stack([np.minimum(b[0], self.spec_bounds[0]), np.maximum(b[1], self.spec_bounds[1])])
-            self.spec_bounds = b
+        """Widen :attr:`bounds` to the points of ``points`` (N, 3)."""
+        if len(points):
+            # column by column (numpy's reductions along an axis of length 3 are slow); NaN
+            # ignored (fmin, fmax), an infinite coordinate widens the bounds to infinity
+            cols = [points[:, j] for j in range(3)]
+            b = np.array([[np.fmin.reduce(c) for c in cols], [np.fmax.reduce(c) for c in cols]], dtype=np.float64)
+            if self.bounds is not None:
+                b = np.stack([np.minimum(b[0], self.bounds[0]), np.maximum(b[1], self.bounds[1])])
+            self.bounds = b
 
     def count(self, points: int, moved: int, nonfinite: int, displaced: int | None = None) -> None:
         """Counts of a chunk deformed in place (its fold check is :meth:`fold`, before);
@@ -173,17 +174,23 @@ def deform_chunk(
     weights: np.ndarray | None = None,
     keep_normals: bool = False,
     crs: crs_.CrsTransform | None = None,
+    near: np.ndarray | None = None,
 ) -> None:
     """Deform one chunk of a streamed file and write it: its records in place where the reader
     gives them (:class:`metadeform.io.Records`), else through arrays.
     The normals are carried in the same pass (J^-T n) unless ``keep_normals``. With ``crs`` (the
     spec's coordinates are in another CRS than the file's), through arrays: the points into the
-    spec's CRS, deformed there, the moved ones back (:meth:`metadeform.crs.CrsTransform.back`)."""
+    spec's CRS, deformed there, the moved ones back (:meth:`metadeform.crs.CrsTransform.back`);
+    ``near`` (K, 2, 3), boxes in the file's coordinates around the constraints' regions: only
+    the points inside them are transformed (the others cannot move)."""
     if crs is not None:
-        new, normals, there = _deform_in(d, crs, chunk.points, chunk.normals, weights, keep_normals)
-        tally.fold(chunk.start, there, weights)  # det J in the spec's CRS
+        if tally.check:  # det J in the spec's CRS, at every point
+            near = None
+        new, normals, there = _deform_in(d, crs, chunk.points, chunk.normals, weights, keep_normals, near)
+        if there is not None:
+            tally.fold(chunk.start, there, weights)
         tally.add(chunk.start, chunk.points, new, weights, fold=False, records=chunk.records)
-        tally.extent(there)
+        tally.extent(chunk.points)
         writer.write(chunk, new, normals)
         return
     if chunk.records is not None:
@@ -245,9 +252,54 @@ def _deform_in(
     normals: np.ndarray | None,
     weights: np.ndarray | None,
     keep_normals: bool,
+    near: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """(new points, their normals, the old points in the spec's CRS or None): deformed in the
+    spec's CRS, the points the deformation leaves where they were (and their normals) as the file
+    has them. With ``near`` (K, 2, 3 boxes in the file's coordinates) only the points inside a
+    box are transformed (the others are outside every constraint's region), and the third item
+    is None."""
+    if near is None:
+        return _deform_there(d, t, points, normals, weights, keep_normals)
+    sel = np.zeros(len(points), dtype=bool)
+    for lo, hi in near:  # a loop over the boxes (a few), each over the whole chunk
+        sel |= (
+            (points[:, 0] >= lo[0])
+            & (points[:, 0] <= hi[0])
+            & (points[:, 1] >= lo[1])
+            & (points[:, 1] <= hi[1])
+            & (points[:, 2] >= lo[2])
+            & (points[:, 2] <= hi[2])
+        )
+    if not sel.any():
+        return points, normals, None
+    carry = normals is not None and not keep_normals
+    new, turned, _ = _deform_there(
+        d,
+        t,
+        points[sel],
+        normals[sel] if carry and normals is not None else None,
+        None if weights is None else weights[sel],
+        keep_normals,
+    )
+    out = np.array(points, copy=True)
+    out[sel] = new
+    if not carry or normals is None or turned is None:
+        return out, normals, None
+    out_normals = np.array(normals, copy=True)
+    out_normals[sel] = turned
+    return out, out_normals, None
+
+
+def _deform_there(
+    d: Deformer,
+    t: crs_.CrsTransform,
+    points: np.ndarray,
+    normals: np.ndarray | None,
+    weights: np.ndarray | None,
+    keep_normals: bool,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
-    """(new points, their normals, the old points in the spec's CRS): deformed in the spec's CRS,
-    the points the deformation leaves where they were (and their normals) as the file has them."""
+    """:func:`_deform_in` of every point given."""
     there = t.to_spec(points)
     if normals is None or keep_normals:
         return t.back(points, there, d(there, weights=weights)), normals, there
@@ -262,10 +314,22 @@ def _deform_in(
     return new, out, there
 
 
+def _near(d: Deformer, t: crs_.CrsTransform) -> np.ndarray | None:
+    """Boxes in the file's coordinates containing the constraints' regions (K, 2, 3); one box
+    around them all beyond 32 constraints; None where one is unbounded."""
+    regions = d.bounds()
+    if not len(regions):
+        return None
+    if len(regions) > 32:
+        regions = np.stack([regions[:, 0].min(axis=0), regions[:, 1].max(axis=0)])[None]
+    boxes = np.stack([t.bounds_to_file(r) for r in regions])  # a loop over constraints
+    return None if not np.isfinite(boxes).all() else boxes
+
+
 def _no_region(d: Deformer, src: str, bounds: np.ndarray | None, way: crs_.Coordinates) -> None:
     """Warn (one line) when no constraint's influence region meets the file's bounds (in the
     spec's coordinates): the spec and the file are probably in different coordinates."""
-    if bounds is None or not len(d):
+    if bounds is None or np.isnan(bounds).any() or not len(d):
         return
     regions = d.bounds()  # (K, 2, 3)
     meets = (regions[:, 0, :] <= bounds[1]) & (regions[:, 1, :] >= bounds[0])
@@ -298,14 +362,14 @@ def _file_bounds(src: str, options: dict[str, Any]) -> np.ndarray | None:
     if b is not None:
         return b
     acc = Tally.__new__(Tally)
-    acc.spec_bounds = None
+    acc.bounds = None
     if io.format_of(src).open is None:
         acc.extent(io.read(src, **options).points)
     else:
         with io.open(src, **options) as reader:
             for c in reader.chunks():
                 acc.extent(c.points)
-    return acc.spec_bounds
+    return acc.bounds
 
 
 def _deform_arrays(
@@ -393,7 +457,8 @@ def deform_file(
     if crs is None and isinstance(deformer, (dict, str, os.PathLike)):
         crs = load_spec(deformer).get("crs")
     way = crs_.coordinates(src, None if crs is None else spec_crs({"crs": crs}), file_crs)
-    t = way.transform  # None: the file's coordinates are the spec's
+    t = None if way.transform is None else way.transform.with_threads(d.threads)  # None: the spec's coordinates
+    near = None if t is None else _near(d, t)
     report = FileReport(src, dst, crs=way.report)
     tally = Tally(report, d, check, fail_on_fold)
 
@@ -406,7 +471,7 @@ def deform_file(
             with reader.writer(dst) as writer:
                 for c in reader.chunks(chunk):
                     w = None if mask is None else mask.weights(c.attributes, src)
-                    deform_chunk(d, c, writer, tally, w, keep_normals, t)
+                    deform_chunk(d, c, writer, tally, w, keep_normals, t, near)
         report.streamed = not isinstance(reader, WholeFileReader)
     else:
         g = io.read(src, **options)
@@ -415,10 +480,11 @@ def deform_file(
             new, normals = _deform_arrays(d, g.points, g.normals, w, keep_normals)
             tally.add(0, g.points, new, w)
         else:
-            new, normals, there = _deform_in(d, t, g.points, g.normals, w, keep_normals)
-            tally.fold(0, there, w)
+            new, normals, there = _deform_in(d, t, g.points, g.normals, w, keep_normals, None if check else near)
+            if there is not None:
+                tally.fold(0, there, w)
             tally.add(0, g.points, new, w, fold=False)
-            tally.extent(there)
+            tally.extent(g.points)
         loose = None
         if g.loose_normals is not None and not keep_normals:
             if mask is not None:
@@ -435,6 +501,7 @@ def deform_file(
                 loose = t.normals_to_file(t.back(at, there, d(there)), turned).astype(np.asarray(n).dtype)
         report.dropped = io.write(g.with_points(new, normals, loose), dst, drop_attributes=drop_attributes)
     if report.moved == 0 and report.points:
-        _no_region(d, src, tally.spec_bounds if t is not None else _file_bounds(src, options), way)
+        seen = None if t is None or tally.bounds is None else t.bounds_to_spec(tally.bounds)
+        _no_region(d, src, seen if t is not None else _file_bounds(src, options), way)
     report.seconds = time.perf_counter() - t0
     return report

@@ -65,7 +65,7 @@ def make_las(path, crs, xyz, version="1.2", point_format=3, geo_keys=()):
     return path
 
 
-def tile(rng, centre, unit, n=4000):
+def tile(rng, centre, unit, n=6000):
     """Points in a 1 km square (in ``unit`` metres per unit) around ``centre`` (file units), none
     within 1 m of the constraint's radius (so that which points move is not a rounding question)."""
     half = 500.0 / unit
@@ -569,3 +569,44 @@ def test_corrupt_las_is_the_readers_one_line(tmp_path, rng, capsys):
     spec = write_spec(tmp_path, point_spec([0.0, 0.0, 0.0], "EPSG:32139"))
     code, _, err = run(["deform", spec, tmp_path / "cut.las", "-o", tmp_path / "o.las"], capsys)
     assert code == 2 and len(err.strip().splitlines()) == 1 and "truncated" in err
+
+
+@pytest.mark.parametrize(
+    "src, dst, lonlat, exact",
+    [
+        ("EPSG:2277", "EPSG:32139", (-97.7, 30.3), False),  # a change of units: affine over a tile
+        ("EPSG:2994", "EPSG:2993", (-122.6, 45.5), False),  # another projection: affine to 1e-9 m
+        ("EPSG:4326", "EPSG:32615", (-93.0, 45.0), True),  # degrees: pyproj for every point
+    ],
+)
+def test_transform_equals_pyprojs(src, dst, lonlat, exact, rng):
+    fc = parse_crs(src, "--crs", "--crs")
+    t = transform(fc, dst)
+    centre = np.array(lonlat) if fc.geographic else to_projected(src, *lonlat)
+    half = 0.01 if fc.geographic else 2000.0
+    p = np.column_stack([rng.uniform(-half, half, (20000, 2)) + centre, rng.uniform(0, 100, 20000)])
+    tr = pyproj.Transformer.from_crs(src, dst, always_xy=True)
+    want = np.column_stack([*tr.transform(p[:, 0], p[:, 1]), p[:, 2] * fc.factors[2] / t.spec.factors[2]])
+    got = t.to_spec(p)
+    if exact:
+        np.testing.assert_array_equal(got, want)
+    else:  # the affine map: within the rounding of pyproj's own arithmetic
+        assert np.abs(got - want).max() <= 1e-8
+    back = t.to_file(got)
+    assert np.abs(back - p).max() <= (1e-12 if fc.geographic else 1e-7)
+
+
+def test_only_points_near_the_regions_are_transformed_and_nothing_changes(tmp_path, rng):
+    centre = to_projected("EPSG:2277", -97.7, 30.3)
+    src = make_las(tmp_path / "in.las", "EPSG:2277", tile(rng, centre, FT_US, n=20000))
+    tr = pyproj.Transformer.from_crs("EPSG:2277", "EPSG:32139", always_xy=True)
+    c_m = np.array([*tr.transform(*centre), 125.0])
+    spec = point_spec(c_m + [250.0, 0.0, 0.0], "EPSG:32139")
+    spec["constraints"].append(
+        dict(spec["constraints"][0], center=(c_m - [0.0, 300.0, 0.0]).tolist(), radius=80.0, plateau=40.0)
+    )
+    # with check, every point is transformed (det J everywhere); without, those near a region
+    a = deform_file(spec, src, tmp_path / "a.las", chunk=3000)
+    b = deform_file(spec, src, tmp_path / "b.las", chunk=3000, check=True)
+    assert (tmp_path / "a.las").read_bytes() == (tmp_path / "b.las").read_bytes()
+    assert a.moved == b.moved > 100 and b.min_det is not None and 0 < b.min_det < 1
