@@ -212,9 +212,11 @@ def test_pymeshlab_range_scan_converts_to_pcd_keeping_its_properties(tmp_path, f
     )
     args = ["deform", str(spec), str(face000_ply), "-o", str(tmp_path / "face.pcd")]
     assert main(args) == 2
-    assert "the pcd format cannot hold faces, PLY element 'camera' of " in capsys.readouterr().err
+    # its header's comment, its camera element, its faces' flags and quality
+    lost = "faces, ply/comments, ply/element/camera, ply/element/face"
+    assert f"the pcd format cannot hold {lost} of " in capsys.readouterr().err
     assert main([*args, "--drop-attributes", "-q"]) == 0
-    assert "dropped faces, PLY element 'camera'" in capsys.readouterr().err
+    assert f"dropped {lost}" in capsys.readouterr().err
     back = mio.read(tmp_path / "face.pcd")
     for name in ("flags", "quality"):
         assert back.attributes[name].dtype == g.attributes[name].dtype

@@ -12,6 +12,7 @@ element has the same layout with 3 vertex indices.
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import IO, Any, NoReturn
 
@@ -21,10 +22,22 @@ from ..errors import FormatError, InputError
 from . import _text
 from ._format import bytes_format, lost_except
 from ._geometry import Geometry
-from ._ply_header import ENCODINGS, FACE_LISTS, POSITION, Header, parse_header, pick, typed_columns, vertex_roles
+from ._ply_header import (
+    ENCODINGS,
+    FACE_LISTS,
+    POSITION,
+    TYPES,
+    Element,
+    Header,
+    Prop,
+    parse_header,
+    pick,
+    typed_columns,
+    vertex_roles,
+)
 from ._store import store
 
-__all__ = ["FORMAT", "ENCODINGS", "read", "write"]
+__all__ = ["FORMAT", "ENCODINGS", "read", "write_same", "write_fresh"]
 
 
 @dataclass(frozen=True)
@@ -60,16 +73,15 @@ def _check_faces(path: str, faces: np.ndarray, n: int) -> np.ndarray:
 def read(path: str, data: bytes) -> Geometry:
     """Parse the bytes of a PLY file (see :func:`metadeform.io.read`)."""
     header = parse_header(path, data)
-    elements = header.elements
     roles = vertex_roles(path, header)
     vi, vertex, nrm_names, types = roles.index, roles.element, roles.normals, roles.types
     wanted = tuple(types)
     n = vertex.count
     if header.format == "ascii":
-        original, vstart, vend, faces = _read_ascii(path, data, header, vi, wanted)
+        original, vstart, vend, faces, extents = _read_ascii(path, data, header, vi, wanted)
         vdtype = None
     else:
-        original, vstart, vend, faces, vdtype = _read_binary(path, data, header, vi, wanted)
+        original, vstart, vend, faces, vdtype, extents = _read_binary(path, data, header, vi, wanted)
     if faces is not None:
         faces = _check_faces(path, faces, n)
 
@@ -82,11 +94,7 @@ def read(path: str, data: bytes) -> Geometry:
     points = stack(POSITION)
     normals = stack(nrm_names) if nrm_names else None
     attributes = {k: v for k, v in original.items() if k not in POSITION + (nrm_names or ())}
-    extras = [
-        f"PLY element '{e.name}'"
-        for e in elements
-        if e.name != "vertex" and not (e.name == "face" and faces is not None)
-    ]
+    metadata = _metadata(data, header, extents, faces)
     state = _PlyState(
         data=data,
         header=header,
@@ -102,8 +110,87 @@ def read(path: str, data: bytes) -> Geometry:
         n_columns=len(vertex.props),
     )
     return Geometry(
-        points, normals, faces, attributes=attributes, extras=extras, format="ply", source=path, _state=state
+        points, normals, faces, attributes=attributes, metadata=metadata, format="ply", source=path, _state=state
     )
+
+
+# ------------------------------------------------------------------------------------- metadata
+
+#: The metadata items of a PLY file (:attr:`Geometry.metadata`): the header's layout, its
+#: ``comment`` and ``obj_info`` lines, and each element other than the vertex element.
+LAYOUT, COMMENTS, OBJ_INFO, ELEMENT = "ply/layout", "ply/comments", "ply/obj_info", "ply/element/"
+_LINE_KINDS = {"comment": COMMENTS, "obj_info": OBJ_INFO}
+#: The comment of a PLY file that metadeform wrote fresh: layout (kept with the header's lines),
+#: not content a conversion would lose.
+_OWN_COMMENT = "comment written by metadeform"
+
+
+def _metadata(data: bytes, header: Header, extents: dict, faces: np.ndarray | None) -> dict[str, bytes]:
+    """What a fresh PLY write needs to give back this file: the header's lines (``ply/layout``:
+    JSON of the format, the element and property declarations in order, and every line, with
+    the ``comment`` and ``obj_info`` lines in their own items, ``ply/comments`` and
+    ``ply/obj_info``, JSON lists of the lines as in the file), and each element other than the
+    vertex element, its bytes as in the file (``ply/element/<name>``). metadeform's own comment of
+    a file it wrote is a line of the layout. A ``face`` element that is
+    nothing but the triangles of :attr:`Geometry.faces`, in the bytes a fresh write gives them,
+    is not kept twice."""
+    lines: list = []
+    kept: dict[str, list[str]] = {COMMENTS: [], OBJ_INFO: []}
+    elements: list[dict] = []
+    for line in data[: header.length].decode("latin-1").split("\n")[:-1]:
+        words = line.split()
+        key = _LINE_KINDS.get(words[0]) if words and line != _OWN_COMMENT else None
+        if key is not None:
+            lines.append({key.split("/")[1]: len(kept[key])})
+            kept[key].append(line)
+            continue
+        lines.append(line)
+        if words and words[0] == "element" and len(words) == 3:
+            elements.append({"name": words[1], "count": int(words[2]), "properties": []})
+        elif words and words[0] == "property" and elements:
+            elements[-1]["properties"].append(words[1:])
+    layout = {"format": header.format, "version": header.version, "elements": elements, "lines": lines}
+    out = {LAYOUT: json.dumps(layout).encode()}
+    out.update({key: json.dumps(v).encode() for key, v in kept.items() if v})
+    endian = header.endian
+    for el in header.elements:
+        if el.name == "vertex":
+            continue
+        start, end = extents[el.name]
+        raw = data[start:end]
+        if (
+            el.name == "face"
+            and faces is not None
+            and _face_decl(el) is not None
+            and raw == _face_bytes(faces, el, header.format, endian)
+        ):
+            continue
+        out[ELEMENT + el.name] = raw
+    return out
+
+
+def _face_decl(el: Any) -> Any:
+    """The list property of a face element that has nothing else, else None."""
+    if len(el.props) == 1 and el.props[0].is_list and el.props[0].name in FACE_LISTS:
+        return el.props[0]
+    return None
+
+
+def _face_bytes(faces: np.ndarray, el: Any, fmt: str, endian: str) -> bytes:
+    """The records of a face element (one list property, see :func:`_face_decl`) holding the
+    triangles ``faces``, in the element's types: ``3 a b c`` lines for ascii."""
+    prop = _face_decl(el)
+    faces = np.asarray(faces)
+    info = np.iinfo(prop.type) if np.dtype(prop.type).kind in "iu" else None
+    if info is not None and faces.size and (faces.min() < info.min or faces.max() > info.max):
+        raise InputError(f"faces: vertex indices up to {faces.max()} do not fit the face element's {prop.type}")
+    if fmt == "ascii":
+        cols = [_text.format_values(faces[:, j].astype(np.dtype(prop.type))) for j in range(3)]
+        return _text.rows_to_bytes([b"3 ", cols[0], b" ", cols[1], b" ", cols[2], b"\n"], len(faces))
+    rec = np.empty(len(faces), dtype=[("n", endian + prop.count_type), ("v", endian + prop.type, (3,))])
+    rec["n"] = 3
+    rec["v"] = faces
+    return rec.tobytes()
 
 
 # --------------------------------------------------------------------------------------- binary
@@ -113,9 +200,11 @@ def _read_binary(path, data, header, vi, wanted):
     endian = "<" if header.format == "binary_little_endian" else ">"
     elements = header.elements
     off = header.length
+    extents = {}
     for el in elements[:vi]:
         if not el.fixed:
             _fail(path, f"binary PLY element '{el.name}' before the vertex element has list properties; not supported")
+        extents[el.name] = (off, off + el.count * el.itemsize)
         off += el.count * el.itemsize
         if off > len(data):
             _fail(path, f"truncated: the file ends inside element '{el.name}' (before the vertices)")
@@ -130,53 +219,129 @@ def _read_binary(path, data, header, vi, wanted):
         )
     rec = np.frombuffer(data, dtype=vdtype, count=vertex.count, offset=off)
     original = {name: rec[name].astype(rec.dtype[name].newbyteorder("=")) for name in wanted}
-    faces = _walk_binary_tail(path, data, off + need, elements[vi + 1 :], endian)
-    return original, off, off + need, faces, vdtype
+    faces, after = _walk_binary_tail(path, data, off + need, elements[vi + 1 :], endian)
+    return original, off, off + need, faces, vdtype, {**extents, **after}
+
+
+def _first_record(path, data, pos, el, endian):
+    """The record type of the first record of the list element ``el`` at ``pos`` (its lists'
+    lengths as that record has them) and ``[(property index, list length)]``."""
+    fields, lists, p = [], [], pos
+    for j, prop in enumerate(el.props):
+        if not prop.is_list:
+            fields.append((f"v{j}", endian + prop.type))
+            p += np.dtype(prop.type).itemsize
+            continue
+        csize = np.dtype(prop.count_type).itemsize
+        if p + csize > len(data):
+            _fail(path, f"truncated: the file ends inside element '{el.name}'")
+        k = int(np.frombuffer(data, dtype=endian + prop.count_type, count=1, offset=p)[0])
+        if k < 0:
+            _fail(path, f"element '{el.name}' record 0: negative list length {k} for '{prop.name}'")
+        fields.append((f"c{j}", endian + prop.count_type))
+        fields.append((f"v{j}", endian + prop.type, (k,)))
+        lists.append((j, k))
+        p += csize + k * np.dtype(prop.type).itemsize
+        if p > len(data):
+            _fail(
+                path,
+                f"truncated or corrupt: element '{el.name}' record 0 has a list "
+                f"'{prop.name}' of {k} items, past the end of the file",
+            )
+    return np.dtype(fields), lists
+
+
+def _uniform(data, pos, el, rec_dt, lists):
+    """The element's records as one structured array when every record has the first one's
+    layout (``rec_dt``), else None."""
+    if el.count * rec_dt.itemsize > len(data) - pos:
+        return None
+    rec = np.frombuffer(data, dtype=rec_dt, count=el.count, offset=pos)
+    return rec if all(bool((rec[f"c{j}"] == k).all()) for j, k in lists) else None
+
+
+def _triangles(rec, el, lists):
+    """The (F, 3) vertex indices of uniform face records with 3-vertex lists, else None."""
+    for j, k in lists:
+        if el.props[j].name in FACE_LISTS and k == 3:
+            return rec[f"v{j}"]
+    return None
+
+
+def _count_at(region: np.ndarray, at: np.ndarray, code: str, endian: str) -> np.ndarray:
+    """The integers of type ``code`` (file byte order ``endian``) at the byte offsets ``at`` of
+    ``region``, as int64 (-1 where an 8-byte count does not fit an int64)."""
+    dt = np.dtype(code)
+    size = dt.itemsize
+    value = np.zeros(len(at), dtype=np.uint64)
+    order = range(size) if endian == "<" else range(size - 1, -1, -1)
+    for shift, i in enumerate(order):  # the count's bytes, at most 8
+        value |= region[at + i].astype(np.uint64) << np.uint64(8 * shift)
+    out = value.view(np.int64)
+    if dt.kind == "i" and size < 8:
+        out = np.where(out >= 1 << (8 * size - 1), out - (1 << (8 * size)), out)
+    return out
+
+
+def _list_end(data: bytes, pos: int, el: Any, endian: str) -> int | None:
+    """The offset just past the ``el.count`` variable-size records of ``el`` that start at ``pos``,
+    or None where they run past the end of ``data``.
+
+    Where a record starts depends on every record before it, so no array operation finds the
+    ends directly: the start of the next record is computed for a record starting at every byte
+    offset at once, and the ``count``-th successor of ``pos`` found by doubling (``log2(count)``
+    gathers of one int64 per byte of the rest of the file)."""
+    region = np.frombuffer(data, dtype=np.uint8, offset=pos)
+    size = len(region)
+    past = size + 1
+    nxt = np.arange(size + 2, dtype=np.int64)  # candidate starts 0..size, and `past`
+    for prop in el.props:
+        if not prop.is_list:
+            nxt += np.dtype(prop.type).itemsize
+        else:
+            csize = np.dtype(prop.count_type).itemsize
+            ok = nxt + csize <= size
+            k = _count_at(region, np.where(ok, nxt, 0), prop.count_type, endian) if size >= csize else nxt * 0
+            ok &= k >= 0
+            nxt = np.where(ok, nxt + csize + k * np.dtype(prop.type).itemsize, past)
+        np.minimum(nxt, past, out=nxt)
+    nxt[past] = past
+    cur, count = 0, el.count
+    while count:
+        if count & 1:
+            cur = int(nxt[cur])
+            if cur > size:
+                return None
+        count >>= 1
+        if count:
+            nxt = nxt[nxt]
+    return pos + cur
 
 
 def _walk_binary_tail(path, data, pos, after, endian):
-    """Check the elements after the vertices (sizes) and decode triangles where possible."""
+    """Check the elements after the vertices (sizes), decode triangles where possible, and find
+    each element's byte range (the last one's runs to the end of the file, trailing bytes
+    included)."""
     faces = None
+    extents = {}
     for i, el in enumerate(after):
+        last = i == len(after) - 1
         remaining = len(data) - pos
         if el.fixed:
             size = el.count * el.itemsize
             if size > remaining:
                 _fail(path, f"truncated: element '{el.name}' needs {size} bytes, the file has {remaining} left")
+            extents[el.name] = (pos, len(data) if last else pos + size)
             pos += size
             continue
         if el.count == 0:
+            extents[el.name] = (pos, len(data) if last else pos)
             continue
         # Layout of the first record; the element is "uniform" if every record has it.
-        fields, lists, p = [], [], pos
-        for j, prop in enumerate(el.props):
-            if not prop.is_list:
-                fields.append((f"v{j}", endian + prop.type))
-                p += np.dtype(prop.type).itemsize
-                continue
-            csize = np.dtype(prop.count_type).itemsize
-            if p + csize > len(data):
-                _fail(path, f"truncated: the file ends inside element '{el.name}'")
-            k = int(np.frombuffer(data, dtype=endian + prop.count_type, count=1, offset=p)[0])
-            if k < 0:
-                _fail(path, f"element '{el.name}' record 0: negative list length {k} for '{prop.name}'")
-            fields.append((f"c{j}", endian + prop.count_type))
-            fields.append((f"v{j}", endian + prop.type, (k,)))
-            lists.append((j, k))
-            p += csize + k * np.dtype(prop.type).itemsize
-            if p > len(data):
-                _fail(
-                    path,
-                    f"truncated or corrupt: element '{el.name}' record 0 has a list "
-                    f"'{prop.name}' of {k} items, past the end of the file",
-                )
-        size = el.count * (p - pos)
-        uniform = size <= remaining
-        if uniform:
-            rec = np.frombuffer(data, dtype=np.dtype(fields), count=el.count, offset=pos)
-            uniform = all(bool((rec[f"c{j}"] == k).all()) for j, k in lists)
-        if not uniform:
-            # Variable-length records: keep them raw; only a lower bound on the size is checked.
+        rec_dt, lists = _first_record(path, data, pos, el, endian)
+        rec = _uniform(data, pos, el, rec_dt, lists)
+        if rec is None:
+            # Variable-length records, kept raw.
             least = sum(e.count * e.min_itemsize() for e in after[i:])
             if least > remaining:
                 _fail(
@@ -184,19 +349,28 @@ def _walk_binary_tail(path, data, pos, after, endian):
                     f"truncated: elements {', '.join(repr(e.name) for e in after[i:])} need at "
                     f"least {least} bytes, the file has {remaining} left",
                 )
-            return faces
+            if last:  # only the lower bound above is checked
+                extents[el.name] = (pos, len(data))
+                return faces, extents
+            end = _list_end(data, pos, el, endian)
+            if end is None:
+                _fail(path, f"truncated or corrupt: the records of element '{el.name}' run past the end of the file")
+            extents[el.name] = (pos, end)
+            pos = end
+            continue
         if el.name == "face" and faces is None:
-            for j, k in lists:
-                if el.props[j].name in FACE_LISTS and k == 3:
-                    faces = rec[f"v{j}"]
+            faces = _triangles(rec, el, lists)
+        size = el.count * rec_dt.itemsize
+        extents[el.name] = (pos, len(data) if last else pos + size)
         pos += size
     trailing = data[pos:]
     if trailing.strip(b" \t\r\n\0"):
-        last = f"element '{after[-1].name}'" if after else "the vertex element"
+        last_name = f"element '{after[-1].name}'" if after else "the vertex element"
         _fail(
-            path, f"{len(trailing)} unexpected bytes after {last} (do the element counts in the header match the data?)"
+            path,
+            f"{len(trailing)} unexpected bytes after {last_name} (do the element counts in the header match the data?)",
         )
-    return faces
+    return faces, extents
 
 
 # ---------------------------------------------------------------------------------------- ascii
@@ -208,6 +382,11 @@ def _read_ascii(path, data, header, vi, wanted):
     ls = _text.line_starts(body)
     n_lines = len(ls) - 1
     skip = sum(e.count for e in elements[:vi])
+    extents = {}
+    line = 0
+    for el in elements[:vi]:  # enough lines: checked with the vertex lines' count below
+        extents[el.name] = (line, line + el.count)
+        line += el.count
     vertex = elements[vi]
     n = vertex.count
     first_line = header.n_lines + 1  # file line number of body line 0
@@ -250,6 +429,7 @@ def _read_ascii(path, data, header, vi, wanted):
             _fail(path, f"truncated: element '{el.name}' needs {el.count} lines, found {n_lines - line}")
         if el.name == "face" and faces is None and el.count:
             faces = _ascii_triangles(body[ls[line] : ls[line + el.count]], el)
+        extents[el.name] = (line, line + el.count)
         line += el.count
     rest = body[ls[line] :]
     if (~_text.WHITESPACE[rest]).any():
@@ -258,7 +438,13 @@ def _read_ascii(path, data, header, vi, wanted):
             f"line {first_line + line}: unexpected data after the last element (do the "
             f"element counts in the header match the data?)",
         )
-    return original, header.length + vs, header.length + ve, faces
+    # byte ranges of the lines; the last element's runs to the end of the file
+    last = elements[-1].name
+    spans = {
+        name: (header.length + int(ls[a]), len(data) if name == last else header.length + int(ls[b]))
+        for name, (a, b) in extents.items()
+    }
+    return original, header.length + vs, header.length + ve, faces, spans
 
 
 def _ascii_triangles(block, el):
@@ -283,20 +469,14 @@ def _ascii_triangles(block, el):
 # ---------------------------------------------------------------------------------------- write
 
 
-def write(geometry: Geometry, f: IO[bytes]) -> None:
-    """Write ``geometry`` to the open binary file ``f``.
-
-    A geometry read from a PLY file is written in the file's own format with its header and every
-    element and property kept; vertex positions (and normals) are stored in the file's property
-    types, and values that did not change keep their exact bytes (ASCII: their exact text; changed
-    values get the shortest text that reads back to the same number). Other geometries are written
-    as ``binary_little_endian`` with ``x y z`` (``nx ny nz``) and, when present, a ``face``
-    element.
-    """
-    state = geometry._state if isinstance(geometry._state, _PlyState) else None
-    if state is None:
-        _write_fresh(geometry, f)
-        return
+def write_same(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry read from a PLY file back to the open binary file ``f``, in the file's own
+    format with its header and every element and property kept: vertex positions (and normals)
+    are stored in the file's property types, and values that did not change keep their exact
+    bytes (ASCII: their exact text; changed values get the shortest text that reads back to the
+    same number)."""
+    state = geometry._state
+    assert isinstance(state, _PlyState)  # io.write calls this for a geometry read from a PLY file
     points = geometry.points
     if points.shape[0] != state.n:
         raise InputError(f"geometry.points: expected {state.n} rows (the file's vertices), got {points.shape[0]}")
@@ -371,9 +551,244 @@ def _columns(name: str, values: np.ndarray) -> list[tuple[str, np.ndarray]]:
     return [(f"{name}_{j}", values[:, j]) for j in range(values.shape[1])]
 
 
-def _write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+def _texts(values: np.ndarray) -> np.ndarray:
+    """The ASCII PLY text of values: floats the shortest that reads back to the same value of their
+    type, integers their decimal digits (64-bit ones too)."""
+    return _text.format_values(values) if values.dtype.kind == "f" else np.asarray(values).astype("S")
+
+
+def _metadata_json(geometry: Geometry, key: str) -> Any:
+    raw = geometry.metadata.get(key)
+    if raw is None:
+        return None
+    try:
+        return json.loads(raw)
+    except ValueError as exc:
+        raise InputError(f"metadata[{key!r}]: not JSON ({exc})") from None
+
+
+def _metadata_lines(geometry: Geometry, key: str) -> list[str] | None:
+    """A JSON list of header lines (``ply/comments``, ``ply/obj_info``), checked."""
+    value = _metadata_json(geometry, key)
+    if value is None:
+        return None
+    if not isinstance(value, list) or not all(isinstance(v, str) and "\n" not in v for v in value):
+        raise InputError(f"metadata[{key!r}]: expected a JSON list of header lines")
+    return value
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """The header a fresh write reproduces (``ply/layout`` with its comments and obj_info)."""
+
+    lines: list  # every header line, "ply" to "end_header"
+    header: Header
+    props: dict  # element name -> the words after "property" of each of its property lines
+
+
+def _layout(geometry: Geometry) -> _Layout | None:
+    """The ``ply/layout`` item of ``geometry`` with the comment and obj_info lines it still has
+    merged in, parsed; None where it has none."""
+    spec = _metadata_json(geometry, LAYOUT)
+    if spec is None:
+        return None
+    where = f"metadata[{LAYOUT!r}]"
+    if not isinstance(spec, dict) or not isinstance(spec.get("lines"), list):
+        raise InputError(f"{where}: expected a JSON object with the header's 'lines'")
+    kept = {k.split("/")[1]: _metadata_lines(geometry, k) for k in (COMMENTS, OBJ_INFO)}
+    lines: list[str] = []
+    for entry in spec["lines"]:
+        if isinstance(entry, str) and "\n" not in entry:
+            lines.append(entry)
+            continue
+        if not (isinstance(entry, dict) and len(entry) == 1):
+            raise InputError(f"{where}: a line is {entry!r}, expected a string or {{'comments': index}}")
+        ((kind, k),) = entry.items()
+        if kind not in kept or isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise InputError(f"{where}: a line is {entry!r}, expected {{'comments' or 'obj_info': index}}")
+        source = kept[kind]
+        if source is not None and k < len(source):  # None: the item was dropped
+            lines.append(source[k])
+    try:
+        data = ("\n".join(lines) + "\n").encode("latin-1")
+        header = parse_header(where, data)
+        vertex_roles(where, header)
+    except UnicodeEncodeError:
+        raise InputError(f"{where}: a header line has characters beyond latin-1") from None
+    except FormatError as exc:
+        raise InputError(str(exc)) from None
+    props: dict[str, list[list[str]]] = {}
+    current = None
+    for line in lines:
+        words = line.split()
+        if words[:1] == ["element"]:
+            current = words[1]
+            props[current] = []
+        elif words[:1] == ["property"] and current is not None:
+            props[current].append(words[1:])
+    return _Layout(lines, header, props)
+
+
+def _raw_triangles(raw: bytes, el: Any, fmt: str, endian: str) -> np.ndarray | None:
+    """The triangles of a face element's bytes (as :func:`read` decodes them), or None."""
+    if el.count == 0:
+        return np.zeros((0, 3), dtype=np.int64)
+    if fmt == "ascii":
+        return _ascii_triangles(np.frombuffer(raw.rstrip(), dtype=np.uint8), el)
+    try:
+        rec_dt, lists = _first_record("face", raw, 0, el, endian)
+    except FormatError:
+        return None
+    rec = _uniform(raw, 0, el, rec_dt, lists)
+    return None if rec is None else _triangles(rec, el, lists)
+
+
+def _vertex_columns(geometry: Geometry, layout: _Layout) -> tuple[bool, list[tuple[str, str, np.ndarray]]]:
+    """The vertex properties a fresh write gives ``geometry`` under ``layout``: ``(True,
+    columns)`` where the geometry has exactly the declared properties (positions, normals and
+    every attribute, each attribute of its declared type: the declaration is kept and the
+    positions stored in their declared types), else ``(False, columns)`` for a new declaration
+    (declared names and spellings where they fit). ``columns``: ``[(PLY type name, property
+    name, (N,) values)]``."""
+    roles = vertex_roles("", layout.header)
+    declared = {words[1]: words[0] for words in layout.props["vertex"]}
+    triple = roles.normals
+    attrs = [name for name in declared if name not in POSITION + (triple or ())]
+    points, normals = geometry.points, geometry.normals
+    same = (
+        (normals is not None) == (triple is not None)
+        and sorted(geometry.attributes) == sorted(attrs)
+        and all(
+            v.ndim == 1 and v.dtype.newbyteorder("=") == np.dtype(TYPES[declared[k]])
+            for k, v in geometry.attributes.items()
+        )
+    )
+    if same:
+        sources = {k: ("points", points[:, j]) for j, k in enumerate(POSITION)}
+        if triple is not None and normals is not None:
+            sources.update({k: ("normals", normals[:, j]) for j, k in enumerate(triple)})
+        out = []
+        for name, t in declared.items():
+            if name in sources:
+                what, values = sources[name]
+                out.append((t, name, store(values, np.dtype(TYPES[t]), name=what, column=name)))
+            else:
+                out.append((t, name, geometry.attributes[name]))
+        return True, out
+
+    def spell(name: str, dtype: np.dtype) -> str:
+        t = declared.get(name)
+        if t is not None and np.dtype(TYPES[t]) == dtype.newbyteorder("="):
+            return t
+        ptype = _ply_type(dtype)
+        if ptype is None:  # pragma: no cover - refused by _lost before writing
+            raise InputError(f"attributes[{name!r}]: PLY has no type for {dtype}")
+        return ptype
+
+    cols = [(spell(k, points.dtype), k, points[:, j]) for j, k in enumerate(POSITION)]
+    if normals is not None:
+        cols += [(spell(k, normals.dtype), k, normals[:, j]) for j, k in enumerate(triple or ("nx", "ny", "nz"))]
+    for name, values in geometry.attributes.items():
+        cols += [(spell(k, v.dtype), k, v) for k, v in _columns(name, values)]
+    return False, cols
+
+
+def _vertex_bytes(cols: list[tuple[str, str, np.ndarray]], n: int, fmt: str, endian: str) -> bytes:
+    if fmt == "ascii":
+        pieces: list = []
+        for i, (_, _, values) in enumerate(cols):
+            pieces += [b" "] if i else []
+            pieces.append(_texts(values))
+        return _text.rows_to_bytes(pieces + [b"\n"], n)
+    rec = np.empty(n, dtype=[(f"c{i}", endian + TYPES[t]) for i, (t, _, _) in enumerate(cols)])
+    for i, (_, _, values) in enumerate(cols):
+        rec[f"c{i}"] = values
+    return rec.tobytes()
+
+
+_STANDARD_FACE = "property list uchar int vertex_indices"
+
+
+def _write_laid_out(geometry: Geometry, layout: _Layout, f: IO[bytes]) -> None:
+    """A fresh PLY with the header of ``layout``: its format, comments, obj_info and element
+    declarations in order; the vertex element from the geometry; every other element from its
+    ``ply/element/<name>`` item (an element without one is left out), the face element from
+    :attr:`Geometry.faces` where the item's triangles are not those faces."""
+    header, fmt, endian = layout.header, layout.header.format, layout.header.endian
+    n = len(geometry)
+    faces = geometry.faces
+    # per element: None (declaration kept), [] (left out), or its new declaration lines
+    decl: dict[str, list[str] | None] = {}
+    body: dict[str, bytes] = {}
+    same, cols = _vertex_columns(geometry, layout)
+    vertex = next(e for e in header.elements if e.name == "vertex")
+    if not same:
+        decl["vertex"] = [f"element vertex {n}"] + [f"property {t} {name}" for t, name, _ in cols]
+    elif n != vertex.count:
+        decl["vertex"] = [f"element vertex {n}"] + [f"property {' '.join(w)}" for w in layout.props["vertex"]]
+    else:
+        decl["vertex"] = None
+    body["vertex"] = _vertex_bytes(cols, n, fmt, endian)
+    appended: list[str] = []
+    for el in header.elements:
+        if el.name == "vertex":
+            continue
+        raw = geometry.metadata.get(ELEMENT + el.name)
+        if el.name != "face":
+            decl[el.name] = None if raw is not None else []
+            body[el.name] = raw or b""
+            continue
+        tris = None if raw is None else _raw_triangles(raw, el, fmt, endian)
+        if raw is not None and (np.array_equal(tris, faces) if tris is not None else faces is None):
+            decl[el.name], body[el.name] = None, raw  # the element as it was (other properties too)
+        elif faces is None:
+            decl[el.name] = []
+        elif _face_decl(el) is not None:  # the declaration holds the new faces
+            decl[el.name] = None if len(faces) == el.count else [f"element face {len(faces)}", *_prop_lines(layout)]
+            body[el.name] = _face_bytes(faces, el, fmt, endian)
+        else:
+            decl[el.name] = [f"element face {len(faces)}", _STANDARD_FACE]
+            body[el.name] = _standard_faces(faces, fmt, endian)
+    if faces is not None and "face" not in decl:
+        appended = [f"element face {len(faces)}", _STANDARD_FACE]
+        body["face"] = _standard_faces(faces, fmt, endian)
+    out: list[str] = []
+    current = None
+    for line in layout.lines:
+        words = line.split()
+        if words[:1] == ["element"]:
+            current = words[1]
+            new = decl[current]
+            out += [line] if new is None else new
+        elif words[:1] == ["property"]:
+            if decl[current] is None:  # type: ignore[index]
+                out.append(line)
+        elif words[:1] == ["end_header"]:
+            out += appended + [line]
+        else:
+            out.append(line)
+    f.write(("\n".join(out) + "\n").encode("latin-1"))
+    for el in header.elements:
+        if decl[el.name] != []:
+            f.write(body[el.name])
+    if appended:
+        f.write(body["face"])
+
+
+def _prop_lines(layout: _Layout) -> list[str]:
+    return [f"property {' '.join(w)}" for w in layout.props["face"]]
+
+
+def _standard_faces(faces: np.ndarray, fmt: str, endian: str) -> bytes:
+    """``faces`` as the records of :data:`_STANDARD_FACE`."""
+    el = Element("face", len(faces), 0, [Prop("vertex_indices", "i4", "u1")])
+    return _face_bytes(faces, el, fmt, endian)
+
+
+def _write_plain(geometry: Geometry, f: IO[bytes]) -> None:
     """``binary_little_endian`` with x y z, nx ny nz, every attribute as a vertex property of its
-    type, and a face element."""
+    type, and a face element; the geometry's ``ply/comments`` and ``ply/obj_info`` lines, if any,
+    in the header."""
     points = geometry.points
     n = points.shape[0]
     cols: list[tuple[str, np.ndarray]] = [
@@ -383,7 +798,8 @@ def _write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
         cols += [(k, geometry.normals[:, j]) for j, k in enumerate(("nx", "ny", "nz"))]
     for name, values in geometry.attributes.items():
         cols += _columns(name, values)
-    lines = ["ply", "format binary_little_endian 1.0", "comment written by metadeform", f"element vertex {n}"]
+    carried = (_metadata_lines(geometry, COMMENTS) or []) + (_metadata_lines(geometry, OBJ_INFO) or [])
+    lines = ["ply", "format binary_little_endian 1.0", *carried, _OWN_COMMENT, f"element vertex {n}"]
     fields = []
     for name, values in cols:
         ptype = _ply_type(values.dtype)
@@ -393,22 +809,57 @@ def _write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
         fields.append((name, "<" + values.dtype.newbyteorder("=").str[1:]))
     faces = geometry.faces
     if faces is not None:
-        lines += [f"element face {len(faces)}", "property list uchar int vertex_indices"]
+        lines += [f"element face {len(faces)}", _STANDARD_FACE]
     lines.append("end_header")
     rec = np.empty(n, dtype=np.dtype(fields))
     for name, values in cols:
         rec[name] = values
-    f.write(("\n".join(lines) + "\n").encode("ascii"))
+    f.write(("\n".join(lines) + "\n").encode("latin-1"))
     f.write(rec.tobytes())
     if faces is not None:
-        frec = np.empty(len(faces), dtype=np.dtype([("n", "u1"), ("v", "<i4", (3,))]))
-        frec["n"] = 3
-        frec["v"] = faces
-        f.write(frec.tobytes())
+        f.write(_standard_faces(faces, "binary_little_endian", "<"))
+
+
+def write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
+    """Write a geometry that was not read from a PLY file (a conversion, or one made by hand) to
+    the open binary file ``f``.
+
+    With a ``ply/layout`` item in :attr:`Geometry.metadata` (a PLY file's, carried through npz),
+    the file is laid out as that PLY was: its format, its header lines in order (``comment`` and
+    ``obj_info`` lines from ``ply/comments`` and ``ply/obj_info``), the vertex element with the
+    declared properties and types where the geometry has exactly those, and every other element
+    from its ``ply/element/<name>`` bytes; PLY -> npz -> PLY gives back the same bytes where the
+    vertex values' text is their shortest (ASCII) and always for binary files. Without one:
+    ``binary_little_endian`` with ``x y z`` (``nx ny nz``), every attribute as a property of its
+    type and, when present, a ``face`` element.
+    """
+    layout = _layout(geometry)
+    if layout is None:
+        _write_plain(geometry, f)
+    else:
+        _write_laid_out(geometry, layout, f)
 
 
 def _lost(geometry: Geometry) -> list[str]:
-    return lost_except(geometry, normals=True, faces=True, attributes=lambda name, v: _ply_type(v.dtype) is not None)
+    """What a fresh PLY write of ``geometry`` cannot hold: attributes of a type PLY has no name for
+    (64-bit integers, float16 and others are held where the geometry's ``ply/layout`` declares
+    them so), and metadata other than the PLY items it can write."""
+    layout = _layout(geometry)
+    declared, elements = {}, set()
+    if layout is not None:
+        declared = {words[1]: np.dtype(TYPES[words[0]]) for words in layout.props["vertex"]}
+        elements = {e.name for e in layout.header.elements if e.name != "vertex"}
+
+    def holds(name: str, values: np.ndarray) -> bool:
+        return _ply_type(values.dtype) is not None or (
+            values.ndim == 1 and declared.get(name) == values.dtype.newbyteorder("=")
+        )
+
+    def held(key: str) -> bool:
+        return key in (LAYOUT, COMMENTS, OBJ_INFO) or (key.startswith(ELEMENT) and key[len(ELEMENT) :] in elements)
+
+    lost = lost_except(geometry, normals=True, faces=True, attributes=holds, metadata=("",))
+    return lost + [k for k in geometry.metadata if not held(k)]
 
 
 def _open(path: str) -> Any:
@@ -421,8 +872,10 @@ FORMAT = bytes_format(
     "ply",
     (".ply",),
     read,
-    write,
+    None,
     _lost,
     _open,
     "ascii, binary_little_endian, binary_big_endian; any elements and properties",
+    dump_same=write_same,
+    dump_fresh=write_fresh,
 )

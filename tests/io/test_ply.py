@@ -3,14 +3,16 @@ exact bytes, the input is never touched, and broken files give one-line format e
 
 from __future__ import annotations
 
+import json
 import time
+import warnings
 
 import numpy as np
 import pytest
 from io_files import CAMERA, FORMATS, bits_equal, header_len, make_mesh, ply_bytes, stacked
 
 from metadeform import io as mio
-from metadeform.errors import FormatError
+from metadeform.errors import FormatError, InputError, MetadeformWarning
 
 
 @pytest.mark.parametrize("fmt", FORMATS)
@@ -348,3 +350,193 @@ def test_corrupt_list_count_is_a_format_error(tmp_path):
     path.write_bytes(head + bytes(12) + np.array([4_000_000_000], "<u4").tobytes() + bytes(8))
     with pytest.raises(FormatError, match=r"element 'face' record 0 has a list 'vertex_indices' of 4000000000 items"):
         mio.read(path)
+
+
+# ------------------------------------------------------------------- PLY -> npz -> PLY, metadata
+OBJ_INFO = [
+    "obj_info is_cyberware_data 0",
+    "obj_info num_cols 8",
+    "obj_info num_rows 5",
+    "obj_info echo_rgb_offset_x 0.013",
+]
+
+
+def range_scan(fmt, rng, face_after_grid=False, cols=8, rows=5):
+    """A range scan as a scanner writes it (Stanford's layout): obj_info calibration lines, a
+    comment, the vertices (float32 x y z confidence, shortest texts in ASCII) and a range_grid of
+    ``cols * rows`` lists of 0 or 1 vertex index; optionally a face element after the grid (a
+    variable-length element that is not the last). Returns the bytes and the grid's bytes."""
+    hit = rng.random(cols * rows) < 0.6
+    n = int(hit.sum())
+    vals = (rng.integers(-64, 64, (n, 4)) / 8).astype(np.float32)  # short dyadic texts
+    index = np.full(cols * rows, -1)
+    index[hit] = np.arange(n)
+    faces = np.array([[0, 1, 2], [2, 1, 3]]) if face_after_grid else None
+    lines = ["ply", f"format {fmt} 1.0", *OBJ_INFO, "comment scanned by test", f"element vertex {n}"]
+    lines += [f"property float {k}" for k in ("x", "y", "z", "confidence")]
+    lines += [f"element range_grid {cols * rows}", "property list uchar int vertex_indices"]
+    if faces is not None:
+        lines += ["comment triangles follow", f"element face {len(faces)}", "property list uchar int vertex_indices"]
+    head = ("\n".join(lines + ["end_header"]) + "\n").encode()
+    if fmt == "ascii":
+        vtext = "".join(" ".join(repr(float(v)) for v in row) + "\n" for row in vals).encode()
+        grid = "".join("0\n" if k < 0 else f"1 {k}\n" for k in index).encode()
+        ftext = b"" if faces is None else "".join("3 " + " ".join(map(str, f)) + "\n" for f in faces).encode()
+        return head + vtext + grid + ftext, grid
+    e = "<" if fmt == "binary_little_endian" else ">"
+    grid = b"".join(b"\0" if k < 0 else b"\1" + np.array([k], e + "i4").tobytes() for k in index)
+    fbytes = b""
+    if faces is not None:
+        frec = np.zeros(len(faces), dtype=[("n", "u1"), ("v", e + "i4", (3,))])
+        frec["n"], frec["v"] = 3, faces
+        fbytes = frec.tobytes()
+    return head + vals.astype(e + "f4").tobytes() + grid + fbytes, grid
+
+
+def via_npz(tmp_path, src):
+    """src -> .npz -> .ply (no --drop-attributes: npz holds everything); the PLY's bytes."""
+    assert mio.write(mio.read(src), tmp_path / "via.npz") == []
+    back = mio.read(tmp_path / "via.npz")
+    assert mio.write(back, tmp_path / "back.ply") == []
+    return (tmp_path / "back.ply").read_bytes()
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+@pytest.mark.parametrize("face_after_grid", [False, True])
+@pytest.mark.seed(20)
+def test_range_scan_through_npz_is_byte_identical(tmp_path, rng, fmt, face_after_grid):
+    data, grid = range_scan(fmt, rng, face_after_grid)
+    src = tmp_path / "scan.ply"
+    src.write_bytes(data)
+    g = mio.read(src)
+    assert g.extras == ()
+    assert json.loads(g.metadata["ply/obj_info"]) == OBJ_INFO
+    assert json.loads(g.metadata["ply/comments"])[0] == "comment scanned by test"
+    assert g.metadata["ply/element/range_grid"] == grid  # the element's bytes, exactly
+    assert "ply/element/face" not in g.metadata  # triangles only: carried by faces
+    assert (g.faces is not None) == face_after_grid
+    layout = json.loads(g.metadata["ply/layout"])
+    assert layout["format"] == fmt and [e["name"] for e in layout["elements"]][:2] == ["vertex", "range_grid"]
+    # every byte back: the header's lines, the grid, the faces, and the vertex texts (the shortest)
+    assert via_npz(tmp_path, src) == data
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+@pytest.mark.seed(21)
+def test_mesh_with_comments_obj_info_and_elements_through_npz(tmp_path, rng, fmt):
+    mesh = make_mesh(rng)
+    data = ply_bytes(fmt, mesh)  # camera before the vertices, faces with flags, edges, comments between
+    src = tmp_path / "m.ply"
+    src.write_bytes(data)
+    back = via_npz(tmp_path, src)
+    if fmt != "ascii":
+        assert back == data  # binary: byte-identical
+        return
+    # ASCII: content-identical. The header, the camera, faces and edges come back byte for byte;
+    # the vertex lines hold the same values, in the shortest text that reads back to each (the
+    # file's %.9g texts are not kept: npz holds values, not their text)
+    h = header_len(data)
+    assert back[:h] == data[:h]
+    a, b = data[h:].split(b"\n"), back[h:].split(b"\n")
+    assert len(a) == len(b) and a[0] == b[0] and a[41:] == b[41:]
+    g, g2 = mio.read(src), mio.read(tmp_path / "back.ply")
+    assert bits_equal(g2.points, g.points) and bits_equal(g2.normals, g.normals)
+    for name, values in g.attributes.items():
+        assert bits_equal(g2.attributes[name], values), name
+    assert g2.metadata == g.metadata
+
+
+@pytest.mark.seed(22)
+def test_other_formats_refuse_or_list_comments_obj_info_and_elements(tmp_path, rng):
+    data, _ = range_scan("binary_little_endian", rng)
+    src = tmp_path / "scan.ply"
+    src.write_bytes(data)
+    g = mio.read(src)
+    lost = "confidence, ply/comments, ply/obj_info, ply/element/range_grid"
+    with pytest.raises(FormatError, match=rf"the npy format cannot hold {lost} of .*scan\.ply") as info:
+        mio.write(g, tmp_path / "o.npy")
+    assert "ply/layout" not in str(info.value)  # how the file was laid out is not content
+    assert not (tmp_path / "o.npy").exists()
+    with pytest.raises(
+        FormatError, match=r"the xyz format cannot hold ply/comments, ply/obj_info, ply/element/range_grid"
+    ):
+        mio.write(g, tmp_path / "o.xyz")
+    with pytest.warns(MetadeformWarning, match="dropped ply/comments, ply/obj_info, ply/element/range_grid"):
+        dropped = mio.write(g, tmp_path / "o.xyz", drop_attributes=True)
+    assert dropped == ["ply/comments", "ply/obj_info", "ply/element/range_grid"]
+    assert bits_equal(mio.read(tmp_path / "o.xyz").points.astype(np.float32), g.points)
+    # a PLY metadeform wrote (no comment but its own, no other element) converts without a word
+    mio.write(mio.Geometry(g.points, attributes=g.attributes), tmp_path / "plain.ply")
+    plain = mio.read(tmp_path / "plain.ply")
+    assert sorted(plain.metadata) == ["ply/layout"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert mio.write(plain, tmp_path / "plain.xyz") == []
+
+
+@pytest.mark.seed(23)
+def test_npz_geometry_changed_since_the_ply_keeps_what_still_fits(tmp_path, rng):
+    mesh = make_mesh(rng)
+    src = tmp_path / "m.ply"
+    src.write_bytes(ply_bytes("binary_little_endian", mesh))
+    mio.write(mio.read(src), tmp_path / "m.npz")
+    g = mio.read(tmp_path / "m.npz")
+    # an attribute gone: a new vertex declaration; comments, obj_info, camera, faces, edges kept
+    mio.write(g.without(["label"]), tmp_path / "a.ply")
+    a = mio.read(tmp_path / "a.ply")
+    assert list(a.attributes) == ["red", "green", "blue", "quality"] and bits_equal(a.points, g.points)
+    assert {k: v for k, v in a.metadata.items() if k != "ply/layout"} == {
+        k: v for k, v in g.metadata.items() if k != "ply/layout"
+    }
+    assert b"property int label" not in (tmp_path / "a.ply").read_bytes()[:2000]
+    # new triangles: the face element (with its flags) no longer matches them, a plain one replaces it
+    faces = g.faces[::-1].copy()
+    new = mio.Geometry(g.points, g.normals, faces, attributes=g.attributes, metadata=g.metadata)
+    mio.write(new, tmp_path / "b.ply")
+    b = mio.read(tmp_path / "b.ply")
+    assert np.array_equal(b.faces, faces) and "ply/element/face" not in b.metadata
+    assert b.metadata["ply/element/edge"] == g.metadata["ply/element/edge"]
+    # without its comments (dropped on the way): the header without them
+    mio.write(g.without(["ply/comments"]), tmp_path / "c.ply")
+    assert b"comment" not in (tmp_path / "c.ply").read_bytes()[:2000]
+    assert json.loads(mio.read(tmp_path / "c.ply").metadata["ply/obj_info"]) == ["obj_info test object"]
+    # a broken layout item is one line naming it
+    bad = mio.Geometry(g.points, metadata={"ply/layout": b'{"lines": ["ply", "end_header"]}'})
+    with pytest.raises(InputError, match=r"metadata\['ply/layout'\]: PLY header has no 'format' line"):
+        mio.write(bad, tmp_path / "d.ply")
+
+
+def test_variable_element_before_another_is_split_exactly_or_refused(tmp_path, rng):
+    data, grid = range_scan("binary_big_endian", rng, face_after_grid=True, cols=300, rows=7)
+    src = tmp_path / "s.ply"
+    src.write_bytes(data)
+    g = mio.read(src)
+    assert g.metadata["ply/element/range_grid"] == grid and np.array_equal(g.faces, [[0, 1, 2], [2, 1, 3]])
+    h = header_len(data)
+    cut = data[: len(data) - 26 - 12]  # the faces and the end of the grid gone
+    src.write_bytes(cut)
+    with pytest.raises(FormatError, match=r"truncated or corrupt: the records of element 'range_grid' run past"):
+        mio.read(src)
+    assert h < len(cut)
+
+
+@pytest.mark.seed(24)
+def test_batch_format_npz_takes_range_scans_and_gives_them_back(tmp_path, rng):
+    from metadeform import batch
+
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    originals = {}
+    for i, fmt in enumerate(FORMATS):
+        data, _ = range_scan(fmt, rng, face_after_grid=bool(i % 2))
+        (scans / f"s{i}.ply").write_bytes(data)
+        originals[f"s{i}"] = data
+    still = {"constraints": [{"kind": "point", "center": [0.0, 0, 0], "radius": 3.0, "offset": [0, 0, 0.0]}]}
+    rows = batch.run(still, [scans], tmp_path / "npz", jobs=1, format="npz", progress=False)
+    assert [r["status"] for r in rows] == ["ok"] * 3, rows
+    assert all(r["dropped"] in (None, []) for r in rows), rows
+    # nothing moved: npz -> ply gives every file back
+    rows = batch.run(still, [tmp_path / "npz"], tmp_path / "ply", jobs=1, format="ply", progress=False)
+    assert [r["status"] for r in rows] == ["ok"] * 3, rows
+    for name, data in originals.items():
+        assert (tmp_path / "ply" / f"{name}.ply").read_bytes() == data, name

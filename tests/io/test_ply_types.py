@@ -116,3 +116,22 @@ def test_ascii_values_are_checked_alike_whole_and_streamed(tmp_path, bad_at):
     with pytest.raises(FormatError, match=message):
         with mio.open(p) as reader:
             list(reader.chunks(700))
+
+
+@pytest.mark.parametrize("endian", ["<", ">"])
+@pytest.mark.seed(61)
+def test_64_bit_and_half_properties_through_npz_come_back_declared_as_they_were(tmp_path, rng, endian):
+    # PLY has no standard name for int64, uint64 and float16: a fresh PLY of such attributes is
+    # refused, unless the geometry's ply/layout declares them (a PLY's, carried through npz)
+    from metadeform.errors import FormatError
+
+    data, _ = ply(rng, endian)
+    src = tmp_path / "t.ply"
+    src.write_bytes(data)
+    mio.write(mio.read(src), tmp_path / "t.npz")
+    g = mio.read(tmp_path / "t.npz")
+    assert g.attributes["id"].dtype == np.int64 and g.attributes["w"].dtype == np.float16
+    mio.write(g, tmp_path / "back.ply")
+    assert (tmp_path / "back.ply").read_bytes() == data
+    with pytest.raises(FormatError, match=r"the ply format cannot hold id, key, w of"):
+        mio.write(g.without(["ply/layout"]), tmp_path / "plain.ply")
