@@ -19,12 +19,15 @@ def test_cross_format_names_what_the_target_cannot_hold(tmp_path, rng):
     src.write_bytes(ply_bytes("binary_big_endian", mesh))
     g = mio.read(src)
     assert list(g.attributes) == ["red", "green", "blue", "quality", "label"]
-    assert g.extras == ("PLY element 'camera'", "PLY element 'edge'")
-    # nothing is lost silently: an error names every attribute and element the target cannot hold
+    assert g.extras == ()  # the header's lines and the other elements are metadata, carried by npz
+    content = ["ply/comments", "ply/obj_info", "ply/element/camera", "ply/element/face", "ply/element/edge"]
+    assert sorted(g.metadata) == sorted(["ply/layout", *content])
+    # nothing is lost silently: an error names every attribute, comment and element the target cannot hold
     with pytest.raises(
         FormatError,
         match=r"conv\.obj: the obj format cannot hold red, green, blue, quality, label, "
-        r"PLY element 'camera', PLY element 'edge' of .*m\.ply; .*--drop-attributes",
+        r"ply/comments, ply/obj_info, ply/element/camera, ply/element/face, ply/element/edge of .*m\.ply; "
+        r".*--drop-attributes",
     ):
         mio.write(g, tmp_path / "conv.obj")
     assert not (tmp_path / "conv.obj").exists()
@@ -32,16 +35,16 @@ def test_cross_format_names_what_the_target_cannot_hold(tmp_path, rng):
         mio.write(g, tmp_path / "conv.npy")
     for ext in (".obj", ".xyz", ".npy"):
         out = tmp_path / f"conv{ext}"
-        with pytest.warns(MetadeformWarning, match=r"dropped .*PLY element 'edge'"):
+        with pytest.warns(MetadeformWarning, match=r"dropped .*ply/element/edge"):
             dropped = mio.write(g, out, drop_attributes=True)
-        assert "PLY element 'camera'" in dropped
+        assert "ply/element/camera" in dropped and "ply/layout" not in dropped
         back = mio.read(out)
         # text holds float32 values in their float32 shortest form: they read back to the same float32
         assert np.array_equal(back.points.astype(g.points.dtype), g.points), ext
         if ext == ".obj":
             assert np.array_equal(back.faces, g.faces) and np.array_equal(back.normals, g.normals)
         if ext == ".xyz":  # text columns hold the normals and every attribute, declared in a header comment
-            assert dropped == ["faces", "PLY element 'camera'", "PLY element 'edge'"]
+            assert dropped == ["faces", *content]
             assert np.array_equal(back.normals.astype(g.normals.dtype), g.normals)
             for name, values in g.attributes.items():
                 assert np.array_equal(back.attributes[name].astype(values.dtype), values), name
