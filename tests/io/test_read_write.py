@@ -55,7 +55,7 @@ def test_cross_format_names_what_the_target_cannot_hold(tmp_path, rng):
     assert np.array_equal(fresh.points, g.points) and fresh.points.dtype == np.float64
     assert np.array_equal(fresh.faces, g.faces) and np.array_equal(fresh.normals, g.normals)
     # ply -> ply from another file's geometry: every attribute with its type
-    mio.write(g.without(g.extras), tmp_path / "attrs.ply")
+    mio.write(g.without(content), tmp_path / "attrs.ply")
     back = mio.read(tmp_path / "attrs.ply")
     for name, values in g.attributes.items():
         assert back.attributes[name].dtype == values.dtype and np.array_equal(back.attributes[name], values), name
