@@ -1,19 +1,28 @@
 """PCD files (the Point Cloud Library's format): ``DATA ascii``, ``binary`` and ``binary_compressed``.
 
-The header is parsed with :mod:`pypcd4` (:class:`pypcd4.MetaData`); the data block with numpy:
+The header's values are held in pypcd4's header model (:class:`pypcd4.MetaData`, which validates
+them; this module checks the header line by line first, so that every message names its line)
+and fresh headers are composed by it (``MetaData.compose_header``); the data block with numpy:
 ``binary`` records as a structured array (:func:`numpy.frombuffer`, or read a slice at a time when
 streaming), ``binary_compressed`` with :mod:`lzf` (the LZF codec pypcd4 uses) and ``ascii`` with
 one vectorized parse of the text (:mod:`metadeform.io._text`).
 
 What a geometry holds
 ---------------------
-* ``points``: the ``x y z`` fields; float32 when all three are ``F 4``, float64 otherwise.
-* ``normals``: ``normal_x normal_y normal_z`` (PCL's names) or ``nx ny nz``, typed like points.
+* ``points``: the ``x y z`` fields, in any letter case (PDAL's writers.pcd names them ``X Y Z``;
+  a field of the exact name wins over another spelling); float32 when all three are ``F 4``,
+  float64 otherwise.
+* ``normals``: ``normal_x normal_y normal_z`` (PCL's names) or ``nx ny nz``, in any letter case
+  (``Normal_X``), typed like points.
 * ``attributes``: every other field, in its own type: ``F``/``U``/``I`` of 1, 2, 4 or 8 bytes.
   A field with ``COUNT k > 1`` is an ``(N, k)`` attribute. PCL's packed ``rgb`` (or ``rgba``) stays
   the one float32 (uint32) field it is. Padding fields named ``_`` are not attributes (their bytes
   are kept by a same-format write).
-* ``extras``: none (header values such as ``VIEWPOINT``, ``WIDTH``/``HEIGHT`` are header).
+* ``metadata``: ``pcd/layout``, JSON of ``VERSION``, ``FIELDS`` as spelled, ``SIZE``, ``TYPE``,
+  ``COUNT``, ``DATA`` and the header's lines as in the file (how the file is laid out: no other
+  format reports it lost); ``pcd/header``, JSON of ``WIDTH``, ``HEIGHT`` and ``VIEWPOINT`` where
+  the cloud is organized (``HEIGHT > 1``) or the viewpoint is not the identity: content that a
+  conversion to another format lists as lost. npz holds both, so PCD -> npz -> PCD keeps them.
 
 Writing back (same format)
 --------------------------
@@ -38,11 +47,20 @@ Writing fresh (a conversion)
 A ``binary`` PCD, header composed by pypcd4: ``x y z`` in the points' type, ``normal_x normal_y
 normal_z`` when there are normals, then every numeric attribute as a field of its type and count
 (an ``(N, k)`` attribute becomes ``COUNT k``; an ``(N, 1)`` one reads back as ``(N,)``), little-endian;
-``WIDTH N HEIGHT 1`` and the identity
-``VIEWPOINT``. :func:`lost` names what cannot be written: faces, attributes whose type PCD has no
-code for (bool, float16, complex, strings, 64-bit values beyond ``I``/``U``/``F`` 8), and
-attributes whose names cannot be a PCD field name (whitespace or other characters outside
-``A-Z a-z 0-9 _ . - + ? *``, ``_`` alone, or ``x``, ``y``, ``z``, ``normal_x`` ...).
+``WIDTH N HEIGHT 1`` and the identity ``VIEWPOINT``. A geometry with a ``pcd/layout`` item (a
+PCD's, carried through npz) is written as that PCD was: its ``DATA`` encoding, positions and
+normals spelled as there, ``WIDTH``/``HEIGHT`` and ``VIEWPOINT`` from ``pcd/header`` (while
+``WIDTH x HEIGHT`` still counts the points); where the geometry has exactly the layout's fields
+(each attribute of its declared type), in their order, padding included (zeros), and with the
+header's lines byte for byte when every header value is the file's. PCD -> npz -> PCD gives back
+``binary`` files byte for byte, ``binary_compressed`` ones too where the file's LZF block came from
+the same codec (pypcd4's), ``ascii`` ones value for value (each value in its shortest text).
+
+:func:`lost` names what cannot be written: faces, attributes whose type PCD has no code for
+(bool, float16, complex, strings, 64-bit values beyond ``I``/``U``/``F`` 8), attributes whose
+names cannot be a PCD field name (whitespace or other characters outside
+``A-Z a-z 0-9 _ . - + ? *``, ``_`` alone, or ``x``, ``y``, ``z``, ``normal_x`` ...), and metadata
+other than the PCD items.
 
 Streaming
 ---------
@@ -61,6 +79,7 @@ from __future__ import annotations
 import builtins
 import contextlib
 import functools
+import json
 import os
 import re
 import struct
@@ -88,7 +107,7 @@ from ._geometry import Geometry
 from ._records import RecordFile
 from ._store import store
 
-__all__ = ["ENCODINGS", "FORMAT", "lost", "open", "read", "write"]
+__all__ = ["ENCODINGS", "FORMAT", "lost", "open", "read", "write_same", "write_fresh"]
 
 #: The ``DATA`` encodings.
 ENCODINGS = ("ascii", "binary", "binary_compressed")
@@ -102,7 +121,7 @@ _MAX_HEADER = 1 << 20
 
 
 def _pypcd4() -> Any:
-    return require("pypcd4", "metadeform.io.pcd", "pip install pypcd4")
+    return require("pypcd4", "metadeform.io.pcd", "pip install 'metadeform[scans]'")
 
 
 def _fail(path: str, msg: str) -> NoReturn:
@@ -135,15 +154,33 @@ class _Field:
 
 @dataclass(frozen=True)
 class _Header:
-    fields: tuple
-    n: int
-    width: int
-    height: int
-    viewpoint: tuple
-    encoding: str
+    """A PCD header: its values in pypcd4's header model, and where the fields lie."""
+
+    meta: Any  # pypcd4.MetaData: FIELDS (as spelled, "_" for padding), SIZE, TYPE, COUNT, WIDTH, HEIGHT, ...
+    fields: tuple  # one _Field per FIELDS entry (the record keys: padding fields numbered)
     length: int  # bytes up to and including the newline after the DATA line
     n_lines: int  # lines in the header
-    meta: Any  # pypcd4.MetaData
+    version: str  # VERSION as spelled ("" without one); pypcd4's model holds only ".7" and "0.7"
+
+    @property
+    def n(self) -> int:
+        return int(self.meta.points)
+
+    @property
+    def width(self) -> int:
+        return int(self.meta.width)
+
+    @property
+    def height(self) -> int:
+        return int(self.meta.height)
+
+    @property
+    def viewpoint(self) -> tuple:
+        return tuple(self.meta.viewpoint)
+
+    @property
+    def encoding(self) -> str:
+        return str(self.meta.data.value)
 
     @property
     def record(self) -> np.dtype:
@@ -170,8 +207,8 @@ def _ints(path: str, where: str, key: str, words: list, positive: bool = True) -
 
 
 def _parse_header(path: str, data: bytes) -> _Header:
-    """Locate and check the header at the start of ``data``; parse it with pypcd4."""
-    pypcd4 = _pypcd4()
+    """Locate and check the header at the start of ``data`` (line by line: every message names the
+    line) and hold its values in pypcd4's header model (:func:`_metadata_model`)."""
     seen: dict = {}  # keyword -> (header line number, words)
     pos = 0
     line_no = 0
@@ -262,24 +299,44 @@ def _parse_header(path: str, data: bytes) -> _Header:
         else:
             keys.append(name)
     fields = tuple(_Field(nm, k, t, s, c) for nm, k, t, s, c in zip(names, keys, types, sizes, counts))
-    # The library's own parse of the same header (its validation, its MetaData).
-    lines = [
-        f"FIELDS {' '.join(names)}",
-        f"SIZE {' '.join(map(str, sizes))}",
-        f"TYPE {' '.join(types)}",
-        f"COUNT {' '.join(map(str, counts))}",
-        f"WIDTH {width}",
-        f"HEIGHT {height}",
-        f"VIEWPOINT {' '.join(repr(v) for v in viewpoint)}",
-        f"POINTS {n}",
-        f"DATA {encoding}",
-    ]
+    version = seen["VERSION"][1][0] if seen.get("VERSION", (0, []))[1] else ""
     try:
-        meta = pypcd4.MetaData.parse_header(lines)
+        meta = _metadata_model(names, sizes, types, counts, n, width, height, viewpoint, encoding, version)
     except Exception as exc:  # pydantic.ValidationError
         msg = " ".join(str(exc).split())
         _fail(path, f"invalid PCD header ({msg[:200]})")
-    return _Header(fields, n, width, height, viewpoint, encoding, pos, line_no, meta)
+    return _Header(meta, fields, pos, line_no, version)
+
+
+def _metadata_model(
+    names: Any,
+    sizes: Any,
+    types: Any,
+    counts: Any,
+    n: int,
+    width: int,
+    height: int,
+    viewpoint: Any,
+    encoding: str,
+    version: str = "",
+) -> Any:
+    """The header's values as pypcd4's header model (:class:`pypcd4.MetaData`), validated by it;
+    a VERSION it does not model (0.5, 0.6) is left at its default."""
+    pypcd4 = _pypcd4()
+    values = {
+        "fields": tuple(names),
+        "size": tuple(int(v) for v in sizes),
+        "type": tuple(types),
+        "count": tuple(int(v) for v in counts),
+        "points": n,
+        "width": width,
+        "height": height,
+        "viewpoint": tuple(float(v) for v in viewpoint),
+        "data": pypcd4.Encoding(encoding),
+    }
+    if version in (".7", "0.7"):
+        values["version"] = version
+    return pypcd4.MetaData.model_validate(values)
 
 
 # ------------------------------------------------------------------------------------------ reading
@@ -301,19 +358,38 @@ class _PcdState:
     spans: dict = field(default_factory=dict)  # ascii: moved field key -> (starts, ends) of its tokens
 
 
+def _spelled(named: dict, name: str) -> str | None:
+    """The field that is ``name`` in any letter case (PDAL writes ``X Y Z``; ``Normal_X``...): the
+    field of that exact name, else the one field whose name folds to it; None where there is none
+    or several."""
+    if name in named:
+        return name
+    found = [k for k in named if k.lower() == name]
+    return found[0] if len(found) == 1 else None
+
+
 def _roles(path: str, header: _Header) -> tuple:
-    """(position field keys, normal field keys or None, attribute fields)."""
+    """(position field keys, normal field keys or None, attribute fields); the keys as the file
+    spells them."""
     named = header.by_name()
+    pos = []
     for name in _POSITION:
-        if name not in named:
+        key = _spelled(named, name)
+        if key is None:  # (one letter has two cases: never two candidates)
             have = ", ".join(named) or "none"
             _fail(path, f"PCD file has no field {name!r} (fields: {have})")
-        if named[name].count != 1:
-            _fail(path, f"field {name!r} has COUNT {named[name].count}; a coordinate must have COUNT 1")
-    nrm = next((t for t in _NORMALS if all(k in named and named[k].count == 1 for k in t)), None)
-    moved = set(_POSITION) | set(nrm or ())
+        if named[key].count != 1:
+            _fail(path, f"field {key!r} has COUNT {named[key].count}; a coordinate must have COUNT 1")
+        pos.append(key)
+    nrm = None
+    for triple in _NORMALS:
+        keys = tuple(_spelled(named, k) for k in triple)
+        if all(k is not None and named[k].count == 1 for k in keys):
+            nrm = keys
+            break
+    moved = set(pos) | set(nrm or ())
     attrs = [f for f in header.fields if not f.padding and f.name not in moved]
-    return _POSITION, nrm, attrs
+    return tuple(pos), nrm, attrs
 
 
 def _stack(columns: dict, keys: tuple, header: _Header) -> np.ndarray:
@@ -485,7 +561,91 @@ def read(path: str) -> Geometry:
     points = _stack(state.original, pos, header)
     normals = _stack(state.original, nrm, header) if nrm else None
     attributes = {f.name: column(f) for f in attr_fields}
-    return Geometry(points, normals, attributes=attributes, format="pcd", source=path, _state=state)
+    return Geometry(
+        points,
+        normals,
+        attributes=attributes,
+        metadata=_metadata(data, header),
+        format="pcd",
+        source=path,
+        _state=state,
+    )
+
+
+# ----------------------------------------------------------------------------------------- metadata
+
+#: The metadata items of a PCD file (:attr:`Geometry.metadata`): its header's layout, and the
+#: header values that are content (an organized cloud's WIDTH x HEIGHT, the sensor's VIEWPOINT).
+LAYOUT, HEADER = "pcd/layout", "pcd/header"
+_IDENTITY = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+
+
+def _metadata(data: bytes, header: _Header) -> dict[str, bytes]:
+    """``pcd/layout``: JSON of VERSION, FIELDS as spelled, SIZE, TYPE, COUNT, DATA and the header's
+    lines as in the file (comments included): how a fresh PCD write gives back this file.
+    ``pcd/header``: JSON of WIDTH, HEIGHT and VIEWPOINT, where the cloud is organized
+    (HEIGHT > 1) or the viewpoint is not the identity (what another format would lose)."""
+    fields = header.fields
+    layout = {
+        "VERSION": header.version or None,
+        "FIELDS": [f.name for f in fields],
+        "SIZE": [f.size for f in fields],
+        "TYPE": [f.type for f in fields],
+        "COUNT": [f.count for f in fields],
+        "DATA": header.encoding,
+        "lines": data[: header.length].decode("latin-1").split("\n")[:-1],
+    }
+    out = {LAYOUT: json.dumps(layout).encode()}
+    if header.height != 1 or header.viewpoint != _IDENTITY:
+        content = {"WIDTH": header.width, "HEIGHT": header.height, "VIEWPOINT": list(header.viewpoint)}
+        out[HEADER] = json.dumps(content).encode()
+    return out
+
+
+def _metadata_json(geometry: Geometry, key: str) -> Any:
+    raw = geometry.metadata.get(key)
+    if raw is None:
+        return None
+    try:
+        return json.loads(raw)
+    except ValueError as exc:
+        raise InputError(f"metadata[{key!r}]: not JSON ({exc})") from None
+
+
+def _layout(geometry: Geometry) -> _Header | None:
+    """The header of the geometry's ``pcd/layout`` item, parsed; None without one."""
+    spec = _metadata_json(geometry, LAYOUT)
+    if spec is None:
+        return None
+    where = f"metadata[{LAYOUT!r}]"
+    lines = spec.get("lines") if isinstance(spec, dict) else None
+    if not isinstance(lines, list) or not all(isinstance(v, str) and "\n" not in v for v in lines):
+        raise InputError(f"{where}: expected a JSON object with the header's 'lines'")
+    try:
+        return _parse_header(where, ("\n".join(lines) + "\n").encode("latin-1"))
+    except UnicodeEncodeError:
+        raise InputError(f"{where}: a header line has characters beyond latin-1") from None
+    except FormatError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _organization(geometry: Geometry, n: int) -> tuple[int, int, tuple]:
+    """WIDTH, HEIGHT and VIEWPOINT of a fresh write: the ``pcd/header`` item's (its WIDTH x
+    HEIGHT where it still counts the points), else ``n`` x 1 and the identity."""
+    content = _metadata_json(geometry, HEADER)
+    if content is None:
+        return n, 1, _IDENTITY
+    where = f"metadata[{HEADER!r}]"
+    try:
+        width, height = int(content["WIDTH"]), int(content["HEIGHT"])
+        viewpoint = tuple(float(v) for v in content["VIEWPOINT"])
+    except (KeyError, TypeError, ValueError):
+        raise InputError(f"{where}: expected a JSON object with WIDTH, HEIGHT and VIEWPOINT") from None
+    if len(viewpoint) != 7:
+        raise InputError(f"{where}: VIEWPOINT needs 7 numbers (tx ty tz qw qx qy qz)")
+    if width * height != n or width < 0 or height < 0:
+        width, height = n, 1  # the cloud was cut or grown: no longer that grid
+    return width, height, viewpoint
 
 
 # ------------------------------------------------------------------------------------------ writing
@@ -584,52 +744,131 @@ def _write_same(geometry: Geometry, state: _PcdState, f: IO[bytes]) -> None:
     f.write(state.tail)
 
 
-def _fresh_fields(geometry: Geometry) -> list:
-    """``[(name, (N, k) or (N,) values, numpy code)]`` of a fresh write."""
-    out = [(k, geometry.points[:, j], geometry.points.dtype.str[1:]) for j, k in enumerate(_POSITION)]
-    if geometry.normals is not None:
-        out += [(k, geometry.normals[:, j], geometry.normals.dtype.str[1:]) for j, k in enumerate(_NORMALS[0])]
+def _fresh_columns(geometry: Geometry, layout: _Header | None) -> list[tuple[_Field, np.ndarray | None]]:
+    """The fields of a fresh write and their (N,) or (N, k) values (None: padding).
+
+    ``x y z`` in the points' type, ``normal_x normal_y normal_z`` when there are normals, then
+    every attribute PCD can hold (:func:`_holds`), as a field of its type and count. With a
+    ``layout`` (a PCD's header): positions and normals spelled as there (``X Y Z``), and where the
+    geometry has exactly its fields, each attribute of its declared type and count, the layout's
+    fields in its order, padding included, positions and normals stored in their declared types."""
+    points, normals = geometry.points, geometry.normals
+    pos_names, nrm_names = _POSITION, _NORMALS[0]
+    if layout is not None:
+        pos_names, nrm, _ = _roles(f"metadata[{LAYOUT!r}]", layout)
+        nrm_names = nrm or nrm_names
+    cols: dict[str, tuple[np.ndarray, str]] = {k: (points[:, j], "points") for j, k in enumerate(pos_names)}
+    if normals is not None:
+        cols.update({k: (normals[:, j], "normals") for j, k in enumerate(nrm_names)})
     for name, values in geometry.attributes.items():
-        if _holds(name, values):
-            out.append((name, values, values.dtype.str[1:]))
+        if _holds(name, values) and name not in cols:
+            cols[name] = (values, "")
+    if layout is not None:
+        named = layout.by_name()
+
+        def fits(f: _Field, values: np.ndarray, role: str) -> bool:
+            count = 1 if values.ndim == 1 else values.shape[1]
+            return bool(role) or (f.dtype == values.dtype.newbyteorder("=") and f.count == count)
+
+        if set(named) == set(cols) and all(fits(named[k], v, role) for k, (v, role) in cols.items()):
+            out: list[tuple[_Field, np.ndarray | None]] = []
+            for f in layout.fields:
+                if f.padding:
+                    out.append((f, None))
+                    continue
+                values, role = cols[f.name]
+                out.append((f, store(values, f.dtype, name=role, column=f.name) if role else values))
+            return out
+    out = []
+    for i, (name, (values, _)) in enumerate(cols.items()):
+        dt = values.dtype.newbyteorder("=")
+        kind = "F" if dt.kind == "f" else dt.kind.upper()
+        out.append((_Field(name, f"c{i}", kind, dt.itemsize, 1 if values.ndim == 1 else values.shape[1]), values))
     return out
 
 
-def _write_fresh(geometry: Geometry, f: IO[bytes]) -> None:
-    pypcd4 = _pypcd4()
+def _texts(values: np.ndarray) -> np.ndarray:
+    """ASCII text of values: floats the shortest that reads back to the same value of their type,
+    integers their decimal digits (64-bit ones too)."""
+    return _text.format_values(values) if values.dtype.kind == "f" else np.asarray(values).astype("S")
+
+
+def _data(columns: list[tuple[_Field, np.ndarray | None]], n: int, encoding: str) -> bytes:
+    """The data block of ``columns`` in ``encoding`` (padding zeros)."""
+    import lzf
+
+    def block(f: _Field, values: np.ndarray | None) -> np.ndarray:
+        shape = (n, f.count) if f.count > 1 else (n,)
+        if values is None:
+            return np.zeros(shape, dtype="<" + f.code)
+        return np.ascontiguousarray(np.asarray(values).reshape(shape), dtype="<" + f.code)
+
+    if encoding == "ascii":
+        pieces: list = []
+        for f, values in columns:
+            v = block(f, values).reshape(n, f.count)
+            for j in range(f.count):  # a field's COUNT columns (a few), never the points
+                pieces += [b" "] if pieces else []
+                pieces.append(_texts(v[:, j]))
+        return _text.rows_to_bytes(pieces + [b"\n"], n)
+    if encoding == "binary":
+        rec = np.empty(
+            n, dtype=[(f.key, "<" + f.code, (f.count,)) if f.count > 1 else (f.key, "<" + f.code) for f, _ in columns]
+        )
+        for f, values in columns:
+            rec[f.key] = block(f, values)
+        return rec.tobytes()
+    # binary_compressed: each field's block of N records of COUNT values (PCL's layout), LZF
+    raw = b"".join(block(f, values).tobytes() for f, values in columns)
+    comp = lzf.compress(raw, len(raw) + len(raw) // 16 + 64) if raw else b""
+    if comp is None:  # pragma: no cover - LZF never grows data by more than 1/32
+        raise InputError("LZF could not compress the data block")
+    return struct.pack("<II", len(comp), len(raw)) + comp
+
+
+def _fresh(geometry: Geometry, f: IO[bytes]) -> None:
+    layout = _layout(geometry)
     n = len(geometry)
-    cols = _fresh_fields(geometry)
-    counts = [1 if np.ndim(v) == 1 else int(np.shape(v)[1]) for _, v, _ in cols]
-    meta = pypcd4.MetaData.model_validate(
-        {
-            "fields": tuple(name for name, _, _ in cols),
-            "size": tuple(int(code[1:]) for _, _, code in cols),
-            "type": tuple("F" if code[0] == "f" else code[0].upper() for _, _, code in cols),
-            "count": tuple(counts),
-            "points": n,
-            "width": n,
-            "height": 1,
-            "data": pypcd4.Encoding.BINARY,
-        }
+    columns = _fresh_columns(geometry, layout)
+    width, height, viewpoint = _organization(geometry, n)
+    encoding = layout.encoding if layout is not None else "binary"
+    fields = [c for c, _ in columns]
+    same_header = (
+        layout is not None
+        and [(c.name, c.type, c.size, c.count) for c in fields]
+        == [(c.name, c.type, c.size, c.count) for c in layout.fields]
+        and (n, width, height, viewpoint) == (layout.n, layout.width, layout.height, layout.viewpoint)
     )
-    rec = np.empty(
-        n,
-        dtype=[
-            (f"f{i}", "<" + code, (k,)) if k > 1 else (f"f{i}", "<" + code)
-            for i, ((_, _, code), k) in enumerate(zip(cols, counts))
-        ],
-    )
-    for i, (_, values, _) in enumerate(cols):
-        rec[f"f{i}"] = values
-    f.write(meta.compose_header(pypcd4.Encoding.BINARY).encode("ascii"))
-    f.write(rec.tobytes())
+    if same_header:
+        assert layout is not None
+        lines = json.loads(geometry.metadata[LAYOUT])["lines"]
+        head = "\n".join(lines) + "\n"
+    else:
+        meta = _metadata_model(
+            [c.name for c in fields],
+            [c.size for c in fields],
+            [c.type for c in fields],
+            [c.count for c in fields],
+            n,
+            width,
+            height,
+            viewpoint,
+            encoding,
+            layout.version if layout is not None else "",
+        )
+        comments = (
+            []
+            if layout is None
+            else [ln for ln in json.loads(geometry.metadata[LAYOUT])["lines"] if ln.startswith("#")]
+        )
+        head = "".join(c + "\n" for c in comments) + meta.compose_header()
+    f.write(head.encode("latin-1"))
+    f.write(_data(columns, n, encoding))
 
 
-def write(geometry: Geometry, path: str) -> None:
-    """Write ``geometry`` to a PCD file at ``path`` (see the module docstring).
-
-    A geometry read from a PCD file is written in the file's own encoding with its header and every
-    field kept; other geometries are written fresh as ``DATA binary``.
+def write_same(geometry: Geometry, path: str) -> None:
+    """Write a geometry read from a PCD file to ``path``, in the file's own encoding with its
+    header and every field kept (see the module docstring).
 
     Raises
     ------
@@ -637,12 +876,25 @@ def write(geometry: Geometry, path: str) -> None:
         A moved coordinate (or normal) that does not fit its field's type, or rows that do not
         match the file the geometry was read from.
     """
-    state = geometry._state if isinstance(geometry._state, _PcdState) else None
+    state = geometry._state
+    assert isinstance(state, _PcdState)  # io.write calls this for a geometry read from a PCD file
     with builtins.open(path, "wb") as f:
-        if state is None:
-            _write_fresh(geometry, f)
-        else:
-            _write_same(geometry, state, f)
+        _write_same(geometry, state, f)
+        sync(f)
+
+
+def write_fresh(geometry: Geometry, path: str) -> None:
+    """Write a geometry that was not read from a PCD file to ``path`` (see the module docstring):
+    with the ``pcd/layout`` (and ``pcd/header``) items of a PCD's geometry, carried through npz,
+    as that PCD was; else ``DATA binary``, ``WIDTH N HEIGHT 1``, the identity ``VIEWPOINT``.
+
+    Raises
+    ------
+    InputError
+        A coordinate that does not fit the declared type of its field, or a broken metadata item.
+    """
+    with builtins.open(path, "wb") as f:
+        _fresh(geometry, f)
         sync(f)
 
 
@@ -658,7 +910,7 @@ def _holds(name: str, values: np.ndarray) -> bool:
 def lost(geometry: Geometry) -> list[str]:
     """What a fresh PCD write of ``geometry`` cannot hold: faces, and attributes of a type PCD has
     no code for or with a name that cannot be a PCD field."""
-    return lost_except(geometry, normals=True, faces=False, attributes=_holds)
+    return lost_except(geometry, normals=True, faces=False, attributes=_holds, metadata=("pcd/",))
 
 
 # ---------------------------------------------------------------------------------------- streaming
@@ -836,8 +1088,10 @@ FORMAT = Format(
     "pcd",
     (".pcd",),
     read,
-    write,
+    None,
     lost,
     open,
     "PCL point cloud data: ascii, binary, binary_compressed; every field kept; binary streamed",
+    write_same=write_same,
+    write_fresh=write_fresh,
 )

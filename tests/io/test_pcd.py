@@ -5,6 +5,7 @@ files streamed chunk by chunk to the same bytes as the whole-file write."""
 
 from __future__ import annotations
 
+import json
 import struct
 import warnings
 
@@ -482,7 +483,13 @@ def test_pcd_to_ply_and_back_keeps_fields_and_types(tmp_path, rng):
     src, _, cloud = pcd_file(tmp_path, rng, "binary")
     g = mio.read(src)
     ply = tmp_path / "c.ply"
-    mio.write(g, ply)
+    # an organized cloud seen from a viewpoint: PLY has no place for WIDTH x HEIGHT and VIEWPOINT
+    with pytest.raises(
+        FormatError, match=r"the ply format cannot hold pcd/header of .*; write a format that holds them \(pcd, npz\)"
+    ):
+        mio.write(g, ply)
+    with pytest.warns(MetadeformWarning, match="dropped pcd/header"):
+        assert mio.write(g, ply, drop_attributes=True) == ["pcd/header"]
     p = mio.read(ply)
     assert bits_equal(p.points, g.points) and bits_equal(p.normals, g.normals)
     for name in ("intensity", "rgb", "ring"):
@@ -518,3 +525,131 @@ def test_pcd_to_npz_and_back_keeps_fields_and_types(tmp_path, rng):
 
 def test_pcd_is_in_the_format_table():
     assert mio.EXTENSIONS[".pcd"] == "pcd" and mio.FORMATS["pcd"].open is not None
+
+
+# ------------------------------------------------------------------- PDAL's fields, PCD -> npz -> PCD
+def pdal_pcd(path, rng, encoding, n=300):
+    """A PCD as PDAL's writers.pcd writes one: fields named as PDAL's dimensions (``X Y Z``,
+    ``Intensity``...), X Y Z as F 4 and the others as F 8, VIEWPOINT in fixed notation; ascii
+    values with 2 decimals, each followed by a space."""
+    xyz = (rng.integers(-4000, 4000, (n, 3)) / 100).astype(np.float32)
+    intensity = rng.integers(0, 65535, n).astype(np.float64)
+    returns = rng.integers(1, 4, n).astype(np.float64)
+    head = (
+        "VERSION 0.7\nFIELDS X Y Z Intensity ReturnNumber\nSIZE 4 4 4 8 8\nTYPE F F F F F\nCOUNT 1 1 1 1 1\n"
+        f"WIDTH {n}\nHEIGHT 1\nVIEWPOINT 0.000000 0.000000 0.000000 1.000000 0.000000 0.000000 0.000000\n"
+        f"POINTS {n}\nDATA {encoding}\n"
+    ).encode()
+    if encoding == "ascii":
+        rows = [f"{a:.2f} {b:.2f} {c:.2f} {i:.2f} {r:.2f} \n" for (a, b, c), i, r in zip(xyz, intensity, returns)]
+        body = "".join(rows).encode()
+    else:
+        rec = np.zeros(
+            n, dtype=[("X", "<f4"), ("Y", "<f4"), ("Z", "<f4"), ("Intensity", "<f8"), ("ReturnNumber", "<f8")]
+        )
+        rec["X"], rec["Y"], rec["Z"], rec["Intensity"], rec["ReturnNumber"] = *xyz.T, intensity, returns
+        body = rec.tobytes()
+    path.write_bytes(head + body)
+    return head + body, xyz, {"Intensity": intensity, "ReturnNumber": returns}
+
+
+@pytest.mark.parametrize("encoding", ["ascii", "binary"])
+@pytest.mark.seed(30)
+def test_pdal_upper_case_fields_are_read_and_written_back_as_they_came(tmp_path, rng, encoding):
+    data, xyz, attrs = pdal_pcd(tmp_path / "pdal.pcd", rng, encoding)
+    g = mio.read(tmp_path / "pdal.pcd")
+    assert bits_equal(g.points, xyz) and g.normals is None
+    assert list(g.attributes) == ["Intensity", "ReturnNumber"]
+    for name, values in attrs.items():
+        assert bits_equal(g.attributes[name], values), name
+    assert sorted(g.metadata) == ["pcd/layout"]  # not organized, identity viewpoint: nothing else
+    layout = json.loads(g.metadata["pcd/layout"])
+    assert layout["FIELDS"] == ["X", "Y", "Z", "Intensity", "ReturnNumber"] and layout["DATA"] == encoding
+    # deformed and written back: the header byte for byte (X Y Z as spelled), every other value kept
+    mio.write(g.with_points(g.points + np.float32(0.5)), tmp_path / "moved.pcd")
+    got = (tmp_path / "moved.pcd").read_bytes()
+    assert header_of(got) == header_of(data)
+    back = mio.read(tmp_path / "moved.pcd")
+    assert bits_equal(back.points, xyz + np.float32(0.5))
+    for name, values in attrs.items():
+        assert bits_equal(back.attributes[name], values), name
+    if encoding == "ascii":  # PDAL's texts of the other fields, trailing spaces included
+        rows_a, rows_b = data.split(b"\n")[10:-1], got.split(b"\n")[10:-1]
+        assert [r.split(b" ")[3:] for r in rows_a] == [r.split(b" ")[3:] for r in rows_b]
+    # streamed (binary: chunk by chunk), the same bytes
+    with mio.open(tmp_path / "pdal.pcd") as reader, reader.writer(tmp_path / "streamed.pcd") as writer:
+        for chunk in reader.chunks(70):
+            writer.write(chunk, chunk.points + np.float32(0.5))
+    assert (tmp_path / "streamed.pcd").read_bytes() == got
+
+
+@pytest.mark.parametrize("encoding", ["ascii", "binary"])
+@pytest.mark.seed(31)
+def test_pdal_pcd_through_npz_keeps_its_header(tmp_path, rng, encoding):
+    data, xyz, attrs = pdal_pcd(tmp_path / "pdal.pcd", rng, encoding)
+    assert mio.write(mio.read(tmp_path / "pdal.pcd"), tmp_path / "p.npz") == []
+    assert mio.write(mio.read(tmp_path / "p.npz"), tmp_path / "back.pcd") == []
+    got = (tmp_path / "back.pcd").read_bytes()
+    if encoding == "binary":
+        assert got == data  # byte-identical
+        return
+    # ascii: the header byte for byte; the values the same, in their shortest texts (npz holds
+    # values, not PDAL's 2-decimal texts): content-identical
+    assert header_of(got) == header_of(data)
+    back = mio.read(tmp_path / "back.pcd")
+    assert bits_equal(back.points, xyz)
+    for name, values in attrs.items():
+        assert bits_equal(back.attributes[name], values), name
+    # and PDAL's text to xyz: nothing of the header is content here, nothing is refused
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert mio.write(mio.read(tmp_path / "pdal.pcd"), tmp_path / "p.xyz") == []
+
+
+@pytest.mark.parametrize("encoding", ENCODINGS)
+@pytest.mark.seed(32)
+def test_organized_cloud_through_npz_keeps_width_height_viewpoint_and_encoding(tmp_path, rng, encoding):
+    src, data, _ = pcd_file(tmp_path, rng, encoding)  # pypcd4's: 100 x 50, a viewpoint
+    g = mio.read(src)
+    assert json.loads(g.metadata["pcd/header"]) == {"WIDTH": 100, "HEIGHT": 50, "VIEWPOINT": list(VIEWPOINT)}
+    mio.write(g, tmp_path / "c.npz")
+    z = mio.read(tmp_path / "c.npz")
+    mio.write(z, tmp_path / "back.pcd")
+    got = (tmp_path / "back.pcd").read_bytes()
+    assert header_of(got) == header_of(data)
+    if encoding != "ascii":  # binary; binary_compressed: the same LZF codec as pypcd4's
+        assert got == data
+    r, ref = (pypcd4.PointCloud.from_path(p).pc_data for p in (tmp_path / "back.pcd", src))
+    for name in FIELDS:  # (pypcd4's ascii has 10 decimals: the file's packed rgb floats are 0)
+        assert bits_equal(np.asarray(r[name]), np.asarray(ref[name])), name
+    # one field fewer: a new header, composed by pypcd4, still 100 x 50 from the same viewpoint
+    mio.write(z.without(["ring"]), tmp_path / "less.pcd")
+    meta = pypcd4.PointCloud.from_path(tmp_path / "less.pcd").metadata
+    assert (meta.width, meta.height, meta.viewpoint, meta.data.value) == (100, 50, VIEWPOINT, encoding)
+    assert meta.fields == FIELDS[:-1]
+    # other formats cannot hold the grid and the viewpoint: refused, or dropped when asked
+    with pytest.raises(FormatError, match=r"the xyz format cannot hold pcd/header of .*in_"):
+        mio.write(g, tmp_path / "c.xyz")
+    with pytest.warns(MetadeformWarning, match=r"dropped pcd/header"):
+        assert mio.write(g, tmp_path / "c.xyz", drop_attributes=True) == ["pcd/header"]
+
+
+def test_normal_field_case_variants_are_the_normals(tmp_path):
+    head = (
+        b"# .PCD v0.7 - Point Cloud Data file format\nVERSION .7\nFIELDS x y z Normal_X Normal_Y Normal_Z\n"
+        b"SIZE 4 4 4 4 4 4\nTYPE F F F F F F\nCOUNT 1 1 1 1 1 1\nWIDTH 2\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\n"
+        b"POINTS 2\nDATA ascii\n"
+    )
+    src = tmp_path / "n.pcd"
+    src.write_bytes(head + b"0 0 0 0 0 1\n1 0 0 1 0 0\n")
+    g = mio.read(src)
+    assert np.array_equal(g.normals, [[0, 0, 1], [1, 0, 0]]) and g.attributes == {}
+    mio.write(g.with_points(g.points, -g.normals), src)
+    assert src.read_bytes() == head + b"0 0 0 -0.0 -0.0 -1.0\n1 0 0 -1.0 -0.0 -0.0\n"
+    mio.write(g, tmp_path / "n.npz")
+    mio.write(mio.read(tmp_path / "n.npz"), tmp_path / "back.pcd")  # the comment, VERSION .7, Normal_X kept
+    assert (tmp_path / "back.pcd").read_bytes() == head + b"0.0 0.0 0.0 0.0 0.0 1.0\n1.0 0.0 0.0 1.0 0.0 0.0\n"
+    # x in two spellings: the exact one is the coordinate, the other an attribute
+    src.write_bytes(head.replace(b"Normal_X", b"X") + b"0 0 0 7 0 1\n1 0 0 8 0 0\n")
+    g = mio.read(src)
+    assert np.array_equal(g.points[:, 0], [0, 1]) and np.array_equal(g.attributes["X"], [7, 8])
