@@ -1,13 +1,22 @@
 """PLY files: ``ascii``, ``binary_little_endian`` and ``binary_big_endian``.
 
-The header is parsed (format, elements, properties including lists; ``comment`` and ``obj_info``
-lines are kept with the rest of the header, which is written back byte for byte). The vertex
-element is read into a numpy structured array (binary: :func:`numpy.frombuffer` with the file's
-byte order; ASCII: one vectorized parse of the vertex lines). Elements before the vertex element
-are skipped by size (binary; fixed-size properties only) or by line count (ASCII); elements after
-it (faces with list properties, edges, anything custom) are kept as raw bytes and written back
-verbatim. Triangles are decoded for :attr:`Geometry.faces` when every record of a ``face``
-element has the same layout with 3 vertex indices.
+The header is parsed by :mod:`metadeform.io._ply_header` (format, elements, properties including
+lists; ``comment`` and ``obj_info`` lines are kept with the rest of the header, which a
+same-format write writes back byte for byte). The vertex element is read into a numpy structured
+array (binary: :func:`numpy.frombuffer` with the file's byte order; ASCII: one vectorized parse of
+the vertex lines). Elements before the vertex element are skipped by size (binary; fixed-size
+properties only) or by line count (ASCII); elements after it (faces with list properties, edges,
+range grids, anything custom) are kept as raw bytes and written back verbatim. Triangles are
+decoded for :attr:`Geometry.faces` when every record of a ``face`` element has the same layout
+with 3 vertex indices.
+
+What a conversion carries (:attr:`Geometry.metadata`): ``ply/layout`` (the format, the element
+and property declarations and every header line in order: how the file is laid out, never
+reported lost by another format), ``ply/comments`` and ``ply/obj_info`` (the header's ``comment``
+and ``obj_info`` lines: a scanner's calibration), and ``ply/element/<name>`` (each element other
+than the vertex element, its bytes as in the file; a ``face`` element that is nothing but the
+triangles of ``faces`` is not kept twice). npz holds them all, and :func:`write_fresh` lays a PLY
+out from them: PLY -> npz -> PLY gives back the same file.
 """
 
 from __future__ import annotations
@@ -20,7 +29,7 @@ import numpy as np
 
 from ..errors import FormatError, InputError
 from . import _text
-from ._format import bytes_format, lost_except
+from ._format import bytes_format, lost_except, lost_metadata
 from ._geometry import Geometry
 from ._ply_header import (
     ENCODINGS,
@@ -859,7 +868,7 @@ def _lost(geometry: Geometry) -> list[str]:
         return key in (LAYOUT, COMMENTS, OBJ_INFO) or (key.startswith(ELEMENT) and key[len(ELEMENT) :] in elements)
 
     lost = lost_except(geometry, normals=True, faces=True, attributes=holds, metadata=("",))
-    return lost + [k for k in geometry.metadata if not held(k)]
+    return lost + [k for k in lost_metadata(geometry) if not held(k)]
 
 
 def _open(path: str) -> Any:
