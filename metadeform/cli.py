@@ -53,6 +53,7 @@ def _cmd_deform(args: argparse.Namespace) -> int:
         fail_on_fold=args.fail_on_fold,
         crs=load_spec(args.spec).get("crs"),
         file_crs=args.crs,
+        format=args.format,
     )
     if not args.quiet:
         extra = f", {r.nonfinite} not finite" if r.nonfinite else ""
@@ -349,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("spec", metavar="SPEC", help="spec file (.json or .toml)")
     p.add_argument("input", metavar="INPUT", help="input file (never modified)")
     p.add_argument("-o", "--output", required=True, metavar="OUTPUT", help="output file (written atomically)")
+    p.add_argument(
+        "--format", default=None, metavar="NAME", help="OUTPUT's format by name, e.g. copc (default: its extension's)"
+    )
     p.add_argument("--threads", type=int, default=None, help="worker threads (default: all cores)")
     p.add_argument("--keep-normals", action="store_true", help="do not transform the normals")
     p.add_argument("--in-place", action="store_true", help="allow OUTPUT to be INPUT (replaced atomically)")

@@ -395,6 +395,7 @@ def deform_file(
     chunk: int = io.DEFAULT_CHUNK,
     crs: Any = None,
     file_crs: Any = None,
+    format: str | None = None,
 ) -> FileReport:
     """Deform the points of a file and write the result, keeping every attribute.
 
@@ -431,6 +432,9 @@ def deform_file(
     file_crs : str, int or metadeform.crs.FileCrs, optional
         ``--crs``: the CRS of the file's coordinates, for a file that records none (PLY, PCD, E57,
         text); overrides what a LAS/LAZ/COPC file records.
+    format : str, optional
+        The output's format by name (a key of :data:`metadeform.io.FORMATS`, e.g. ``"copc"``)
+        instead of the one of its extension.
 
     Returns
     -------
@@ -446,7 +450,7 @@ def deform_file(
     d = as_deformer(deformer)
     src, dst = os.fspath(input), os.fspath(output)
     fin = io.format_of(src)
-    fout = io.format_of(dst, what="write")
+    fout = io.format_of(dst, format, "write")
     if not in_place and os.path.exists(src) and _same_file(src, dst):
         raise InputError(f"{dst}: is the input file; pass --in-place to replace it (atomically)")
     options = {}
@@ -468,7 +472,8 @@ def deform_file(
         with io.open(src, **options) as reader:
             if mask is not None:  # before the output exists
                 mask.check_names(reader.attributes, src)
-            with reader.writer(dst) as writer:
+            named = {"format": fout.name} if format is not None and fout.name != fin.name else {}  # LAS <-> COPC
+            with reader.writer(dst, **named) as writer:
                 for c in reader.chunks(chunk):
                     w = None if mask is None else mask.weights(c.attributes, src)
                     deform_chunk(d, c, writer, tally, w, keep_normals, t, near)
@@ -499,7 +504,7 @@ def deform_file(
                 there = t.to_spec(at)
                 turned = d.transform_normals(there, t.normals_to_spec(at, n))
                 loose = t.normals_to_file(t.back(at, there, d(there)), turned).astype(np.asarray(n).dtype)
-        report.dropped = io.write(g.with_points(new, normals, loose), dst, drop_attributes=drop_attributes)
+        report.dropped = io.write(g.with_points(new, normals, loose), dst, format, drop_attributes=drop_attributes)
     if report.moved == 0 and report.points:
         seen = None if t is None or tally.bounds is None else t.bounds_to_spec(tally.bounds)
         _no_region(d, src, seen if t is not None else _file_bounds(src, options), way)

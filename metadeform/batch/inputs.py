@@ -86,6 +86,8 @@ def output_extension(format: str | None) -> str | None:
     if not isinstance(format, str) or not format.strip(". "):
         raise InputError(f"format: expected a file extension such as ply or las, got {format!r}")
     ext = "." + format.strip().lstrip(".").lower()
+    if ext not in io.EXTENSIONS and ext[1:] in io.FORMATS:  # a format's name: "copc" -> ".copc.laz"
+        ext = io.FORMATS[ext[1:]].extensions[0]
     try:
         io.format_of("output" + ext, what="write")
     except FormatError:
@@ -151,7 +153,7 @@ class _Collector:
         self._seen.add(key)
         rel = rel.replace(os.sep, "/")
         if self.ext is not None:
-            rel = os.path.splitext(rel)[0] + self.ext
+            rel = io.split_extension(rel)[0] + self.ext
         output = storage.join(self.out_dir, rel)
         other = self._by_rel.get(rel)
         if other is not None:

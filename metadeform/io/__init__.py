@@ -41,6 +41,7 @@ __all__ = [
     "write",
     "open",
     "format_of",
+    "split_extension",
     "atomic_output",
     "atomic_path",
     "load_mesh",
@@ -70,6 +71,16 @@ FORMATS: dict[str, Format] = _formats()
 EXTENSIONS: dict[str, str] = {ext: f.name for f in FORMATS.values() for ext in f.extensions}
 
 
+def split_extension(path: str | os.PathLike) -> tuple[str, str]:
+    """``(stem, extension)`` of a path as the format table reads it: a double extension of a format
+    (``.copc.laz``) whole, else :func:`os.path.splitext`'s."""
+    p = os.fspath(path)
+    for ext in EXTENSIONS:
+        if ext.count(".") > 1 and p.lower().endswith(ext) and len(os.path.basename(p)) > len(ext):
+            return p[: -len(ext)], p[-len(ext) :]
+    return os.path.splitext(p)
+
+
 def format_of(path: str | os.PathLike, format: str | None = None, what: str = "read") -> Format:
     """The :class:`Format` of a path (by extension), or of ``format``.
 
@@ -87,7 +98,7 @@ def format_of(path: str | os.PathLike, format: str | None = None, what: str = "r
         return FORMATS[format]
     if os.path.isdir(p):
         raise FormatError(f"{p}: is a directory, not a file")
-    ext = os.path.splitext(p)[1].lower()
+    ext = split_extension(p)[1].lower()
     if ext not in EXTENSIONS:
         shown = f"extension {ext!r}" if ext else "no extension"
         raise FormatError(f"{p}: cannot {what} a file with {shown}; supported: {', '.join(EXTENSIONS)}")

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import builtins
+import datetime
+import json
 import os
 import struct
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import IO, Any, NoReturn
 
-from ...errors import FormatError, require
+from ...errors import FormatError, InputError, require
 
-_INSTALL = "pip install 'laspy[lazrs]'"
+_INSTALL = "pip install 'metadeform[scans]'"
 #: Public header sizes by minor version (LAS 1.0 has the 1.1 layout).
 _HEADER_SIZE = {0: 227, 1: 227, 2: 227, 3: 235, 4: 375, 5: 393}
 _WAVEFORM_INTERNAL = 2  # global encoding bits
@@ -23,6 +26,18 @@ _EXTRA_BYTES = ("LASF_Spec", 4)
 _LASZIP = ("laszip encoded", 22204)
 _COPC_USER = "copc"
 _COPC_INFO = (_COPC_USER, 1)
+
+
+#: The extension of COPC files (a double one: ``os.path.splitext`` gives ``.laz``).
+COPC_EXTENSION = ".copc.laz"
+
+
+def wants_copc(path: str | os.PathLike, format: str | None = None) -> bool:
+    """Whether a write to ``path`` makes COPC: ``format`` ``"copc"``, or no ``format`` and a path
+    ending in ``.copc.laz``; ``"las"``: LAS or LAZ whatever the name."""
+    if format not in (None, "las", "copc"):
+        raise InputError(f"format: expected 'las' or 'copc' for a LAS/LAZ file, got {format!r}")
+    return format == "copc" or (format is None and os.fspath(path).lower().endswith(COPC_EXTENSION))
 
 
 def _laspy() -> Any:
@@ -214,14 +229,45 @@ def _c_string(raw: bytes) -> str:
 
 
 def _extras(probe: _Probe, path: str) -> list[str]:
-    """What the file holds that a conversion cannot carry."""
-    out = []
-    if any(not _is_layout_vlr(v) for v in probe.vlrs):
-        out.append("LAS VLRs")
-    if any(i != probe.wdp_evlr for i in range(len(probe.evlrs))):
-        out.append("LAS EVLRs")
-    if _has_waveform(probe, path):
-        out.append("waveform packets")
+    """What the file holds that a conversion cannot carry (its metadata aside)."""
+    return ["waveform packets"] if _has_waveform(probe, path) else []
+
+
+def _creation_date(raw: bytes) -> str | None:
+    """The header's creation date (day of year, year) as ``YYYY-MM-DD``; None where it is not a date."""
+    day, year = struct.unpack_from("<HH", raw, 90)
+    try:
+        return (datetime.date(year, 1, 1) + datetime.timedelta(days=day - 1)).isoformat() if day >= 1 else None
+    except (ValueError, OverflowError):
+        return None
+
+
+def _metadata(probe: _Probe, header: Any, evlr: Callable[[_Record], bytes]) -> dict[str, bytes]:
+    """The file's ``las/...`` items of :attr:`Geometry.metadata` (see :mod:`metadeform.io.las`):
+    ``las/header`` (JSON), ``las/vlrs`` and ``las/evlrs`` (the records as stored; the LAZ VLR, the
+    waveform packets and a COPC file's own records left out); ``evlr(record)`` gives an EVLR's bytes."""
+    head = probe.header
+    fields = {
+        "version": f"{head[24]}.{probe.minor}",
+        "point_format": probe.point_format,
+        "point_size": probe.point_size,
+        "scales": [float(v) for v in header.scales],
+        "offsets": [float(v) for v in header.offsets],
+        "guid": str(uuid.UUID(bytes_le=bytes(head[8:24]))),
+        "global_encoding": probe.global_encoding,
+        "file_source_id": struct.unpack_from("<H", head, 4)[0],
+        "system_identifier": _c_string(head[26:58]),
+        "generating_software": _c_string(head[58:90]),
+        "creation_date": _creation_date(head),
+    }
+    out = {"las/header": json.dumps(fields).encode()}
+    own = (lambda r: r.user_id == _COPC_USER) if probe.copc else (lambda r: False)
+    vlrs = b"".join(v.raw for v in probe.vlrs if v.key != _LASZIP and not own(v))
+    evlrs = b"".join(evlr(r) for i, r in enumerate(probe.evlrs) if i != probe.wdp_evlr and not own(r))
+    if vlrs:
+        out["las/vlrs"] = vlrs
+    if evlrs:
+        out["las/evlrs"] = evlrs
     return out
 
 

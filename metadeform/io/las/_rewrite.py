@@ -5,20 +5,31 @@ from __future__ import annotations
 import builtins
 import contextlib
 import os
-import re
 import shutil
 import struct
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import IO, Any
 
 import numpy as np
 
-from ...errors import InputError
-from .._atomic import atomic_path, sync
+from ...errors import InputError, MetadeformWarning
+from .._atomic import atomic_path, sync, target_of
 from .._format import DEFAULT_CHUNK
 from .._geometry import Geometry
-from ._header import _EXTRA_BYTES, _LASZIP, _WAVEFORM_FORMATS, _laspy, _one_line, _Probe, _Record, _wdp_path
+from ._header import (
+    _COPC_USER,
+    _EXTRA_BYTES,
+    _LASZIP,
+    _WAVEFORM_FORMATS,
+    _c_string,
+    _laspy,
+    _one_line,
+    _Probe,
+    _Record,
+    _wdp_path,
+)
 from ._layout import _Layout, _patch
 
 #: Byte ranges of the header kept from the source after laspy wrote it: the creation date and the
@@ -49,6 +60,9 @@ class _Output:
     extra-bytes VLR stays laspy's own when the file has normals (laspy then updates its
     statistics); laspy adds its own LAZ VLR, last, for a LAZ target. The EVLRs are copied from
     the source after the points (as laspy places them) and the header pointed to them.
+
+    A COPC source is written without its COPC records (its info VLR and hierarchy EVLR describe
+    its own octree, which a LAS/LAZ copy does not have), with a warning.
     """
 
     def __init__(self, src: _Source, path: str):
@@ -56,24 +70,21 @@ class _Output:
         self.src, self.path = src, path
         self.name = _target_of(path)  # for messages
         header = src.header.copy()
+        if src.probe.copc:
+            warnings.warn(
+                f"{self.name}: written as plain LAS/LAZ, without the COPC records of {src.path} "
+                f"(name the output .copc.laz to keep it COPC)",
+                MetadeformWarning,
+                stacklevel=4,
+            )
+        copc = src.probe.copc
+        self.evlrs = [(i, rec) for i, rec in enumerate(src.probe.evlrs) if not (copc and rec.user_id == _COPC_USER)]
         eb = header.vlrs.get("ExtraBytesVlr")
-        vlrs: list[Any] = []
-        self.raw: list[bytes | None] = []  # per VLR written: the stored record, or None (laspy's own)
-        eb_at = None
-        for v in src.probe.vlrs:
-            if v.key == _LASZIP:
-                continue
-            if v.key == _EXTRA_BYTES and src.layout.normals is not None and eb:
-                eb_at = len(vlrs)
-                vlrs.append(eb[0])
-                self.raw.append(None)
-            else:
-                vlrs.append(laspy.VLR("", v.record_id, "", v.raw[54:]))
-                self.raw.append(v.raw)
-        header.vlrs = vlrs  # laspy makes its own extra-bytes VLR again, last: the file's takes its place
-        header.vlrs.extract("ExtraBytesVlr")
-        if eb_at is not None:
-            header.vlrs.insert(eb_at, eb[0])
+        self.raw = give_vlrs(
+            header,
+            [v.raw for v in src.probe.vlrs if not (copc and v.user_id == _COPC_USER)],
+            eb[0] if src.layout.normals is not None and eb else None,
+        )
         self.minor = src.probe.minor
         if self.minor == 0:  # laspy writes LAS 1.1 (the same header layout); the version byte is restored
             header.version = laspy.header.Version(1, 1 if src.probe.point_format < 2 else 2)
@@ -130,17 +141,17 @@ class _Output:
         self.writer.close()
         self.done = True
         with builtins.open(self.path, "r+b") as f:
-            self._put_vlrs(f)
+            put_vlrs(f, self.raw)
             f.seek(0, os.SEEK_END)
             end = f.tell()
             wdp_at = None
             if probe.evlrs:
-                for i, rec in enumerate(probe.evlrs):
+                for i, rec in self.evlrs:
                     if i == probe.wdp_evlr:
                         wdp_at = f.tell()
                     self.src.copy(f, rec)
                 f.seek(_EVLR_FIELDS)
-                f.write(struct.pack("<QI", end, len(probe.evlrs)))
+                f.write(struct.pack("<QI", end if self.evlrs else 0, len(self.evlrs)))
             if probe.wdp is not None and probe.wdp_evlr is None:  # LAS 1.3: after the points
                 f.seek(0, os.SEEK_END)
                 wdp_at = f.tell()
@@ -157,24 +168,62 @@ class _Output:
                 f.write(struct.pack("<Q", wdp_at))
             sync(f)
 
-    def _put_vlrs(self, f: IO[bytes]) -> None:
-        """Write the stored VLRs over the ones laspy wrote in their place (same sizes)."""
-        f.seek(94)
-        (pos,) = struct.unpack("<H", f.read(2))
-        for raw in self.raw:
-            f.seek(pos + 20)
-            (length,) = struct.unpack("<H", f.read(2))
-            if raw is not None:
-                assert len(raw) == 54 + length, "laspy wrote a VLR of another size"
-                f.seek(pos)
-                f.write(raw)
-            pos += 54 + length
-
     def abandon(self) -> None:
         if not self.done:
             self.done = True
             with contextlib.suppress(Exception):
                 self.writer.close()
+
+
+def give_vlrs(header: Any, records: list[bytes], eb: Any = None, exact: bool = True) -> list[bytes | None]:
+    """Give laspy's ``header`` the VLRs ``records`` (whole records, as stored; a LAZ VLR among them
+    is left out, laspy adds its own), and return, per VLR laspy will write, the record to write over
+    it when the file is closed (:func:`put_vlrs`), or None for laspy's own.
+
+    Each record goes to laspy as a plain :class:`laspy.VLR` with the record's data (the stored
+    size, at the stored place); laspy writes ids and descriptions as NUL-terminated ASCII, which
+    is not always what a file holds. ``eb``: a laspy extra-bytes VLR to write in place of the
+    stored one (laspy keeps its statistics). ``exact=False``: the stored extra-bytes VLR is left
+    out, laspy's own (made from the point format's extra dimensions) is written, last.
+    """
+    laspy = _laspy()
+    vlrs: list[Any] = []
+    raws: list[bytes | None] = []
+    eb_at = None
+    for raw in records:
+        user, rid = _c_string(raw[2:18]), struct.unpack_from("<H", raw, 18)[0]
+        if (user, rid) == _LASZIP:
+            continue
+        if (user, rid) == _EXTRA_BYTES and (eb is not None or not exact):
+            if eb is not None:
+                eb_at = len(vlrs)
+                vlrs.append(eb)
+                raws.append(None)
+            continue
+        vlrs.append(laspy.VLR("", rid, "", raw[54:]))
+        raws.append(raw)
+    header.vlrs = vlrs  # laspy makes its own extra-bytes VLR again, last
+    if exact:
+        header.vlrs.extract("ExtraBytesVlr")
+        if eb_at is not None:
+            header.vlrs.insert(eb_at, eb)
+    else:
+        raws += [None] * (len(header.vlrs) - len(raws))
+    return raws
+
+
+def put_vlrs(f: IO[bytes], raws: list[bytes | None]) -> None:
+    """Write the stored VLRs over the ones laspy wrote in their place (see :func:`give_vlrs`)."""
+    f.seek(94)
+    (pos,) = struct.unpack("<H", f.read(2))
+    for raw in raws:
+        f.seek(pos + 20)
+        (length,) = struct.unpack("<H", f.read(2))
+        if raw is not None:
+            assert len(raw) == 54 + length, "laspy wrote a VLR of another size"
+            f.seek(pos)
+            f.write(raw)
+        pos += 54 + length
 
 
 def _copy_wdp(source: str, target: str) -> None:
@@ -186,14 +235,10 @@ def _copy_wdp(source: str, target: str) -> None:
         shutil.copyfile(src, tmp)
 
 
-_ATOMIC_TMP = re.compile(r"\.(?P<base>.+)\.[0-9a-f]{12}\.tmp(\.[^.]*)?")
-
-
 def _target_of(path: str) -> str:
-    """The final target of a write: the path, or the file a temporary name of
-    :func:`metadeform.io.atomic_path` stands for."""
-    m = _ATOMIC_TMP.fullmatch(os.path.basename(path))
-    return os.path.join(os.path.dirname(path), m.group("base")) if m else path
+    """The final target of a write: the file a temporary name of :func:`metadeform.io.atomic_path`
+    stands for, or the path itself (for messages)."""
+    return target_of(path) or path
 
 
 @dataclass(frozen=True)
@@ -203,12 +248,14 @@ class _LasState:
     blobs: dict  # record start -> its bytes (EVLRs, waveform packets)
 
 
-def _write_same(state: _LasState, geometry: Geometry, path: str) -> None:
+def _write_same(state: _LasState, geometry: Geometry, path: str, output: Callable[..., Any] | None = None) -> None:
+    """Write a geometry read from a LAS/LAZ file back (``output``: the class of the file written,
+    :class:`_Output` by default, the COPC one for a COPC target)."""
     n = state.array.shape[0]
     if len(geometry) != n:
         raise InputError(f"geometry.points: expected {n} rows (the points of {state.src.path}), got {len(geometry)}")
     normals = geometry.normals
-    out = _Output(state.src, path)
+    out = (output or _Output)(state.src, path)
     try:
         for a in range(0, max(n, 1), DEFAULT_CHUNK):
             b = min(a + DEFAULT_CHUNK, n)

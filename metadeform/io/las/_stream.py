@@ -13,7 +13,8 @@ import numpy as np
 from ...errors import FormatError, InputError
 from .._atomic import atomic_path
 from .._format import DEFAULT_CHUNK, Chunk, CommittingWriter, LazyAttributes, Records, check_records
-from ._header import _WAVEFORM_FORMATS, _extras, _file_copier, _laspy, _one_line, _open_checked
+from ._copc import CopcOutput
+from ._header import _WAVEFORM_FORMATS, _extras, _file_copier, _laspy, _one_line, _open_checked, wants_copc
 from ._layout import _layout, _normals, _scaled, _values
 from ._rewrite import _copy_wdp, _Output, _Source
 
@@ -23,13 +24,13 @@ __all__ = ["open"]
 class _LasChunkWriter(CommittingWriter):
     """Writes a same-format copy of a LAS/LAZ file chunk by chunk (see :class:`ChunkWriter`)."""
 
-    def __init__(self, reader: _LasReader, path: str):
+    def __init__(self, reader: _LasReader, path: str, copc: bool = False):
         self._reader = reader
         self._target = os.fspath(path)
         self._stack = contextlib.ExitStack()
         tmp = self._stack.enter_context(atomic_path(self._target, suffix=os.path.splitext(self._target)[1]))
         try:
-            self._out = _Output(reader._src, tmp)
+            self._out: _Output | CopcOutput = (CopcOutput if copc else _Output)(reader._src, tmp)
         except BaseException:
             self._stack.__exit__(*_exc_info())
             raise
@@ -87,7 +88,7 @@ class _LasReader:
     def __init__(self, path: str):
         self._file, probe, reader = _open_checked(path)
         header = reader.header
-        self.format = "las"
+        self.format = "copc" if probe.copc else "las"
         self.source = path
         self.n_points = probe.n_points
         self._layout = _layout(header.point_format)
@@ -148,9 +149,11 @@ class _LasReader:
                     f"{self.source}: truncated: the header declares {self.n_points} points, the file holds {start}"
                 )
 
-    def writer(self, path: str) -> _LasChunkWriter:
-        """A writer of a same-format copy (LAS or LAZ by the extension of ``path``)."""
-        return _LasChunkWriter(self, path)
+    def writer(self, path: str, format: str | None = None) -> _LasChunkWriter:
+        """A writer of a copy of the file: COPC where ``format`` is ``"copc"`` or, without
+        ``format``, where ``path`` ends in ``.copc.laz``; else LAS or LAZ by the extension of
+        ``path`` (a COPC source without its COPC records)."""
+        return _LasChunkWriter(self, path, wants_copc(path, format))
 
     def close(self) -> None:
         self._file.close()
