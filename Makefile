@@ -9,18 +9,21 @@ STAMPS := .stamps
 APT_PACKAGES := g++ cmake ninja-build libopenvdb-dev libboost-iostreams-dev libtbb-dev \
                 libusb-1.0-0 libegl1 libgl1 libvulkan1 mesa-vulkan-drivers meshlab xvfb
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
-PY_DEPS := setuptools wheel scikit-build-core nanobind numpy pytest hypothesis jsonschema open3d pymeshlab \
-           "dask[array,distributed]" "laspy[lazrs]" pyproj pypcd4 pye57 trimesh rich imageio imageio-ffmpeg pillow scipy \
-           s3fs "moto[server]"
-# The linters are pinned: `make lint` must give the same verdict on every machine.
-LINT_DEPS := ruff==0.17.7 mypy==2.4.1 clang-format==23.1.5
+# The Python dependencies are pyproject.toml's (its extras all and dev: every optional dependency,
+# the test tools, the linters), at the versions of constraints.txt, the ones the tests ran with.
+# The build tools come first: the editable installs build without isolation, in the venv.
+CONSTRAINTS := constraints.txt
+BUILD_DEPS := setuptools wheel scikit-build-core nanobind
+# make test-fast: the suite less the tests that take long or need a cluster, MeshLab, a browser,
+# the renderer or qemu (the markers are pyproject.toml's)
+FAST := not slow and not cluster and not meshlab and not browser and not render and not qemu
 # What the editable build compiles (the Python files are used in place, from the tree).
 CORE_SOURCES := pyproject.toml $(shell find metadeform/_core -type f \( -name '*.cpp' -o -name '*.h' -o -name '*.txt' -o -name '*.map' \) 2>/dev/null)
 PLUGIN_SOURCES := $(shell find plugins/meshlab -name '*.toml' -not -path '*/build/*' 2>/dev/null)
 PY_SOURCES := $(shell git ls-files '*.py' 2>/dev/null)
 CXX_SOURCES := $(shell git ls-files 'metadeform/_core/src/*.cpp' 'metadeform/_core/src/*.h' 2>/dev/null)
 
-.PHONY: all demo test lint bench setup clean distclean
+.PHONY: all demo test test-fast lint bench setup clean distclean
 all: test
 
 setup: $(STAMPS)/install
@@ -29,9 +32,12 @@ demo: $(STAMPS)/install
 	$(BIN)/metadeform demo
 
 test: $(STAMPS)/install
-	$(BIN)/pytest -q   # from the repository root: the tree is the (editable) installed package
+	$(BIN)/pytest -q --durations=15   # from the repository root: the tree is the (editable) installed package
 
-lint: $(STAMPS)/install $(STAMPS)/lint-deps   # mypy reads the built core's stub
+test-fast: $(STAMPS)/install
+	$(BIN)/pytest -q --durations=15 -m "$(FAST)"
+
+lint: $(STAMPS)/install   # mypy reads the built core's stub
 	$(BIN)/ruff check $(PY_SOURCES)
 	$(BIN)/ruff format --check $(PY_SOURCES)
 	$(BIN)/mypy
@@ -58,22 +64,18 @@ $(STAMPS)/apt:
 	fi
 	@touch $@
 
-$(STAMPS)/venv: $(STAMPS)/apt
+$(STAMPS)/venv: $(STAMPS)/apt $(CONSTRAINTS)
 	@mkdir -p $(STAMPS)
 	[ -x $(BIN)/python ] || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q $(PY_DEPS)
-	@touch $@
-
-$(STAMPS)/lint-deps: $(STAMPS)/venv
-	$(BIN)/python -m pip install -q $(LINT_DEPS)
+	$(BIN)/python -m pip install -q -c $(CONSTRAINTS) $(BUILD_DEPS)
 	@touch $@
 
 # Editable installs (scikit-build-core's and setuptools'): `import metadeform` and `pytest` work from
-# the tree itself; the C++ core is rebuilt when its sources change.
-$(STAMPS)/install: $(STAMPS)/venv $(CORE_SOURCES) $(PLUGIN_SOURCES)
-	$(BIN)/python -m pip install -q --no-build-isolation --no-deps -e .
-	[ ! -f plugins/meshlab/pyproject.toml ] || $(BIN)/python -m pip install -q --no-build-isolation --no-deps -e ./plugins/meshlab
+# the tree itself; the C++ core is rebuilt when its sources change. One pip command resolves the
+# package with its extras and the MeshLab plugin (a distribution of its own) together.
+$(STAMPS)/install: $(STAMPS)/venv $(CONSTRAINTS) $(CORE_SOURCES) $(PLUGIN_SOURCES)
+	$(BIN)/python -m pip install -q --no-build-isolation -c $(CONSTRAINTS) -e '.[all,dev]' -e ./plugins/meshlab
 	cd / && $(abspath $(BIN))/python -c "import metadeform, metadeform._core"
 	$(BIN)/python -c "import metadeform, metadeform._core"
 	@touch $@

@@ -83,6 +83,7 @@ def _progress(enabled: bool | None, total: int) -> tuple[Callable[[str], None], 
         enabled = sys.stdout.isatty()
     if not enabled:
         return (lambda _text: None), (lambda: None)
+    require("rich", "metadeform animate's progress bar", "pip install 'metadeform[render]'")
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
     bar = Progress(
@@ -175,9 +176,9 @@ def animate(
     if os.path.exists(out) and not os.path.isdir(out):
         raise InputError(f"{out}: not a directory")
     if movie:  # fail before any frame is written
-        require("imageio", "metadeform animate --movie", "pip install imageio imageio-ffmpeg")
-        require("imageio_ffmpeg", "metadeform animate --movie (MP4)", "pip install imageio-ffmpeg")
-        require("open3d", "metadeform animate --movie (rendering)", "pip install open3d")
+        require("imageio", "metadeform animate --movie", "pip install 'metadeform[render]'")
+        require("imageio_ffmpeg", "metadeform animate --movie (MP4)", "pip install 'metadeform[render]'")
+        require("open3d", "metadeform animate --movie (rendering)", "pip install 'metadeform[render]'")
     parse_constraints(load_animation(spec), base_dir=base)  # every key value checked, errors name its key time
     deformers = []
     for k, (t, s) in enumerate(zip(times, specs)):  # every frame checked before any is written
@@ -255,7 +256,7 @@ def render_frames(
     from . import render, viz
     from .demo import VIEW_DIRECTION, moved_spec
 
-    o3d = require("open3d", "metadeform.animate.render_frames", "pip install open3d")
+    o3d = require("open3d", "metadeform.animate.render_frames", "pip install 'metadeform[render]'")
     width, height = width + width % 2, height + height % 2
     geoms = [_geometry(o3d, p) for p in frames]
     view = direction if direction is not None else VIEW_DIRECTION
@@ -289,8 +290,8 @@ def write_movie(images: Sequence[np.ndarray], stem: str | os.PathLike, fps: floa
     """
     from .io._atomic import atomic_path
 
-    iio = require("imageio.v3", "metadeform animate --movie", "pip install imageio imageio-ffmpeg")
-    require("imageio_ffmpeg", "metadeform animate --movie (MP4)", "pip install imageio-ffmpeg")
+    iio = require("imageio.v3", "metadeform animate --movie", "pip install 'metadeform[render]'")
+    require("imageio_ffmpeg", "metadeform animate --movie (MP4)", "pip install 'metadeform[render]'")
     if not images:
         raise InputError("images: expected at least one frame")
     if not fps > 0:

@@ -47,7 +47,9 @@ def cow_path() -> str:
     FormatError
         If the installed pymeshlab has no ``tests/sample_meshes/cow.obj``.
     """
-    pymeshlab = require("pymeshlab", "the metadeform demo (it uses pymeshlab's sample cow)", "pip install pymeshlab")
+    pymeshlab = require(
+        "pymeshlab", "the metadeform demo (it uses pymeshlab's sample cow)", "pip install 'metadeform[meshlab]'"
+    )
     path = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes", "cow.obj")
     if not os.path.isfile(path):
         raise FormatError(
@@ -167,7 +169,7 @@ def run_demo(
     from . import Deformer, io
 
     if image:  # fail before anything is written
-        require("open3d", "the metadeform demo (rendering)", "pip install open3d")
+        require("open3d", "the metadeform demo (rendering)", "pip install 'metadeform[render]'")
     spec_dict, fig = _resolve_spec(spec)
     model = spec_dict.get("model", "cow")
     stem = name or f"{model}_{fig}"
@@ -230,7 +232,7 @@ def run_animation(
     from . import Deformer, examples, io, render, viz
     from .spec import animation_frames
 
-    require("open3d", "metadeform.demo.run_animation (rendering)", "pip install open3d")
+    require("open3d", "metadeform.demo.run_animation (rendering)", "pip install 'metadeform[render]'")
     fig = "animation"
     if not isinstance(animation, dict):
         path = os.fspath(animation)

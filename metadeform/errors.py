@@ -57,7 +57,8 @@ def require(module: str, feature: str, install: str):
     feature : str
         What needs it, for the message, e.g. ``"metadeform.open3d"``.
     install : str
-        What to install, e.g. ``"pip install open3d"``.
+        What to install: the extra that brings the module, e.g. ``"pip install 'metadeform[open3d]'"``
+        (pyproject.toml's optional dependencies; tests/test_imports.py checks that it does).
     """
     import importlib
 

@@ -38,7 +38,7 @@ CHUNK = 1 << 20
 
 
 def _o3d():
-    return require("open3d", "metadeform.open3d", "pip install open3d")
+    return require("open3d", "metadeform.open3d", "pip install 'metadeform[open3d]'")
 
 
 def _transport_normals(deformer, points: np.ndarray, normals: np.ndarray) -> np.ndarray:

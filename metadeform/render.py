@@ -49,7 +49,7 @@ BACKGROUND = (1.0, 1.0, 1.0, 1.0)
 
 
 def _o3d():
-    return require("open3d", "metadeform.render", "pip install open3d")
+    return require("open3d", "metadeform.render", "pip install 'metadeform[render]'")
 
 
 @dataclass(frozen=True)

@@ -385,8 +385,10 @@ def _dense(r, c, v, m, K, B, square):
 
 
 def _sparse(r, c, v, m, K, B, square):
-    sp = require("scipy.sparse", "metadeform's exact solve of more than 1000 constraints", "pip install scipy")
-    spla = require("scipy.sparse.linalg", "metadeform's exact solve", "pip install scipy")
+    sp = require(
+        "scipy.sparse", "metadeform's exact solve of more than 1000 constraints", "pip install 'metadeform[solve]'"
+    )
+    spla = require("scipy.sparse.linalg", "metadeform's exact solve", "pip install 'metadeform[solve]'")
     A = sp.csc_matrix((v, (r, c)), shape=(m, K))
     method = "sparse LU"
     M, rhs = A, B
@@ -462,7 +464,7 @@ def auto_radius(source: Any, target: Any, potential: Any = "wyvill") -> float:
     src, dst = as_points64(source, "source"), as_points64(target, "target")
     spacing = 0.0
     if len(src) > 1:
-        tree = require("scipy.spatial", "radius='auto'", "pip install scipy").cKDTree(src)
+        tree = require("scipy.spatial", "radius='auto'", "pip install 'metadeform[solve]'").cKDTree(src)
         d, _ = tree.query(src, k=2)
         spacing = float(np.median(d[:, 1]))
     slope = parse_potential(potential, "potential").max_slope()

@@ -16,7 +16,7 @@ from __future__ import annotations
 import difflib
 import json
 import os
-import sys
+import tomllib
 from importlib import resources
 from typing import Any
 
@@ -91,10 +91,6 @@ def load_spec(source: Any) -> dict:
         if ext == ".json":
             spec = json.loads(data.decode("utf-8"))
         else:
-            if sys.version_info >= (3, 11):
-                import tomllib
-            else:  # pragma: no cover - Python 3.10
-                import tomli as tomllib
             spec = tomllib.loads(data.decode("utf-8"))
     except UnicodeDecodeError:
         raise FormatError(f"{path}: not a text file (UTF-8)") from None

@@ -32,7 +32,7 @@ COLORS = {
 
 
 def _o3d():
-    return require("open3d", "metadeform.viz", "pip install open3d")
+    return require("open3d", "metadeform.viz", "pip install 'metadeform[open3d]'")
 
 
 # -- spec access -------------------------------------------------------------------------------

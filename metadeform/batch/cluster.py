@@ -33,7 +33,7 @@ import time
 from dataclasses import replace
 from typing import Any
 
-from ..errors import InputError, MissingDependencyError
+from ..errors import InputError, require
 from . import storage, tasks
 from .local import Outcome, drain
 from .tasks import Context
@@ -57,13 +57,9 @@ def connect(scheduler: Any, timeout: float = 10.0) -> tuple[Any, bool]:
     InputError
         No scheduler answers at the address, or it has no workers.
     """
-    try:
-        from distributed import Client
-    except ImportError:
-        raise MissingDependencyError(
-            "scheduler: running on a Dask cluster needs dask.distributed; install it with: "
-            "pip install 'dask[distributed]'"
-        ) from None
+    require("distributed", "scheduler: running on a Dask cluster", "pip install 'metadeform[batch]'")
+    from distributed import Client
+
     if isinstance(scheduler, Client):
         client, own = scheduler, False
     else:

@@ -18,7 +18,7 @@ import tempfile
 from collections.abc import Iterator
 from typing import Any
 
-from ..errors import FormatError, InputError, MissingDependencyError
+from ..errors import FormatError, InputError, MissingDependencyError, require
 from ..io._atomic import atomic_output, atomic_path
 
 __all__ = [
@@ -52,17 +52,12 @@ def filesystem(url: str) -> tuple[Any, str]:
     InputError
         An unknown protocol.
     """
-    try:
-        import fsspec
-    except ImportError:
-        raise MissingDependencyError(
-            f"{url}: URLs need the optional dependency 'fsspec' (and its plugin for the protocol, e.g. s3fs); "
-            "install it with: pip install fsspec s3fs"
-        ) from None
+    fsspec = require("fsspec", f"{url}: a URL", "pip install 'metadeform[batch]'")
     try:
         return fsspec.core.url_to_fs(url)
-    except ImportError as exc:
-        raise MissingDependencyError(f"{url}: {' '.join(str(exc).split())}") from None
+    except ImportError as exc:  # the protocol's plugin (s3fs for s3://: the extra s3)
+        extra = " (pip install 'metadeform[s3]')" if url.lower().startswith(("s3://", "s3a://")) else ""
+        raise MissingDependencyError(f"{url}: {' '.join(str(exc).split())}{extra}") from None
     except ValueError as exc:
         raise InputError(f"{url}: {' '.join(str(exc).split())}") from None
 

@@ -108,7 +108,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5, work_dir: str | No
     -------
     list of dict
     """
-    require("distributed", "metadeform bench (batch section)", "pip install 'dask[distributed]'")
+    require("distributed", "metadeform bench (batch section)", "pip install 'metadeform[batch]'")
     from distributed import Client, LocalCluster
 
     from .. import batch, io

@@ -154,7 +154,7 @@ def _make_ply(path: str, n: int, ascii: bool, normals: bool = False) -> None:
 
 
 def _make_las(path: str, n: int) -> None:
-    laspy = require("laspy", "metadeform bench (io section)", "pip install 'laspy[lazrs]'")
+    laspy = require("laspy", "metadeform bench (io section)", "pip install 'metadeform[scans]'")
     header = laspy.LasHeader(point_format=7, version="1.4")
     header.scales = np.array([1e-6, 1e-6, 1e-6])
     header.offsets = np.zeros(3)

@@ -27,7 +27,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
     list of dict
         One row per case: seconds (median), ratio to the bare ``Deformer`` call on the same array.
     """
-    o3d = require("open3d", "metadeform bench (open3d section)", "pip install open3d")
+    o3d = require("open3d", "metadeform bench (open3d section)", "pip install 'metadeform[open3d]'")
     out = []
     for n in tuple(sizes) if sizes else (10**6,):
         out += _rows(o3d, int(n), repeat)

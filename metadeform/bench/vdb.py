@@ -56,7 +56,7 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
     -------
     list of dict
     """
-    o3d = require("open3d", "metadeform bench (vdb section)", "pip install open3d")
+    o3d = require("open3d", "metadeform bench (vdb section)", "pip install 'metadeform[open3d]'")
     sizes = tuple(sizes) if sizes else (10**6, 10**7)
     quick = max(sizes) < 10**6
     rows: list[dict] = []

@@ -46,7 +46,7 @@ class ExactMeshDistance:
             raise InputError("vertices: non-finite coordinates")
         if faces.min() < 0 or faces.max() >= len(vertices):
             raise InputError(f"faces: vertex index out of range [0, {len(vertices)})")
-        self._o3d = require("open3d", "metadeform.Mesh(exact=True)", "pip install open3d")
+        self._o3d = require("open3d", "metadeform.Mesh(exact=True)", "pip install 'metadeform[open3d]'")
         self._scene = self._o3d.t.geometry.RaycastingScene()
         self._scene.add_triangles(
             self._o3d.core.Tensor(np.ascontiguousarray(vertices, dtype=np.float32)),

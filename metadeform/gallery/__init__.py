@@ -246,7 +246,7 @@ def fig1_closeups(out: str, s: Settings, cow: Any, **_: Any) -> dict[str, str]:
     from ..deformer import Deformer
     from .fields import label
 
-    require("open3d", "metadeform.gallery", "pip install open3d")
+    require("open3d", "metadeform.gallery", "pip install 'metadeform[render]'")
     base = _model(cow.points, cow.faces)
     if s.subdivide > 0:
         base = base.subdivide_midpoint(number_of_iterations=s.subdivide)
@@ -272,7 +272,7 @@ def fig1_closeups(out: str, s: Settings, cow: Any, **_: Any) -> dict[str, str]:
 def fig2_wireframe(out: str, s: Settings, cow: Any, **_: Any) -> dict[str, str]:
     from .. import render
 
-    o3d = require("open3d", "metadeform.gallery", "pip install open3d")
+    o3d = require("open3d", "metadeform.gallery", "pip install 'metadeform[render]'")
     lines = o3d.geometry.LineSet.create_from_triangle_mesh(_model(cow.points, cow.faces))
     lines.paint_uniform_color([0.2, 0.2, 0.25])
     cam = render.camera_for([lines], direction=(-1.8, 0.55, 1.1), margin=0.7)
@@ -286,7 +286,7 @@ def _pair(name: str, spec: str, direction: Sequence[float], up: Sequence[float] 
         from .. import render
         from ..deformer import Deformer
 
-        require("open3d", "metadeform.gallery", "pip install open3d")
+        require("open3d", "metadeform.gallery", "pip install 'metadeform[render]'")
         model = teapot if spec.startswith("fig4") else cow
         d = Deformer.from_spec(_spec(spec))
         box = None if spec.startswith(("fig3", "fig4")) else _focus(d, np.vstack([model.points, d(model.points)]))
@@ -308,7 +308,7 @@ def _animation(
         from ..deformer import Deformer
         from ..demo import moved_spec
 
-        require("open3d", "metadeform.gallery", "pip install open3d")
+        require("open3d", "metadeform.gallery", "pip install 'metadeform[render]'")
         frames_dir = os.path.join(out, f"{name}_frames")
         if fine and s.subdivide > 0:  # the footprint's shape needs more vertices than the cow has
             cow_file = _fine_cow(cow, out, 1)
@@ -348,7 +348,7 @@ def ext_bezier_plateau(out: str, s: Settings, cow: Any, **_: Any) -> dict[str, s
     from ..spec import load_spec
     from .fields import profile_plot
 
-    require("open3d", "metadeform.gallery", "pip install open3d")
+    require("open3d", "metadeform.gallery", "pip install 'metadeform[render]'")
     spec = _spec("ext_cow_bezier_plateau")
     d = Deformer.from_spec(spec)
     pair = before_after(cow.points, cow.faces, d, s.width, s.height, direction=(-1.0, 0.15, 0.05))
@@ -461,7 +461,7 @@ def write_thumbnails(paths: dict[str, str], out_dir: str | os.PathLike, max_widt
     """
     from ..io._atomic import atomic_path
 
-    pil = require("PIL", "metadeform.gallery.write_thumbnails", "pip install pillow")
+    pil = require("PIL", "metadeform.gallery.write_thumbnails", "pip install 'metadeform[render]'")
     out = os.fspath(out_dir)
     os.makedirs(out, exist_ok=True)
     written = []

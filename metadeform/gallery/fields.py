@@ -27,7 +27,7 @@ _COLORS = np.array([[40, 20, 100], [170, 40, 120], [245, 140, 50], [255, 240, 17
 
 
 def _pil() -> Any:
-    return require("PIL", "metadeform.gallery (figure pictures)", "pip install pillow")
+    return require("PIL", "metadeform.gallery (figure pictures)", "pip install 'metadeform[render]'")
 
 
 def _plane(normal: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:

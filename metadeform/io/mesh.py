@@ -72,7 +72,7 @@ def _fail(path: str, msg: str) -> NoReturn:
 
 
 def _trimesh_stl() -> Any:
-    return require("trimesh.exchange.stl", "metadeform.io.mesh (STL files)", "pip install trimesh")
+    return require("trimesh.exchange.stl", "metadeform.io.mesh (STL files)", "pip install 'metadeform[scans]'")
 
 
 def _unit_normals(triangles: np.ndarray) -> np.ndarray:

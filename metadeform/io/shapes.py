@@ -48,7 +48,7 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         if g is not None and g.faces is not None and len(g.faces):
             return np.ascontiguousarray(g.points, dtype=np.float64), np.ascontiguousarray(g.faces, dtype=np.int64)
     try:
-        o3d = require("open3d", "metadeform.io.load_mesh", "pip install open3d")
+        o3d = require("open3d", "metadeform.io.load_mesh", "pip install 'metadeform[open3d]'")
         m = o3d.io.read_triangle_mesh(p)
         if len(m.triangles):
             V = np.asarray(m.vertices, dtype=np.float64)
@@ -57,7 +57,7 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         pass
     if V is None:
         try:
-            ml = require("pymeshlab", "metadeform.io.load_mesh", "pip install pymeshlab")
+            ml = require("pymeshlab", "metadeform.io.load_mesh", "pip install 'metadeform[meshlab]'")
             ms = ml.MeshSet()
             ms.load_new_mesh(p)
             cm = ms.current_mesh()
@@ -93,7 +93,7 @@ def load_points(path: str | os.PathLike) -> np.ndarray:
             return as_points64(a[:, :3], p)
     except (ValueError, OSError) as exc:
         raise FormatError(f"{p}: cannot read points ({exc})") from None
-    o3d = require("open3d", "metadeform.io.load_points", "pip install open3d")
+    o3d = require("open3d", "metadeform.io.load_points", "pip install 'metadeform[open3d]'")
     pc = o3d.io.read_point_cloud(p)
     P = np.asarray(pc.points, dtype=np.float64)
     if len(P) == 0:

@@ -99,7 +99,7 @@ def main(argv=None) -> int:
     from metadeform.errors import require
     from metadeform.open3d import deform
 
-    o3d = require("open3d", "plugins/open3d/deform_geometry.py", "pip install open3d")
+    o3d = require("open3d", "plugins/open3d/deform_geometry.py", "pip install 'metadeform[open3d]'")
     if not os.path.isfile(args.input):
         print(f"error: {args.input}: no such file", file=sys.stderr)
         return 2

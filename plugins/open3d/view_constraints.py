@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     from metadeform.errors import require
     from metadeform.open3d import deform
 
-    o3d = require("open3d", "plugins/open3d/view_constraints.py", "pip install open3d")
+    o3d = require("open3d", "plugins/open3d/view_constraints.py", "pip install 'metadeform[open3d]'")
     try:
         deformer = md.Deformer.from_spec(args.spec)
         width, height = (int(x) for x in args.size.lower().split("x"))
