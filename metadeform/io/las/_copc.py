@@ -206,6 +206,7 @@ class CopcWriter:
         if not records.shape[0]:
             return
         assert self.out is not None
+        records = np.ascontiguousarray(records)
         for j, axis in enumerate("XYZ"):
             self.lo[j] = min(self.lo[j], int(records[axis].min()))
             self.hi[j] = max(self.hi[j], int(records[axis].max()))
@@ -265,11 +266,13 @@ class _Info:
 class _Octree:
     """The octree of a spooled COPC file, written through copclib (see the module docstring).
 
-    Every point gets its cell at level ``_DEPTH`` (integer coordinates ``c``, 0 .. 2**20 - 1 per
-    axis); its node at level d is ``c >> (20 - d)`` and the sampling-grid cell of that node is its
-    cell at level d + 7. The bucket level B is at most 7, so that a grid cell of a node above the
-    buckets never spans two buckets: each bucket picks the points of the upper nodes in its own
-    cells, independently of the others.
+    Every point gets its cell at level ``_DEPTH`` (integer coordinates 0 .. 2**20 - 1 per axis),
+    as a Morton code (the bits of x, y, z interleaved, 3 per level, the node's child digit of
+    laspy's ``VoxelKey.child``): its node at level d is ``code >> 3 (20 - d)`` and the sampling-grid
+    cell of that node its cell at level d + 7, ``code >> 3 (13 - d)``; sorted codes list the nodes
+    of a level one after the other. The bucket level B is at most 7, so that a grid cell of a node
+    above the buckets never spans two buckets: each bucket picks the points of the upper nodes in
+    its own cells, independently of the others.
     """
 
     def __init__(self, w: CopcWriter):
@@ -288,14 +291,16 @@ class _Octree:
         self.width = float((center[0] + half) - (center[0] - half))
         self.nodes = 0
 
-    def cells(self, records: np.ndarray) -> np.ndarray:
-        """(n, 3) int64 level-20 cells of records whose laspy node bounds contain each point."""
+    def codes(self, records: np.ndarray) -> np.ndarray:
+        """The Morton codes (int64) of the level-20 cells of records, each the cell whose laspy
+        bounds (root minimum + cell * width / 2**20) contain the point."""
         x = self.w.scaled(records)
         step = self.width / 2**_DEPTH
         c = np.floor((x - self.root) / step)
         c -= x < self.root + c * step
         c += x > self.root + (c + 1) * step
-        return np.clip(c, 0, 2**_DEPTH - 1).astype(np.int64)
+        c = np.clip(c, 0, 2**_DEPTH - 1).astype(np.int64)
+        return (_spread(c[:, 2]) << 2) | (_spread(c[:, 1]) << 1) | _spread(c[:, 0])
 
     def write(self, path: str) -> _Info:
         copc = _copclib()
@@ -345,35 +350,26 @@ class _Octree:
             self._bucket(records, 0, None)
             return
         # the histogram of the level-7 cells, and the bucket level
-        side = 2**_FINE
-        counts = np.zeros(side**3, dtype=np.int64)
+        counts = np.zeros(8**_FINE, dtype=np.int64)
         with builtins.open(spool, "rb") as f:
             for a in range(0, self.n, DEFAULT_CHUNK):
-                c = self.cells(self._block(f, a, min(DEFAULT_CHUNK, self.n - a))) >> (_DEPTH - _FINE)
-                counts += np.bincount((c[:, 0] * side + c[:, 1]) * side + c[:, 2], minlength=side**3)
-        grid = counts.reshape(side, side, side)
-        level = _FINE
-        for b in range(_FINE + 1):
-            k = 2 ** (_FINE - b)
-            per = grid.reshape(2**b, k, 2**b, k, 2**b, k).sum(axis=(1, 3, 5))
-            if per.max() <= _BUCKET:
-                level = b
-                break
-        nb = 2**level
-        per = grid.reshape(nb, side // nb, nb, side // nb, nb, side // nb).sum(axis=(1, 3, 5)).ravel()
+                code = self.codes(self._block(f, a, min(DEFAULT_CHUNK, self.n - a)))
+                counts += np.bincount(code >> (3 * (_DEPTH - _FINE)), minlength=8**_FINE)
+        level = next((b for b in range(_FINE + 1) if counts.reshape(8**b, -1).sum(axis=1).max() <= _BUCKET), _FINE)
+        per = counts.reshape(8**level, -1).sum(axis=1)
         # counting sort of the spool by bucket, on disk
         starts = np.concatenate([[0], np.cumsum(per)[:-1]])
         sorted_path = self.w._scratch("buckets")
         fill = starts.copy()
+        small = np.uint16 if 8**level <= 1 << 16 else np.uint32
         with builtins.open(spool, "rb") as f, builtins.open(sorted_path, "r+b") as out:
             out.truncate(self.n * self.itemsize)
             for a in range(0, self.n, DEFAULT_CHUNK):
                 block = self._block(f, a, min(DEFAULT_CHUNK, self.n - a))
-                c = self.cells(block) >> (_DEPTH - level)
-                bid = (c[:, 0] * nb + c[:, 1]) * nb + c[:, 2]
-                order = np.argsort(bid, kind="stable")
+                bid = (self.codes(block) >> (3 * (_DEPTH - level))).astype(small)
+                order = np.argsort(bid, kind="stable")  # a radix sort for 16-bit ids
                 bid, block = bid[order], block[order]
-                cuts = np.flatnonzero(np.diff(bid)) + 1
+                cuts = np.flatnonzero(bid[1:] != bid[:-1]) + 1
                 for lo, hi in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [bid.size]])):
                     b = int(bid[lo])
                     out.seek(int(fill[b]) * self.itemsize)
@@ -391,56 +387,67 @@ class _Octree:
 
     def _bucket(self, records: np.ndarray, level: int, upper: _Upper | None) -> None:
         """Place the points of one bucket (a subtree at ``level``): the points of the upper nodes
-        go to ``upper``, the others are written node by node."""
-        cells = self.cells(records)
+        go to ``upper``, the others are written node by node.
+
+        Level by level, the points left are sorted (stably) by their grid cell's code, which lists
+        the nodes one after the other and, in a cell, the points in file order: the first of each
+        cell is the node's; a node with few points left keeps them all."""
+        codes = self.codes(records)
         left = np.arange(records.shape[0])
         for d in range(_DEPTH + 1):
             if not left.size:
                 return
-            c = cells[left]
-            fine = c >> (_DEPTH - min(d + _GRID, _DEPTH))  # the sampling grid cells
-            gid = _pack(fine)
+            cb = min(d + _GRID, _DEPTH) - d  # levels between a node and its grid cells
+            key = codes[left] >> (3 * (_DEPTH - d - cb))
+            order = np.argsort(key, kind="stable")
+            left, key = left[order], key[order]
+            node = key >> (3 * cb)
+            new_node = np.concatenate([[True], node[1:] != node[:-1]])
+            first = np.concatenate([[True], key[1:] != key[:-1]])  # the first point of its cell
             if d < level:  # a node above the buckets: this bucket's points of its grid
                 assert upper is not None
-                _, first = np.unique(gid, return_index=True)
-                key = c[0] >> (_DEPTH - d)
-                upper.add(d, key, records[left[first]])
-                keep = np.ones(left.size, dtype=bool)
-                keep[first] = False
-                left = left[keep]
+                upper.add(d, _node_key(node[0]), records[left[first]])
+                left = left[~first]
                 continue
-            node = _pack(c >> (_DEPTH - d))
-            order = np.argsort(node, kind="stable")
-            node, left, gid = node[order], left[order], gid[order]
-            cuts = np.flatnonzero(np.diff(node)) + 1
-            starts = np.concatenate([[0], cuts])
+            starts = np.flatnonzero(new_node)
             sizes = np.diff(np.concatenate([starts, [node.size]]))
-            leaf = np.repeat((sizes <= _LEAF) | (d == _DEPTH), sizes)
-            # first point of each grid cell of the other nodes (a grid cell lies in one node)
-            inner = np.flatnonzero(~leaf)
-            _, first = np.unique(gid[inner], return_index=True)
-            taken = leaf.copy()
-            taken[inner[first]] = True
-            mine = np.flatnonzero(taken)  # in node order (argsort was stable, unique sorted)
+            leaf = (sizes <= _LEAF) | (d == _DEPTH)  # per node: it keeps every point left
+            taken = first | np.repeat(leaf, sizes)
+            mine = np.flatnonzero(taken)  # grouped by node
             bounds = np.searchsorted(mine, starts)
             ends = np.concatenate([bounds[1:], [mine.size]])
-            for s, a, e in zip(starts, bounds, ends):
+            for s_, a, e in zip(starts, bounds, ends):
                 if e > a:
-                    key = cells[left[s]] >> (_DEPTH - d)
-                    self.add(d, key, records[left[mine[a:e]]])
+                    self.add(d, _node_key(node[s_]), records[left[mine[a:e]]])
             left = left[~taken]
 
-    def add(self, depth: int, key: np.ndarray, records: np.ndarray) -> None:
-        """Write one node (its records in file order)."""
+    def add(self, depth: int, key: tuple[int, int, int], records: np.ndarray) -> None:
+        """Write one node."""
         vk = self.copc.VoxelKey(int(depth), int(key[0]), int(key[1]), int(key[2]))
         data = np.ascontiguousarray(records).view(np.int8)
         self.writer.AddNode(vk, self.copc.VectorChar(data))
         self.nodes += 1
 
 
-def _pack(c: np.ndarray) -> np.ndarray:
-    """One int64 per (n, 3) cell (each coordinate below 2**20)."""
-    return (c[:, 0] << 40) | (c[:, 1] << 20) | c[:, 2]
+def _spread(v: np.ndarray) -> np.ndarray:
+    """The 20 low bits of each int64 at every third bit (bit i at bit 3 i)."""
+    v = v & 0x1FFFFF
+    v = (v | (v << 32)) & 0x1F00000000FFFF
+    v = (v | (v << 16)) & 0x1F0000FF0000FF
+    v = (v | (v << 8)) & 0x100F00F00F00F00F
+    v = (v | (v << 4)) & 0x10C30C30C30C30C3
+    return (v | (v << 2)) & 0x1249249249249249
+
+
+def _compact(v: int) -> int:
+    """The inverse of :func:`_spread` for one value: every third bit, from bit 0."""
+    return sum(((v >> (3 * i)) & 1) << i for i in range(21))
+
+
+def _node_key(code: Any) -> tuple[int, int, int]:
+    """The x, y, z of a node's key from its Morton code."""
+    c = int(code)
+    return _compact(c), _compact(c >> 1), _compact(c >> 2)
 
 
 class _Upper:
@@ -454,8 +461,8 @@ class _Upper:
         self.keys: dict[tuple[int, int, int, int], int] = {}
         self.ids: list[np.ndarray] = []
 
-    def add(self, depth: int, key: np.ndarray, records: np.ndarray) -> None:
-        k = (depth, int(key[0]), int(key[1]), int(key[2]))
+    def add(self, depth: int, key: tuple[int, int, int], records: np.ndarray) -> None:
+        k = (depth, *key)
         i = self.keys.setdefault(k, len(self.keys))
         records.tofile(self.f)
         self.ids.append(np.full(records.shape[0], i, dtype=np.int64))
@@ -478,7 +485,7 @@ class _Upper:
                 cuts = np.flatnonzero(np.diff(rows) != 1) + 1
                 for a, b in zip(np.concatenate([[0], cuts]), np.concatenate([cuts, [rows.size]])):
                     parts.append(tree._block(f, int(rows[a]), int(b - a)))
-                tree.add(k[0], np.array(k[1:]), np.concatenate(parts))
+                tree.add(k[0], (k[1], k[2], k[3]), np.concatenate(parts))
 
 
 def _assemble(w: CopcWriter, raw: str, info: _Info) -> None:

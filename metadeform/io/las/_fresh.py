@@ -426,7 +426,8 @@ def _write_fresh_copc(geometry: Geometry, path: str) -> None:
     pf, convert = converter(header.point_format)
     evlrs = [] if plan.stored is None else [(len(r), lambda f, r=r: f.write(r)) for r in plan.stored.evlrs]
     spec = CopcSpec(pf, np.asarray(header.scales), np.asarray(header.offsets), bytes(data[:94]), vlrs, evlrs)
-    spec.wkt = geotiff_wkt(header, vlrs, [] if plan.stored is None else [_key(r) for r in plan.stored.evlrs])
+    stored_header = _laspy().LasHeader.read_from(io.BytesIO(bytes(data)))  # the VLRs parsed: the CRS
+    spec.wkt = geotiff_wkt(stored_header, vlrs, [] if plan.stored is None else [_key(r) for r in plan.stored.evlrs])
     out = CopcWriter(spec, path, name)
     try:
         for block in _blocks(plan, header, geometry, points):

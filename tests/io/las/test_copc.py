@@ -174,6 +174,10 @@ def test_any_las_becomes_copc(tmp_path, rng, small_nodes, version, point_format,
     if version == "1.2":  # GeoTIFF keys only: the WKT that point formats 6 to 8 need, added
         assert [r[:2] for r in carried[len(source) :]] == [("LASF_Projection", 2112)]
         assert b.header.parse_crs().to_epsg() == a.header.parse_crs().to_epsg() == 32632
+        mio.write(g.with_points(new), tmp_path / "c.npz")
+        mio.write(mio.read(tmp_path / "c.npz"), tmp_path / "fresh.copc.laz")  # the same through npz
+        assert stored_records(tmp_path / "fresh.copc.laz") == stored_records(out)
+        check_copc(tmp_path / "fresh.copc.laz", expect, rng)
     else:
         assert len(carried) == len(source)
     if version == "1.4":
@@ -286,3 +290,16 @@ def test_cli_deform_and_batch_write_copc(tmp_path, rng, capsys):
         main(["batch", str(spec), str(tmp_path / "copc"), "-o", str(tmp_path / "again"), "--format", "copc", "-q"]) == 0
     )
     assert "in.copc.laz" in os.listdir(tmp_path / "again")  # not in.copc.copc.laz
+
+
+@pytest.mark.seed(28)
+def test_copc_of_points_on_top_of_each_other(tmp_path, rng, small_nodes):
+    src = make_las(tmp_path / "in.las", rng, n=4000, extra=False)
+    g = mio.read(src)
+    new = g.points.copy()
+    new[:2500] = new[7]  # 2500 points in one place: down to the deepest level, which keeps them all
+    out = tmp_path / "o.copc.laz"
+    mio.write(g.with_points(new), out)
+    check_copc(out, _expected(src, new), rng)
+    with laspy.CopcReader.open(str(out)) as r:
+        assert len(r.query(level=_copc._DEPTH)) > 400 and len(r.query(level=range(_copc._DEPTH + 1, 40))) == 0
