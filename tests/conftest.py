@@ -12,6 +12,11 @@ The folder of this file is put on ``sys.path``, so that every test, in any subfo
 numpy reference (``import reference``) and the helper modules beside it (``io_files``, ``meshes``).
 The tests are imported with ``--import-mode=importlib`` (``pyproject.toml``), so test files in
 different subfolders may share a name.
+
+The markers (``seed`` and those that slice the suite: ``slow``, ``cluster``, ``meshlab``, ``browser``,
+``render``, ``qemu``) are registered in ``pyproject.toml``, with ``--strict-markers``; ``make
+test-fast`` deselects the slicing ones. The package is imported as it is: a test never skips
+because ``metadeform`` fails to import.
 """
 
 from __future__ import annotations
@@ -27,10 +32,6 @@ DATA = TESTS.parent / "data"
 
 if str(TESTS) not in sys.path:
     sys.path.insert(0, str(TESTS))
-
-
-def pytest_configure(config):
-    config.addinivalue_line("markers", "seed(n): the seed of the rng fixture (default 0)")
 
 
 # ---------------------------------------------------------------------- pymeshlab's sample meshes

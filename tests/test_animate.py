@@ -100,6 +100,7 @@ def test_cli_animate_errors_name_the_spec_path_and_write_nothing(tmp_path, ply_f
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.render
 def test_animate_movie(tmp_path, rng):
     pytest.importorskip("open3d")
     iio = pytest.importorskip("imageio.v3")

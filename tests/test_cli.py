@@ -278,6 +278,7 @@ def test_spec_model_must_be_a_string():
     assert md.parse_constraints({"model": "teapot", "constraints": []}) == []
 
 
+@pytest.mark.slow
 def test_bench_sizes_and_repeat_reach_every_section(capsys):
     from metadeform.bench import run_bench
 

@@ -351,6 +351,7 @@ _CURVES = [  # Bezier curves: cubic (planar and not), quadratic, degree 5 (beyon
 
 
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.slow
 def test_bezier_curves_in_the_block_kernel(rng, dtype):
     """Up to four Bezier curves (beside points) take the block kernel, their nearest points found a
     vector of points at a time: the same bits as the per-point loop, for positions, weights and
@@ -400,6 +401,7 @@ def test_bezier_curves_in_the_block_kernel(rng, dtype):
 
 
 @pytest.mark.parametrize("curve", range(len(_CURVES)))
+@pytest.mark.slow
 def test_bezier_curve_nearest_point_is_stationary(rng, curve):
     """The curve's nearest point itself, read back from the Jacobian (J - I = o grad f, grad f along
     p - B(u*)): B(u*) lies on the curve at the reference distance from p, and p - B(u*) is

@@ -68,6 +68,7 @@ def test_fig3_segment_lies_on_the_back_and_moves_only_the_upper_body():
     assert disp[top, 1] > 0.8 * seg.offset[1]
 
 
+@pytest.mark.render
 def test_run_demo_writes_mesh_spec_and_picture(tmp_path):
     o3d = pytest.importorskip("open3d")
     from metadeform.demo import run_demo
@@ -113,6 +114,7 @@ def test_run_demo_other_figure_without_picture(tmp_path, data_dir):
     assert moved.any() and (g.points[moved, 2] > 0.3).all()  # only the head moves
 
 
+@pytest.mark.render
 def test_run_animation_strip(tmp_path, data_dir):
     o3d = pytest.importorskip("open3d")
     from metadeform.demo import run_animation

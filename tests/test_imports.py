@@ -65,7 +65,10 @@ def _require_calls():
     """(file, line, module, install) of every require() call of the package and its Open3D plugins."""
     files = sorted((ROOT / "metadeform").rglob("*.py")) + sorted((ROOT / "plugins" / "open3d").glob("*.py"))
     for path in files:
-        tree = ast.parse(path.read_text(), str(path))
+        text = path.read_text()
+        if "require(" not in text:
+            continue
+        tree = ast.parse(text, str(path))
         constants = {
             t.id: node.value.value
             for node in tree.body
@@ -148,36 +151,50 @@ def test_missing_dependency_message(monkeypatch):
     assert metadeform.MissingDependencyError is MissingDependencyError
 
 
-# What each missing module does where it is first used: one line naming the extra. In a fresh
-# interpreter whose sys.modules holds None for the module (`import` fails), before anything is loaded.
+# What each missing module does where it is first used: one line naming the extra. In one fresh
+# interpreter, each case with the module (and its submodules) None in sys.modules, so that importing
+# it fails; s3fs first, before fsspec's registry holds its file system.
 MISSING = [
+    ("s3fs", "from metadeform.batch.storage import filesystem; filesystem('s3://bucket/scans')", "s3"),
     ("rich", "from metadeform.batch.progress import RichDisplay; import io; RichDisplay(io.StringIO())", "batch"),
     ("rich", "from metadeform.animate import _progress; _progress(True, 3)", "render"),
     ("fsspec", "from metadeform.batch.storage import filesystem; filesystem('s3://bucket/scans')", "batch"),
-    ("s3fs", "from metadeform.batch.storage import filesystem; filesystem('s3://bucket/scans')", "s3"),
     ("distributed", "from metadeform.batch.cluster import connect; connect('tcp://127.0.0.1:9')", "batch"),
-    (
-        "scipy",
-        "from metadeform.solve import auto_radius as a; import numpy as n; a(n.eye(3), n.eye(3))",
-        "solve",
-    ),
+    ("scipy", "from metadeform.solve import auto_radius as a; import numpy as n; a(n.eye(3), n.eye(3))", "solve"),
     ("PIL", "from metadeform.gallery import fields; fields.label(__import__('numpy').zeros((4, 4, 3)), 'x')", "render"),
     ("laspy", "import metadeform.io as io; open('x.las', 'wb').write(b'LASF' + bytes(400)); io.read('x.las')", "scans"),
     ("pyproj", "import metadeform.crs as c; c._pyproj()", "scans"),
 ]
 
+_PROBE = """
+import sys
+from metadeform.errors import MissingDependencyError
+for module, code in CASES:
+    saved = {k: v for k, v in sys.modules.items() if k == module or k.startswith(module + ".")}
+    sys.modules.update(dict.fromkeys([*saved, module]))
+    try:
+        exec(code)
+        print("no error")
+    except MissingDependencyError as exc:
+        print(str(exc).replace(chr(10), "<newline>"))
+    sys.modules.update(saved)
+    if module not in saved:
+        del sys.modules[module]
+"""
 
-@pytest.mark.parametrize("module,code,extra", MISSING, ids=[f"{m}-{e}" for m, _, e in MISSING])
-def test_a_missing_module_names_its_extra(tmp_path, module, code, extra):
-    script = (
-        f"import sys; sys.modules[{module!r}] = None\n"
-        "from metadeform.errors import MissingDependencyError\n"
-        f"try:\n    {code}\nexcept MissingDependencyError as exc:\n    print(exc)\n"
-    )
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+
+def test_a_missing_module_names_its_extra(tmp_path):
+    cases = [(module, code) for module, code, _ in MISSING]
+    script = f"CASES = {cases!r}\n" + _PROBE
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     lines = r.stdout.splitlines()
-    assert r.returncode == 0 and len(lines) == 1, r.stdout + r.stderr
-    assert f"pip install 'metadeform[{extra}]'" in lines[0], lines[0]
+    assert r.returncode == 0 and len(lines) == len(MISSING), r.stdout + r.stderr
+    wrong = [
+        f"{module}: {line}"
+        for (module, _, extra), line in zip(MISSING, lines)
+        if f"pip install 'metadeform[{extra}]'" not in line or "<newline>" in line
+    ]
+    assert not wrong, "\n".join(wrong)
 
 
 def test_stubs_and_core_are_installed():

@@ -188,6 +188,7 @@ def test_batch_honours_the_mask(tmp_path, rng, capsys):
 
 
 # -- the MeshLab script ---------------------------------------------------------------------------
+@pytest.mark.meshlab
 def test_mlx_mask_on_quality_matches_the_weighted_deformer(cow_obj, tmp_path, rng):
     pymeshlab = pytest.importorskip("pymeshlab")
     from metadeform import mlx

@@ -35,10 +35,13 @@ VERSION = "2020.09"
 #: Agreement bound, in float32 units (eps32 = 2**-23) of the mesh's largest coordinate.
 FLOAT32_UNITS = 2.0
 
-pytestmark = pytest.mark.skipif(
-    shutil.which("meshlabserver") is None,
-    reason="Debian's meshlabserver is not installed (apt-get install meshlab xvfb, as the Makefile does)",
-)
+pytestmark = [
+    pytest.mark.meshlab,
+    pytest.mark.skipif(
+        shutil.which("meshlabserver") is None,
+        reason="Debian's meshlabserver is not installed (apt-get install meshlab xvfb, as the Makefile does)",
+    ),
+]
 
 
 def _generator():

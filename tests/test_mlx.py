@@ -235,17 +235,20 @@ def _check_against_native(spec, cow, tmp_path, name):
     return err
 
 
+@pytest.mark.meshlab
 def test_every_kind_potential_metric_agrees_with_deformer(cow_obj, tmp_path):
     _check_against_native(ALL_KINDS, cow_obj, tmp_path, "all")
 
 
 @pytest.mark.parametrize("index", range(len(ALL_KINDS["constraints"])))
+@pytest.mark.meshlab
 def test_each_constraint_alone_agrees(cow_obj, tmp_path, index):
     # one constraint at a time: an error in one kind cannot hide behind the others
     c = ALL_KINDS["constraints"][index]
     _check_against_native({"constraints": [c]}, cow_obj, tmp_path, f"c{index}")
 
 
+@pytest.mark.meshlab
 def test_64_constraints_split_across_passes(cow_obj, tmp_path):
     spec = _many_segments(64)
     passes, coords = mlx.mlx_passes(spec)
@@ -256,6 +259,7 @@ def test_64_constraints_split_across_passes(cow_obj, tmp_path):
     _check_against_native(spec, cow_obj, tmp_path, "many64")
 
 
+@pytest.mark.meshlab
 def test_long_polygon_and_polyline_are_chunked(cow_obj, tmp_path):
     spec = _long_polygon_and_polyline(120)
     passes, _ = mlx.mlx_passes(spec)
@@ -466,6 +470,7 @@ def test_a_version_that_cannot_express_selection_is_named():
         require_selection(row, "2020.09")
 
 
+@pytest.mark.meshlab  # runs meshlabserver for its version
 def test_auto_reads_the_installed_versions(monkeypatch):
     from metadeform import _meshlab_versions as versions
 
@@ -510,6 +515,7 @@ def _pymeshlab_apply_in_subprocess(mesh, script):
     )
 
 
+@pytest.mark.meshlab
 def test_pymeshlab_refuses_the_2020_09_script(cow_obj, tmp_path):
     script = mlx.write_mlx(SMALL, tmp_path / "old.mlx", meshlab="2020.09")
     run = _pymeshlab_apply_in_subprocess(cow_obj, script)
@@ -535,6 +541,7 @@ def _selected_run(cow_obj, tmp_path, condition):
     return spec, before, m.vertex_matrix().copy(), m.vertex_selection_array().copy()
 
 
+@pytest.mark.meshlab
 def test_selected_only_moves_only_the_selected_vertices(cow_obj, tmp_path):
     root = ET.parse(mlx.write_mlx(SMALL, tmp_path / "s.mlx", selected_only=True)).getroot()
     assert {p.get("name"): p.get("value") for p in root[-1]}["onselected"] == "true"
@@ -547,6 +554,7 @@ def test_selected_only_moves_only_the_selected_vertices(cow_obj, tmp_path):
     assert np.abs(after[chosen] - native[chosen]).max() < TOL
 
 
+@pytest.mark.meshlab
 def test_selected_only_without_a_selection_is_refused(cow_obj, tmp_path):
     script = mlx.write_mlx(md.examples.path("fig3_cow_segment"), tmp_path / "sel.mlx", selected_only=True)
     run = _pymeshlab_apply_in_subprocess(cow_obj, script)

@@ -213,6 +213,7 @@ def test_unsupported_type():
         deform(np.zeros((3, 3)), _deformer())
 
 
+@pytest.mark.slow
 def test_deform_geometry_script_tensor_point_cloud_ply(tmp_path, rng):
     # a PLY with vertices only, read with --tensor: a point cloud (its mesh has no "indices")
     import json

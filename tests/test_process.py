@@ -156,6 +156,7 @@ def test_xyz_columns_declared_on_the_command_line(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
+@pytest.mark.slow
 def test_signal_leaves_no_temporary_file(tmp_path, signum):
     n = 3_000_000
     pts = np.random.default_rng(0).random((n, 3))

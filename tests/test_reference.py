@@ -442,7 +442,11 @@ def test_ref_multi_constraint_sum(rng):
 
 @pytest.fixture(scope="module")
 def md():
-    return pytest.importorskip("metadeform")
+    # imported here, not at the top: the self-tests above run without the package; an agreement
+    # test whose package does not import fails (an error in this fixture), never skips
+    import metadeform
+
+    return metadeform
 
 
 def _seed(*parts):
@@ -475,6 +479,7 @@ def _check(md, spec, P, atol=ATOL):
         )
 
 
+@pytest.mark.slow  # 360 cases
 @pytest.mark.parametrize("kind,pot,metric,plateau", list(_cases()))
 def test_agree_single(md, kind, pot, metric, plateau):
     rng = np.random.default_rng(_seed(kind, pot, metric, plateau))
@@ -618,6 +623,7 @@ def _special_cases():
 
 
 @pytest.mark.parametrize("name,cons,metric", list(_special_cases()))
+@pytest.mark.slow
 def test_agree_special_geometry(md, name, cons, metric):
     rng = np.random.default_rng(zlib.crc32(name.encode()))
     c = dict(cons[0], radius=0.8, offset=[0.4, -0.3, 0.2], potential="wyvill", plateau=0.1)

@@ -6,6 +6,7 @@ import pytest
 import metadeform as md
 
 o3d = pytest.importorskip("open3d")
+pytestmark = pytest.mark.render
 
 POINT = {"kind": "point", "center": [0, 0, 0], "radius": 0.5, "offset": [0, 0.1, 0]}
 

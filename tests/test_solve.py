@@ -165,6 +165,7 @@ def test_every_sampled_kind_is_solved_exactly_when_alone(entry):
     assert rep.residual < 1e-12
 
 
+@pytest.mark.slow
 def test_meshes_and_point_sets_are_sampled_by_their_own_points(tmp_path, rng):
     from meshes import icosphere
 

@@ -12,7 +12,7 @@ from reference import reference_displacement, transform_delta
 
 import metadeform as md
 from metadeform.errors import MetadeformWarning, SpecError
-from metadeform.spec import parse_constraints
+from metadeform.spec import parse_constraints, spec_at
 
 ROTATE = {
     "kind": "point",
@@ -176,9 +176,6 @@ def test_fold_warning_names_the_transform():
 
 
 def test_keyed_transform_leaves(rng):
-    spec_at = pytest.importorskip("metadeform.spec").__dict__.get("spec_at")
-    if spec_at is None:
-        pytest.skip("keyed animation is not in this tree")
     entry = dict(ROTATE)
     entry["transform"] = dict(ROTATE["transform"], rotate={"axis": [0, 0, 1], "degrees": {"keys": [[0, 0], [1, 90]]}})
     spec = {"constraints": [entry]}
@@ -189,6 +186,7 @@ def test_keyed_transform_leaves(rng):
 
 
 # -- the MeshLab script --------------------------------------------------------------------------
+@pytest.mark.meshlab
 def test_mlx_matches_the_deformer(cow_obj, tmp_path):
     pymeshlab = pytest.importorskip("pymeshlab")
     from metadeform import mlx
@@ -238,6 +236,7 @@ def test_mlx_refuses_a_polyline_twist():
         mlx.mlx_passes({"constraints": [TWIST_POLYLINE]})
 
 
+@pytest.mark.slow
 def test_deform_volume_sees_the_transform():
     from meshes import icosphere
 

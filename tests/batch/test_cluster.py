@@ -31,6 +31,7 @@ from batch_files import (
 )
 
 distributed = pytest.importorskip("distributed")
+pytestmark = pytest.mark.cluster  # live Dask schedulers and workers
 
 DASK = os.path.join(os.path.dirname(sys.executable), "dask")
 

@@ -97,6 +97,7 @@ def test_bad_files_are_reported_and_the_rest_goes_on(scans, tmp_path):
     assert temporaries(tmp_path / "out") == []
 
 
+@pytest.mark.slow
 def test_cli_exit_status_and_plain_lines(scans, tmp_path):
     spec = write_spec(tmp_path)
     r = cli("batch", spec, scans, "-o", tmp_path / "out", "--jobs", "2")
@@ -136,6 +137,7 @@ def test_usage_errors_write_nothing(scans, tmp_path, args, message):
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_spec_errors_write_nothing(scans, tmp_path):
     bad = {"constraints": [{"kind": "point", "center": [0, 0, 0], "radius": -1, "offset": [0, 0, 1]}]}
     r = cli("batch", write_spec(tmp_path, bad), scans, "-o", tmp_path / "out")
@@ -235,6 +237,7 @@ def _interrupt(args, signum, after=1):
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.slow
 def test_signal_abandons_cleanly_and_resume_finishes(tmp_path, rng, signum):
     folder = _many(tmp_path, rng)
     out = tmp_path / "out"
@@ -280,6 +283,7 @@ def _pool_workers(pid):
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="needs /proc to find the pool's workers")
+@pytest.mark.slow
 def test_a_killed_worker_has_its_file_run_again_and_recorded(tmp_path, rng):
     """The worker is killed (SIGKILL) while it writes the file's output: the file is run again, and
     its report line and progress line say so (attempts 2)."""

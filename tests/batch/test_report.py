@@ -86,6 +86,7 @@ def test_resume_without_report_runs_everything(folder, tmp_path):
     assert set(statuses(run(folder, tmp_path / "out", resume=True)).values()) == {"ok"}
 
 
+@pytest.mark.slow
 def test_broken_report_is_a_usage_error(folder, tmp_path):
     out = tmp_path / "out"
     run(folder, out)

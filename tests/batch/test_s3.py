@@ -16,6 +16,7 @@ from metadeform.errors import InputError
 
 s3fs = pytest.importorskip("s3fs")
 moto_server = pytest.importorskip("moto.server")
+pytestmark = pytest.mark.cluster  # a moto S3 server on 127.0.0.1
 
 # moto keeps its buckets in the process for the session: one new bucket per test
 _BUCKETS = itertools.count()

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import metadeform as md
 from metadeform._core import _ext
@@ -26,6 +27,7 @@ def test_plain_loop_baseline_and_culled_numpy_agree_with_the_deformer(rng):
     assert np.array_equal(dst, pts)
 
 
+@pytest.mark.slow
 def test_bench_core_json(tmp_path):
     out = tmp_path / "bench.json"
     r = subprocess.run(

@@ -2,6 +2,7 @@
 grid's own sampling."""
 
 import numpy as np
+import pytest
 from meshes import icosphere
 
 import metadeform as md
@@ -9,6 +10,7 @@ from metadeform._core import _ext
 from metadeform.bench.vdb import near_surface_points
 
 
+@pytest.mark.slow
 def test_near_surface_points_and_raw_openvdb_baseline(rng):
     V, F = icosphere(3)
     pts = near_surface_points(V, F, 300_000, 0.1, rng)  # above a chunk (2^17): the leaf-order path

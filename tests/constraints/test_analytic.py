@@ -211,6 +211,7 @@ def test_api_errors_name_the_class():
 
 
 @pytest.mark.parametrize("degree", [1, 2, 3, 4, 5, 8])
+@pytest.mark.slow
 def test_bezier_distance_against_dense_sampling(degree):
     rng = np.random.default_rng(degree)
     ctrl = rng.uniform(-1, 1, (degree + 1, 3))
@@ -228,6 +229,7 @@ def test_bezier_distance_against_dense_sampling(degree):
 
 
 @pytest.mark.parametrize("seed", range(4))
+@pytest.mark.slow
 def test_bezier_nearest_piece_first_is_exact_near_a_looping_curve(seed):
     """Points near a cubic that loops back on itself (pieces whose boxes overlap), with a radius
     that leaves most pieces out of reach: the culled search equals dense sampling (degree 3: the

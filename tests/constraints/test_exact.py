@@ -48,6 +48,7 @@ def test_exact_mesh_matches_direct_raycasting(mode, rng):
 
 @pytest.mark.parametrize("mode", ["surface", "volume"])
 @pytest.mark.seed(11)
+@pytest.mark.slow
 def test_exact_mesh_against_grid_on_the_cow(mode, cow_obj, rng):
     cow = str(cow_obj)
     V, _ = vdb.load_mesh(cow)

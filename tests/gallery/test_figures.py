@@ -88,6 +88,7 @@ def gallery(tmp_path_factory):
     return out, run_gallery(out, settings=small, log=lines.append), lines
 
 
+@pytest.mark.render
 def test_gallery_makes_every_figure(gallery):
     from metadeform.gallery import FIGURES
 
@@ -117,6 +118,7 @@ def test_gallery_makes_every_figure(gallery):
         "ext_blend",
     ],
 )
+@pytest.mark.render
 def test_every_picture_shows_its_constraint(gallery, name):
     import imageio.v3 as iio
 
@@ -126,6 +128,7 @@ def test_every_picture_shows_its_constraint(gallery, name):
     assert 0.02 < (img < 245).any(axis=2).mean() < 0.98  # not blank, not all one color
 
 
+@pytest.mark.render
 def test_wireframe_is_drawn(gallery):
     import imageio.v3 as iio
 
@@ -134,6 +137,7 @@ def test_wireframe_is_drawn(gallery):
     assert 0.02 < dark.mean() < 0.6
 
 
+@pytest.mark.render
 def test_gallery_movies_have_every_frame(gallery):
     import imageio.v3 as iio
 
@@ -144,6 +148,7 @@ def test_gallery_movies_have_every_frame(gallery):
     assert movie.shape[0] == 3 and movie.shape[1:3] == (120, 160)
 
 
+@pytest.mark.render
 def test_gallery_takes_another_teapot_and_refuses_unknown_figures(tmp_path):
     pytest.importorskip("open3d")
     _cow()
@@ -158,6 +163,7 @@ def test_gallery_takes_another_teapot_and_refuses_unknown_figures(tmp_path):
         run_gallery(tmp_path / "g", figures=["fig9"], settings=small)
 
 
+@pytest.mark.render
 def test_cli_demo_all(tmp_path, capsys):
     pytest.importorskip("open3d")
     _cow()

@@ -213,6 +213,7 @@ def test_fresh_ply_is_readable_by_open3d(tmp_path, rng):
 
 
 @pytest.mark.seed(13)
+@pytest.mark.slow
 def test_million_point_binary_ply_round_trip(tmp_path, rng):
     n = 1_000_000
     pts = rng.standard_normal((n, 3)).astype(np.float32)

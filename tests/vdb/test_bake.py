@@ -11,6 +11,7 @@ from metadeform.errors import InputError, ResourceError
 
 @pytest.mark.parametrize("mode", ["surface", "volume"])
 @pytest.mark.seed(1)
+@pytest.mark.slow
 def test_cow_matches_raycasting_scene(mode, cow_obj, rng):
     V, F = vdb.load_mesh(str(cow_obj))
     o3d, scene = raycasting_scene(V, F)

@@ -109,6 +109,7 @@ def test_narrow_band_grid_is_rebuilt_or_refused(tmp_path, rng):
 
 @pytest.mark.parametrize("voxel_size", [0.005, 0.01, 0.0125, 0.03])
 @pytest.mark.parametrize("radius", [0.05, 0.1, 0.3, 0.35])
+@pytest.mark.slow
 def test_baked_grid_reads_back_for_the_radius_it_was_baked_for(tmp_path, voxel_size, radius):
     # bake once, use many times: a grid baked for R has the band (ceil(R / v) + 1) v (float32), and
     # must be accepted by a vdb constraint of the same R, exactly at the band's edge

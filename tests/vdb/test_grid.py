@@ -57,6 +57,7 @@ def test_sampling_equals_openvdbs_box_sampler(rng):
 
 @pytest.mark.seed(6)
 @pytest.mark.parametrize("n", [2 * 65536 - 1, 2 * 65536 + 1, 300_001, 1_100_003])
+@pytest.mark.slow
 def test_bucketed_chunks_give_the_points_own_results(rng, n):
     """Sizes around and beyond the bucketed path's threshold (several chunks of up to 2^18 points,
     sorted by leaf within each): the same values as OpenVDB's BoxSampler in the given order, and

@@ -15,6 +15,7 @@ import metadeform as md
 from metadeform.errors import InputError, MissingDependencyError
 
 pymeshlab = pytest.importorskip("pymeshlab")
+pytestmark = pytest.mark.meshlab
 
 import metadeform_meshlab._adapter as adapter  # noqa: E402  (see conftest.py)
 from metadeform_meshlab import bench_rows, deform_meshset  # noqa: E402

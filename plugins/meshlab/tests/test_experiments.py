@@ -18,6 +18,7 @@ from metadeform import io, mlx
 from metadeform.process import deform_file
 
 pymeshlab = pytest.importorskip("pymeshlab")
+pytestmark = pytest.mark.meshlab
 
 from metadeform_meshlab.bench import _quiet  # noqa: E402  (see conftest.py)
 

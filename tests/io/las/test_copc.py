@@ -94,6 +94,7 @@ def stored_records_of(data):
 
 @pytest.mark.parametrize("stream", [False, True])
 @pytest.mark.seed(21)
+@pytest.mark.slow
 def test_copc_to_copc_rebuilds_the_octree_for_the_moved_points(tmp_path, rng, small_nodes, stream):
     src = make_copc(tmp_path / "in.copc.laz", rng, n=12000)
     g = mio.read(src)
@@ -265,6 +266,7 @@ def test_what_copc_cannot_hold_is_refused(tmp_path, rng):
 
 
 @pytest.mark.seed(27)
+@pytest.mark.slow
 def test_cli_deform_and_batch_write_copc(tmp_path, rng, capsys):
     src = make_las(tmp_path / "in.laz", rng, n=3000, evlr=True)
     g = mio.read(src)
