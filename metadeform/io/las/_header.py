@@ -1,4 +1,5 @@
-"""The layout of a LAS/LAZ file (header, VLRs, EVLRs, waveform packets), checked before laspy reads it."""
+"""The layout of a LAS/LAZ/COPC file (header, VLRs, EVLRs, waveform packets), checked before laspy
+reads it, and the file's ``las/...`` metadata (its header fields, VLR and EVLR bytes)."""
 
 from __future__ import annotations
 
