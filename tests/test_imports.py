@@ -118,6 +118,33 @@ def test_extras_are_bounded_above_and_all_holds_every_extra():
     assert table["dependencies"] == ["numpy>=1.22,<3"]
 
 
+def test_constraints_pin_every_requirement_within_its_bounds():
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+    from packaging.version import Version
+
+    pins = {}
+    for line in (ROOT / "constraints.txt").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            name, _, version = line.partition("==")
+            pins[canonicalize_name(name)] = Version(version)
+    reqs = []
+    for toml in (ROOT / "pyproject.toml", ROOT / "plugins" / "meshlab" / "pyproject.toml"):
+        meta = tomllib.loads(toml.read_text())
+        reqs += meta["build-system"]["requires"] + meta["project"]["dependencies"]
+        reqs += [r for rs in meta["project"].get("optional-dependencies", {}).values() for r in rs]
+    checked = 0
+    for text in reqs:
+        req = Requirement(text)
+        name = canonicalize_name(req.name)
+        if name in ("metadeform", "metadeform-meshlab"):
+            continue
+        assert name in pins, f"{text}: not pinned in constraints.txt"
+        assert req.specifier.contains(pins[name], prereleases=True), f"{text}: constraints.txt pins {pins[name]}"
+        checked += 1
+    assert checked > 25
+
+
 def test_import_is_light(tmp_path):
     # every module of the package but those that run something or need what they name
     code = textwrap.dedent(
