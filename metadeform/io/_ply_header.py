@@ -1,5 +1,7 @@
-"""The PLY header: its parse, the vertex element's roles, and property values checked against
-their declared types. One module that :mod:`metadeform.io.ply` (whole files) and
+"""The PLY header: its parse, the vertex element's roles, property values checked against their
+declared types, and the file's bytes checked against the header (every element's records counted,
+every list's length read, a ``face`` element's vertex indices in range, nothing after the last
+element: :func:`check_binary`, :func:`check_ascii`). One module that :mod:`metadeform.io.ply` (whole files) and
 :mod:`metadeform.io._ply_stream` (chunks) both use, so neither imports the other.
 
 A header is ``ply``, one ``format`` line (``ascii``, ``binary_little_endian`` or
@@ -11,8 +13,9 @@ or ``property list COUNT_TYPE ITEM_TYPE NAME`` lines, any ``comment`` and ``obj_
 from __future__ import annotations
 
 import builtins
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NoReturn
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -34,6 +37,13 @@ __all__ = [
     "vertex_roles",
     "pick",
     "typed_columns",
+    "bytes_reader",
+    "file_reader",
+    "values_at",
+    "check_binary",
+    "check_ascii",
+    "check_final_newline",
+    "vertex_cut",
 ]
 
 #: PLY type names (both spellings) -> numpy type codes.
@@ -295,3 +305,532 @@ def typed_columns(
                 f"{float(v[k])!r} overflows {dt.name}",
             )
     return out
+
+
+# ------------------------------------------------------------------ the bytes against the header
+#: Bytes of a file read at a time while its elements are walked (the streaming path's memory bound).
+WINDOW = 1 << 23
+#: Bytes of variable-size records located by one pointer-jumping pass (:func:`_chain`): its work
+#: arrays hold one integer per byte (small enough to stay in the processor's cache).
+CHAIN = 1 << 20
+#: Records compared at first by the uniform-layout probe of a list element (doubled while they match).
+_PROBE = 4096
+
+Reader = Callable[[int, int], np.ndarray]
+
+
+def bytes_reader(data: bytes) -> Reader:
+    """``read(pos, n)``: ``n`` bytes of ``data`` from ``pos`` as a uint8 view (no copy)."""
+
+    def read(pos: int, n: int) -> np.ndarray:
+        return np.frombuffer(data, dtype=np.uint8, count=n, offset=pos) if n > 0 else np.zeros(0, dtype=np.uint8)
+
+    return read
+
+
+def file_reader(f: Any) -> Reader:
+    """``read(pos, n)``: ``n`` bytes of the open binary file ``f`` from ``pos`` (a fresh array)."""
+
+    def read(pos: int, n: int) -> np.ndarray:
+        f.seek(pos)
+        return np.frombuffer(f.read(n), dtype=np.uint8)
+
+    return read
+
+
+def _mismatch(path: str, el: Element, done: int, where: str, detail: str = "") -> NoReturn:
+    _fail(path, f"element '{el.name}' declares {el.count} records, the file ends after {done} ({where}){detail}")
+
+
+def vertex_cut(path: str, n: int, found: int, last: int, partial: int) -> NoReturn:
+    """Raise for an ASCII vertex element of ``n`` lines of which the file holds ``found`` whole
+    ones, its last whole line ``last`` (``partial``: 1 where an unended line follows)."""
+    _mismatch(path, Element("vertex", n, 0), found, f"line {last} of {last + partial}")
+
+
+def values_at(buf: np.ndarray, at: np.ndarray, code: str, endian: str) -> np.ndarray:
+    """The values of numpy type ``code`` (byte order ``endian``) at the byte offsets ``at`` of the
+    uint8 array ``buf`` (every ``at + itemsize <= len(buf)``), in the native byte order."""
+    dt = np.dtype(endian + code)
+    raw = buf[np.asarray(at, dtype=np.int64)[:, None] + np.arange(dt.itemsize)]
+    return np.ascontiguousarray(raw).view(dt)[:, 0].astype(dt.newbyteorder("="))
+
+
+def _index_prop(el: Element, n_vertices: int | None) -> int | None:
+    """The position in ``el.props`` of the vertex-index list of a ``face`` element, else None."""
+    if el.name != "face" or n_vertices is None:
+        return None
+    return next((j for j, p in enumerate(el.props) if p.is_list and p.name in FACE_LISTS), None)
+
+
+def _check_indices(path: str, el: Element, values: np.ndarray, offsets: Any, first: int, n: int) -> None:
+    """Every face corner's vertex index in ``[0, n)``. ``values``: the indices of the records
+    ``first..`` one after the other; ``offsets``: where each record's start in ``values`` (an
+    array), or the length of every record's list (an int)."""
+    if not values.size:
+        return
+    bad = (values < 0) | (values >= n)
+    if values.dtype.kind == "f":
+        bad |= values != np.floor(values)
+    if bad.any():
+        i = int(np.argmax(bad))
+        r = i // offsets if isinstance(offsets, int) else int(np.searchsorted(offsets, i, side="right")) - 1
+        v = values[i].item()
+        _fail(path, f"element '{el.name}' record {first + r} refers to vertex {v}, but there are {n} vertices")
+
+
+def looks_like_text(head: np.ndarray) -> bool:
+    """Whether the first bytes of a binary PLY's data are plainly the numbers of an ASCII PLY
+    (digits, signs, points, exponents, spaces and newlines, and at least one newline)."""
+    if len(head) < 8 or not (head == 10).any():
+        return False
+    return bool(_NUMBER_TEXT[head].all())
+
+
+_NUMBER_TEXT = np.zeros(256, dtype=bool)
+_NUMBER_TEXT[np.frombuffer(b"0123456789+-.eE \t\r\n", dtype=np.uint8)] = True
+
+
+def check_binary(path: str, header: Header, size: int, read: Reader) -> dict[str, tuple[int, int]]:
+    """Check a binary PLY's bytes against its header and give each element's byte range.
+
+    Fixed-size elements are checked by arithmetic; the records of an element with list properties
+    are walked (their list lengths read, every record within the file, a ``face`` element's vertex
+    indices in ``[0, vertex count)``) a bounded window of bytes at a time, in numpy passes (no
+    Python loop over records). The file must end exactly after the last element.
+
+    Parameters
+    ----------
+    size : int
+        The file's length in bytes.
+    read : callable
+        ``read(pos, n)``: ``n`` bytes of the file from ``pos`` (:func:`bytes_reader`,
+        :func:`file_reader`).
+
+    Returns
+    -------
+    dict
+        Element name -> ``(start, end)`` byte offsets of its records.
+
+    Raises
+    ------
+    FormatError
+        One line naming the file, the element and what was found.
+    """
+    start = header.length
+    if looks_like_text(read(start, min(1 << 12, size - start))):
+        _fail(path, f"the header says {header.format}, but the data after it is text (an ASCII PLY?)")
+    n_vertices = next((e.count for e in header.elements if e.name == "vertex"), None)
+    pos, extents = start, {}
+    for el in header.elements:
+        if el.fixed:
+            record = el.itemsize
+            need = el.count * record
+            if need > size - pos:
+                done = (size - pos) // record
+                _mismatch(path, el, done, f"byte {pos + done * record} of {size}")
+            end = pos + need
+        else:
+            end = _walk_lists(path, el, pos, size, read, header.endian, n_vertices)
+        extents[el.name] = (pos, end)
+        pos = end
+    if pos != size:
+        last = f"element '{header.elements[-1].name}'" if header.elements else "the header"
+        _fail(
+            path,
+            f"{size - pos} unexpected bytes after {last} (byte {pos} of {size}): the header's counts "
+            f"do not match the data",
+        )
+    return extents
+
+
+def _first_layout(view: np.ndarray, el: Element, endian: str) -> tuple[list, int, str]:
+    """The first record of ``view``: its numpy fields (list counts ``c<j>``, values ``v<j>``), its
+    length in bytes (past ``len(view)`` where it does not fit; -1 for a negative list length), and
+    a description of its last list for messages."""
+    fields: list = []
+    p, last = 0, ""
+    for j, prop in enumerate(el.props):
+        if not prop.is_list:
+            fields.append((f"v{j}", endian + prop.type))
+            p += np.dtype(prop.type).itemsize
+            continue
+        csize = np.dtype(prop.count_type).itemsize
+        if p + csize > len(view):
+            return fields, p + csize, last
+        k = int(values_at(view, np.array([p]), prop.count_type, endian)[0])
+        last = f": record has a list '{prop.name}' of {k} items"
+        if k < 0:
+            return fields, -1, f"a negative list length {k} for '{prop.name}'"
+        fields += [(f"c{j}", endian + prop.count_type), (f"v{j}", endian + prop.type, (k,))]
+        p += csize + k * np.dtype(prop.type).itemsize
+    return fields, p, last
+
+
+def _next_starts(view: np.ndarray, el: Element, endian: str) -> np.ndarray:
+    """For a record of ``el`` starting at every offset ``0..len(view)`` of ``view``: the offset
+    just past it, or ``len(view) + 1`` where it does not fit in ``view`` (or has a negative list
+    length); one more entry, ``len(view) + 1`` itself."""
+    size = len(view)
+    past = size + 1
+    nxt: np.ndarray | int = 0  # an int while every record's cursor is its start plus this
+    for prop in el.props:
+        if not prop.is_list:
+            nxt += np.dtype(prop.type).itemsize
+            continue
+        csize, isize = np.dtype(prop.count_type).itemsize, np.dtype(prop.type).itemsize
+        if isinstance(nxt, int):  # the counts of all records at one offset: a slice, no gather
+            at = np.arange(nxt, nxt + size + 2, dtype=np.int64)
+            ok = at <= size - csize
+            if csize == 1:
+                k = np.zeros(size + 2, dtype=np.int64)
+                k[: max(size - nxt, 0)] = view[nxt:].view(prop.count_type)
+            else:
+                k = values_at(view, np.where(ok, at, 0), prop.count_type, endian).astype(np.int64, copy=False)
+        else:
+            at = nxt
+            ok = at <= size - csize
+            k = values_at(view, np.where(ok, at, 0), prop.count_type, endian).astype(np.int64, copy=False)
+        ok &= (k >= 0) & (k <= size)  # an 8-byte count beyond int64 reads negative
+        k *= isize
+        k += at + csize
+        nxt = np.where(ok, k, past)
+        np.minimum(nxt, past, out=nxt)
+    if isinstance(nxt, int):  # pragma: no cover - only elements with lists are walked
+        nxt = np.minimum(np.arange(size + 2, dtype=np.int64) + nxt, past)
+    nxt[past] = past
+    return nxt
+
+
+#: Bytes between the starts of the lanes of :func:`_chain`.
+_LANE = 1024
+
+
+def _chain(view: np.ndarray, el: Element, endian: str, limit: int, typical: int, longest: int) -> np.ndarray:
+    """The start offsets of consecutive variable-size records of ``el`` from offset 0 of
+    ``view``, all whole in it (at most ``limit``), and the end of the last as the final entry.
+
+    Where a record starts depends on every record before it, so no array operation finds the
+    starts at once. The start of the next record is computed for a record at every byte offset
+    (:func:`_next_starts`). Lanes, one every ``_LANE`` bytes, follow their successors in step
+    (one gather per step for all lanes, a few hundred steps for the whole view): lane 0 from the
+    first record, the others from inside records. A lane on a byte where no plausible record
+    starts (it would not fit, or be longer than twice ``longest``) moves to the next byte, so
+    that lanes soon land on true starts (length prefixes resynchronize) and then
+    follow the true records: the positions they visit hold nearly every record start. The chain
+    of successors of 0 among those positions is then found by pointer jumping (``log2(records)``
+    gathers over the visited positions; step ``i`` doubles both the chain found and the jump):
+    exact whatever the lanes did. Where it stops short (a start no lane visited), lanes are
+    started again from there. ``typical``, ``longest``: record lengths seen, to size the steps."""
+    nxt = _next_starts(view, el, endian)
+    size = len(view)
+    past = size + 1
+    offsets = np.arange(size + 2, dtype=np.int64)
+    plausible = (nxt != past) & (nxt - offsets <= 2 * max(longest, typical))
+    offsets += 1
+    step = np.where(plausible, nxt, offsets)
+    step[size:] = past
+    del offsets, plausible
+    steps = 3 * -(-min(size, _LANE) // max(typical, 1)) + 64
+    seen = np.zeros(size + 2, dtype=bool)
+    pieces, total, origin = [], 0, 0
+    for _ in range(8):
+        lanes = max(1, -(-(size - origin) // _LANE))
+        path = origin + np.arange(lanes, dtype=np.int64) * _LANE
+        seen[path] = True
+        for _ in range(steps):
+            path = step[path]
+            seen[path] = True
+        seen[size:] = False
+        where = np.flatnonzero(seen[origin:]) + origin  # the visited positions from origin: node i is where[i]
+        node = np.cumsum(seen[origin:]) - 1  # position origin + j -> its node (where seen)
+        after = nxt[where]
+        last = len(where)
+        jump = np.append(np.where(seen[after], node[np.minimum(after, size) - origin], last), last)
+        chain = np.zeros(1, dtype=np.int64)
+        want = limit - total
+        while chain[-1] != last and len(chain) < want:
+            chain = np.concatenate((chain, jump[chain]))
+            if chain[-1] != last and len(chain) < want:
+                jump = jump[jump]
+        whole = int(np.searchsorted(chain, last))  # the chain rises until it leaves the nodes
+        starts = where[chain[: min(whole, want)]]
+        pieces.append(starts)
+        total += len(starts)
+        end = int(nxt[starts[-1]])
+        if total >= limit or end >= size:
+            break
+        origin = end  # a record start that no lane visited: lanes again from there
+    found = np.concatenate(pieces)
+    return np.append(found, end) if end <= size else found
+
+
+def _walk_lists(path: str, el: Element, pos: int, size: int, read: Reader, endian: str, n_vertices: int | None) -> int:
+    """Walk the ``el.count`` records of an element with list properties from byte ``pos``; the
+    offset just past them. Records of the first record's layout are compared in one pass (the
+    common case: every face a triangle); a run of variable records is located by :func:`_chain`."""
+    index = _index_prop(el, n_vertices)
+    done, count = 0, el.count
+    buf, boff = np.zeros(0, dtype=np.uint8), pos
+    probe, want = _PROBE, WINDOW
+    longest = 0  # the longest record seen, bytes
+    while done < count:
+        if pos >= size:
+            _mismatch(path, el, done, f"byte {pos} of {size}")
+        view = buf[pos - boff :]
+        if len(view) < min(want, WINDOW // 4) and boff + len(buf) < size:
+            buf, boff = read(pos, min(max(want, WINDOW), size - pos)), pos
+            view = buf
+        fields, length, last = _first_layout(view, el, endian)
+        if length < 0:
+            _fail(path, f"element '{el.name}' record {done} has {last}")
+        if length > len(view):
+            if pos + length > size or boff + len(buf) >= size:
+                _mismatch(path, el, done, f"byte {pos} of {size}", last.replace("record", f"record {done}", 1))
+            want = length  # one record longer than the window: read it whole
+            buf = buf[:0]
+            continue
+        want = WINDOW
+        dt = np.dtype(fields)
+        room = min(count - done, len(view) // dt.itemsize)
+        rec = np.frombuffer(view, dtype=dt, count=min(room, probe))
+        same = np.ones(len(rec), dtype=bool)
+        for j, prop in enumerate(el.props):
+            if prop.is_list:
+                same &= rec[f"c{j}"] == dt[f"v{j}"].shape[0]
+        run = len(rec) if same.all() else int(np.argmin(same))
+        if run == len(rec) or run >= 256:
+            probe = min(probe * 2, 1 << 22) if run == len(rec) else _PROBE
+            if index is not None and n_vertices is not None:
+                values = rec[f"v{index}"][:run]
+                _check_indices(path, el, values.ravel(), values.shape[1], done, n_vertices)
+            used = run * dt.itemsize
+        else:
+            probe = _PROBE
+            starts = _chain(view[: max(CHAIN, length)], el, endian, count - done, length, longest)
+            if len(starts) > 2:
+                longest = max(longest, int(np.diff(starts).max()))
+            run, used = len(starts) - 1, int(starts[-1])
+            if index is not None and n_vertices is not None:
+                _chain_indices(path, el, view, starts[:-1], endian, index, done, n_vertices)
+        done += run
+        pos += used
+    return pos
+
+
+def _chain_indices(
+    path: str, el: Element, view: np.ndarray, starts: np.ndarray, endian: str, index: int, first: int, n: int
+) -> None:
+    """Check the vertex indices of the variable-size face records at ``starts`` of ``view``."""
+    cur = starts.copy()
+    for j, prop in enumerate(el.props):
+        if not prop.is_list:
+            cur += np.dtype(prop.type).itemsize
+            continue
+        csize, isize = np.dtype(prop.count_type).itemsize, np.dtype(prop.type).itemsize
+        k = values_at(view, cur, prop.count_type, endian).astype(np.int64)
+        if j == index:
+            total = int(k.sum())
+            begin = np.cumsum(k) - k
+            at = np.repeat(cur + csize - begin * isize, k) + np.arange(total, dtype=np.int64) * isize
+            values = values_at(view, at, prop.type, endian)
+            _check_indices(path, el, values, begin, first, n)
+            return
+        cur += csize + k * isize
+
+
+def check_ascii(
+    path: str,
+    elements: list,
+    read: Reader,
+    pos: int,
+    end: int,
+    line: int,
+    n_vertices: int | None,
+    *,
+    tail: bool,
+) -> dict[str, tuple[int, int]]:
+    """Check the lines of the ASCII records of ``elements`` (in order) from byte ``pos`` to
+    ``end``: as many lines as each element declares, each with the values its properties declare
+    (every list's length read from its line, a whole number in its type's range), every value a
+    number, a ``face`` element's vertex indices whole and in ``[0, vertex count)``. Read a bounded
+    window at a time, each window in numpy passes.
+
+    Parameters
+    ----------
+    line : int
+        The file's line number (1-based) of the line at ``pos``.
+    tail : bool
+        The region runs to the end of the file: after the last record only whitespace may follow.
+
+    Returns
+    -------
+    dict
+        Element name -> ``(start, end)`` byte offsets of its lines.
+    """
+    todo = list(elements)
+    ei, done = 0, 0
+    extents: dict[str, tuple[int, int]] = {}
+    mark = pos  # the start of the current element's lines
+    carry = np.zeros(0, dtype=np.uint8)
+    while ei < len(todo) and todo[ei].count == 0:
+        extents[todo[ei].name] = (pos, pos)
+        ei += 1
+    while True:
+        more = read(pos, min(WINDOW, end - pos))
+        at_end = pos + len(more) >= end
+        buf = np.concatenate((carry, more)) if len(carry) else more
+        base = pos - len(carry)  # file offset of buf[0]
+        pos += len(more)
+        newlines = np.flatnonzero(buf == 10)
+        if not at_end:
+            if not len(newlines):
+                carry = buf
+                continue
+            cut = int(newlines[-1]) + 1
+            block, carry = buf[:cut], buf[cut:]
+        else:
+            block, carry = buf, buf[:0]
+        tok = _text.Tokens(block)
+        li, n_lines = 0, tok.n_lines
+        while li < n_lines and ei < len(todo):
+            el = todo[ei]
+            m = min(el.count - done, n_lines - li)
+            _check_lines(path, el, block, tok, li, m, line + li, done, n_vertices)
+            li += m
+            done += m
+            if done == el.count:
+                stop = base + (int(newlines[li - 1]) + 1 if li - 1 < len(newlines) else len(block))
+                extents[el.name] = (mark, stop)
+                mark, ei, done = stop, ei + 1, 0
+                while ei < len(todo) and todo[ei].count == 0:
+                    extents[todo[ei].name] = (mark, mark)
+                    ei += 1
+        if li < n_lines:
+            extra = np.flatnonzero(tok.per_line[li:] > 0)
+            if extra.size or not tail:
+                _fail(
+                    path,
+                    f"line {line + li + (int(extra[0]) if extra.size else 0)}: unexpected data after "
+                    f"the last element (do the element counts in the header match the data?)",
+                )
+        line += n_lines
+        if at_end:
+            break
+    if ei < len(todo):
+        _mismatch(path, todo[ei], done, f"line {line - 1} of {line - 1}")
+    return extents
+
+
+def _check_lines(
+    path: str,
+    el: Element,
+    block: np.ndarray,
+    tok: _text.Tokens,
+    li: int,
+    m: int,
+    line: int,
+    first: int,
+    n_vertices: int | None,
+) -> None:
+    """Check the lines ``li..li+m-1`` of ``block`` (file line ``line`` onwards) as the records
+    ``first..`` of ``el``."""
+    rows = np.arange(li, li + m)
+    begin, per = tok.first[rows], tok.per_line[rows]
+    stop = begin + per
+    cur = begin.copy()
+    bad = np.zeros(m, dtype=bool)
+    missing = np.zeros(m, dtype=bool)  # a list's length is not on the line
+    index = _index_prop(el, n_vertices)
+    spans = None
+    for j, prop in enumerate(el.props):
+        if not prop.is_list:
+            cur += 1
+            continue
+        ok = ~bad & (cur < stop)
+        missing |= ~bad & ~ok
+        bad |= ~ok
+        k = np.zeros(m, dtype=np.int64)
+        at = cur[ok]
+        try:
+            k[ok] = _text.parse_numbers(block, tok.starts[at], tok.ends[at], dtype=np.int64)
+        except _text.BadToken as exc:
+            r = int(np.flatnonzero(ok)[exc.index])
+            _fail(
+                path,
+                f"line {line + r}: element '{el.name}' record {first + r}: the length of list "
+                f"'{prop.name}' is {tok.text(block, int(at[exc.index]))!r}, not a whole number",
+            )
+        info = np.iinfo(prop.count_type)
+        wrong = ok & ((k < max(info.min, 0)) | (k > min(info.max, 1 << 62)))
+        if wrong.any():
+            r = int(np.argmax(wrong))
+            _fail(
+                path,
+                f"line {line + r}: element '{el.name}' record {first + r}: list '{prop.name}' has length {int(k[r])}",
+            )
+        if j == index:
+            spans = (cur + 1, k)
+        cur = np.where(ok, cur + 1 + k, cur)
+    bad |= cur != stop
+    if bad.any():
+        r = int(np.argmax(bad))
+        _fail(
+            path,
+            f"line {line + r}: element '{el.name}' record {first + r} has {int(per[r])} values, "
+            f"expected {int(cur[r] - begin[r]) + int(missing[r])}" + (" or more" if missing[r] else ""),
+        )
+    if not m or not per.any():
+        return
+    a, b = int(begin[0]), int(stop[-1])
+    try:
+        _text.parse_numbers(block, tok.starts[a:b], tok.ends[a:b])
+    except _text.BadToken as exc:
+        t = a + exc.index
+        r = int(tok.line[t]) - li
+        _fail(
+            path,
+            f"line {line + r}: element '{el.name}' record {first + r} has a value that is not a number: "
+            f"{tok.text(block, t)!r}",
+        )
+    if spans is not None and n_vertices is not None:
+        at0, k = spans
+        total = int(k.sum())
+        offsets = np.cumsum(k) - k
+        at = np.repeat(at0 - offsets, k) + np.arange(total, dtype=np.int64)
+        try:
+            values = _text.parse_numbers(block, tok.starts[at], tok.ends[at], dtype=np.int64)
+        except _text.BadToken as exc:
+            r = int(tok.line[at[exc.index]]) - li
+            _fail(
+                path,
+                f"line {line + r}: element '{el.name}' record {first + r}: vertex index "
+                f"{tok.text(block, int(at[exc.index]))!r} is not a whole number",
+            )
+        _check_indices(path, el, values, offsets, first, n_vertices)
+
+
+def check_final_newline(path: str, read: Reader, start: int, size: int) -> None:
+    """An ASCII PLY's last record line ends with a newline (what follows it is whitespace only):
+    a file cut inside its last value is refused. ``start``: the end of the header."""
+    pos = size
+    while pos > start:
+        n = min(1 << 16, pos - start)
+        tail = read(pos - n, n)
+        text = np.flatnonzero(~_text.WHITESPACE[tail])
+        if text.size:
+            last = pos - n + int(text[-1])
+            if not (tail[int(text[-1]) :] == 10).any() and not _ends_in_newline(read, pos, size):
+                _fail(path, f"the file ends inside its last line (byte {last + 1} of {size}, no newline after it)")
+            return
+        pos -= n
+
+
+def _ends_in_newline(read: Reader, pos: int, size: int) -> bool:
+    """Whether the whitespace bytes ``pos..size`` of the file hold a newline."""
+    while pos < size:
+        n = min(1 << 16, size - pos)
+        if (read(pos, n) == 10).any():
+            return True
+        pos += n
+    return False

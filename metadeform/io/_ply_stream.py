@@ -20,7 +20,18 @@ import numpy as np
 from ..errors import FormatError
 from . import _text
 from ._format import DEFAULT_CHUNK, Chunk, Records, check_records, point_range
-from ._ply_header import POSITION, pick, read_header, typed_columns, vertex_roles
+from ._ply_header import (
+    POSITION,
+    check_ascii,
+    check_binary,
+    check_final_newline,
+    file_reader,
+    pick,
+    read_header,
+    typed_columns,
+    vertex_cut,
+    vertex_roles,
+)
 from ._records import RecordFile, copy_range
 from ._staged import RangeWriter, StagedWriter
 from ._store import store
@@ -114,23 +125,18 @@ class PlyStreamReader:
         self._binary = header.format != "ascii"
         size = os.path.getsize(path)
         if self._binary:
-            endian = "<" if header.format == "binary_little_endian" else ">"
-            off = header.length
+            endian = header.endian
             for el in elements[:vi]:
                 if not el.fixed:
                     raise FormatError(
                         f"{path}: binary PLY element '{el.name}' before the vertex element has list "
                         f"properties; not supported"
                     )
-                off += el.count * el.itemsize
+            with builtins.open(path, "rb") as f:  # every element against the file, before any chunk
+                extents = check_binary(path, header, size, file_reader(f))
             self._vdtype = np.dtype([(p.name, endian + p.type) for p in vertex.props])
-            need = vertex.count * self._vdtype.itemsize
-            if off + need > size:
-                raise FormatError(
-                    f"{path}: truncated: {vertex.count} vertices need {need} bytes, the file has "
-                    f"{max(size - off, 0)} bytes of vertex data"
-                )
-            self._vstart, self._vend = off, off + need
+            off, self._vend = extents[vertex.name]
+            self._vstart = off
             self._map: Any = (
                 RecordFile(path, self._vdtype, off, vertex.count) if vertex.count else np.zeros(0, dtype=self._vdtype)
             )
@@ -139,20 +145,31 @@ class PlyStreamReader:
             self._header_len = header.length
             self._first_line = header.n_lines + 1
             self._vstart = self._vend = -1
-            self._locate_ascii(size)
+            self._locate_ascii(size, elements[:vi])
+            with builtins.open(path, "rb") as f:  # the other elements' lines, before any chunk
+                read = file_reader(f)
+                line = self._first_line + self._skip_lines
+                check_ascii(
+                    path, elements[:vi], read, header.length, self._vstart, self._first_line, vertex.count, tail=False
+                )
+                check_ascii(
+                    path, elements[vi + 1 :], read, self._vend, size, line + vertex.count, vertex.count, tail=True
+                )
+                check_final_newline(path, read, header.length, size)
 
     # -- ASCII: where the vertex lines are ------------------------------------------------------
-    def _locate_ascii(self, size: int) -> None:
+    def _locate_ascii(self, size: int, before: list) -> None:
         """Byte range of the vertex lines, found by counting newlines block by block."""
         pos, skip, n = self._header_len, self._skip_lines, self.n_points
         with builtins.open(self.source, "rb") as f:
             f.seek(pos)
             start = pos if skip == 0 else None
-            seen = 0
+            seen, partial = 0, False
             while start is None or seen < skip + n:
                 buf = f.read(1 << 24)
                 if not buf:
                     break
+                partial = buf[-1:] != b"\n"
                 nl = np.flatnonzero(np.frombuffer(buf, dtype=np.uint8) == 10)
                 if start is None and seen + len(nl) >= skip:
                     start = pos + int(nl[skip - seen - 1]) + 1
@@ -162,13 +179,16 @@ class PlyStreamReader:
                     break
                 seen += len(nl)
                 pos += len(buf)
-        if start is None or self._vend < 0:
+            if start is None:  # the file ends in the elements before the vertices
+                check_ascii(
+                    self.source, before, file_reader(f), self._header_len, size, self._first_line, n, tail=False
+                )
+        if self._vend < 0:
             if n == 0 and start is not None:
                 self._vend = start
             else:
-                raise FormatError(
-                    f"{self.source}: truncated: expected {n} vertex lines after line {self._first_line + skip - 1}"
-                )
+                vertex_cut(self.source, n, max(seen - skip, 0), self._first_line + seen - 1, int(partial))
+        assert start is not None  # found with the vertex lines
         self._vstart = start
 
     # -- chunks ---------------------------------------------------------------------------------

@@ -39,9 +39,14 @@ from ._ply_header import (
     Element,
     Header,
     Prop,
+    bytes_reader,
+    check_ascii,
+    check_binary,
+    check_final_newline,
     parse_header,
     pick,
     typed_columns,
+    vertex_cut,
     vertex_roles,
 )
 from ._store import store
@@ -206,30 +211,25 @@ def _face_bytes(faces: np.ndarray, el: Any, fmt: str, endian: str) -> bytes:
 
 
 def _read_binary(path, data, header, vi, wanted):
-    endian = "<" if header.format == "binary_little_endian" else ">"
+    endian = header.endian
     elements = header.elements
-    off = header.length
-    extents = {}
     for el in elements[:vi]:
         if not el.fixed:
             _fail(path, f"binary PLY element '{el.name}' before the vertex element has list properties; not supported")
-        extents[el.name] = (off, off + el.count * el.itemsize)
-        off += el.count * el.itemsize
-        if off > len(data):
-            _fail(path, f"truncated: the file ends inside element '{el.name}' (before the vertices)")
+    extents = check_binary(path, header, len(data), bytes_reader(data))
     vertex = elements[vi]
     vdtype = np.dtype([(p.name, endian + p.type) for p in vertex.props])
-    need = vertex.count * vdtype.itemsize
-    avail = len(data) - off
-    if need > avail:
-        _fail(
-            path,
-            f"truncated: {vertex.count} vertices need {need} bytes, the file has {max(avail, 0)} bytes of vertex data",
-        )
+    off, end = extents[vertex.name]
     rec = np.frombuffer(data, dtype=vdtype, count=vertex.count, offset=off)
     original = {name: rec[name].astype(rec.dtype[name].newbyteorder("=")) for name in wanted}
-    faces, after = _walk_binary_tail(path, data, off + need, elements[vi + 1 :], endian)
-    return original, off, off + need, faces, vdtype, {**extents, **after}
+    faces = None
+    face = next((e for e in elements[vi + 1 :] if e.name == "face"), None)
+    if face is not None and face.count and not face.fixed:
+        start = extents[face.name][0]
+        rec_dt, lists = _first_record(path, data, start, face, endian)
+        uniform = _uniform(data, start, face, rec_dt, lists)
+        faces = None if uniform is None else _triangles(uniform, face, lists)
+    return original, off, end, faces, vdtype, extents
 
 
 def _first_record(path, data, pos, el, endian):
@@ -277,111 +277,6 @@ def _triangles(rec, el, lists):
     return None
 
 
-def _count_at(region: np.ndarray, at: np.ndarray, code: str, endian: str) -> np.ndarray:
-    """The integers of type ``code`` (file byte order ``endian``) at the byte offsets ``at`` of
-    ``region``, as int64 (-1 where an 8-byte count does not fit an int64)."""
-    dt = np.dtype(code)
-    size = dt.itemsize
-    value = np.zeros(len(at), dtype=np.uint64)
-    order = range(size) if endian == "<" else range(size - 1, -1, -1)
-    for shift, i in enumerate(order):  # the count's bytes, at most 8
-        value |= region[at + i].astype(np.uint64) << np.uint64(8 * shift)
-    out = value.view(np.int64)
-    if dt.kind == "i" and size < 8:
-        out = np.where(out >= 1 << (8 * size - 1), out - (1 << (8 * size)), out)
-    return out
-
-
-def _list_end(data: bytes, pos: int, el: Any, endian: str) -> int | None:
-    """The offset just past the ``el.count`` variable-size records of ``el`` that start at ``pos``,
-    or None where they run past the end of ``data``.
-
-    Where a record starts depends on every record before it, so no array operation finds the
-    ends directly: the start of the next record is computed for a record starting at every byte
-    offset at once, and the ``count``-th successor of ``pos`` found by doubling (``log2(count)``
-    gathers of one int64 per byte of the rest of the file)."""
-    region = np.frombuffer(data, dtype=np.uint8, offset=pos)
-    size = len(region)
-    past = size + 1
-    nxt = np.arange(size + 2, dtype=np.int64)  # candidate starts 0..size, and `past`
-    for prop in el.props:
-        if not prop.is_list:
-            nxt += np.dtype(prop.type).itemsize
-        else:
-            csize = np.dtype(prop.count_type).itemsize
-            ok = nxt + csize <= size
-            k = _count_at(region, np.where(ok, nxt, 0), prop.count_type, endian) if size >= csize else nxt * 0
-            ok &= k >= 0
-            nxt = np.where(ok, nxt + csize + k * np.dtype(prop.type).itemsize, past)
-        np.minimum(nxt, past, out=nxt)
-    nxt[past] = past
-    cur, count = 0, el.count
-    while count:
-        if count & 1:
-            cur = int(nxt[cur])
-            if cur > size:
-                return None
-        count >>= 1
-        if count:
-            nxt = nxt[nxt]
-    return pos + cur
-
-
-def _walk_binary_tail(path, data, pos, after, endian):
-    """Check the elements after the vertices (sizes), decode triangles where possible, and find
-    each element's byte range (the last one's runs to the end of the file, trailing bytes
-    included)."""
-    faces = None
-    extents = {}
-    for i, el in enumerate(after):
-        last = i == len(after) - 1
-        remaining = len(data) - pos
-        if el.fixed:
-            size = el.count * el.itemsize
-            if size > remaining:
-                _fail(path, f"truncated: element '{el.name}' needs {size} bytes, the file has {remaining} left")
-            extents[el.name] = (pos, len(data) if last else pos + size)
-            pos += size
-            continue
-        if el.count == 0:
-            extents[el.name] = (pos, len(data) if last else pos)
-            continue
-        # Layout of the first record; the element is "uniform" if every record has it.
-        rec_dt, lists = _first_record(path, data, pos, el, endian)
-        rec = _uniform(data, pos, el, rec_dt, lists)
-        if rec is None:
-            # Variable-length records, kept raw.
-            least = sum(e.count * e.min_itemsize() for e in after[i:])
-            if least > remaining:
-                _fail(
-                    path,
-                    f"truncated: elements {', '.join(repr(e.name) for e in after[i:])} need at "
-                    f"least {least} bytes, the file has {remaining} left",
-                )
-            if last:  # only the lower bound above is checked
-                extents[el.name] = (pos, len(data))
-                return faces, extents
-            end = _list_end(data, pos, el, endian)
-            if end is None:
-                _fail(path, f"truncated or corrupt: the records of element '{el.name}' run past the end of the file")
-            extents[el.name] = (pos, end)
-            pos = end
-            continue
-        if el.name == "face" and faces is None:
-            faces = _triangles(rec, el, lists)
-        size = el.count * rec_dt.itemsize
-        extents[el.name] = (pos, len(data) if last else pos + size)
-        pos += size
-    trailing = data[pos:]
-    if trailing.strip(b" \t\r\n\0"):
-        last_name = f"element '{after[-1].name}'" if after else "the vertex element"
-        _fail(
-            path,
-            f"{len(trailing)} unexpected bytes after {last_name} (do the element counts in the header match the data?)",
-        )
-    return faces, extents
-
-
 # ---------------------------------------------------------------------------------------- ascii
 
 
@@ -391,20 +286,17 @@ def _read_ascii(path, data, header, vi, wanted):
     ls = _text.line_starts(body)
     n_lines = len(ls) - 1
     skip = sum(e.count for e in elements[:vi])
-    extents = {}
-    line = 0
-    for el in elements[:vi]:  # enough lines: checked with the vertex lines' count below
-        extents[el.name] = (line, line + el.count)
-        line += el.count
     vertex = elements[vi]
     n = vertex.count
     first_line = header.n_lines + 1  # file line number of body line 0
-    if n_lines < skip + n:
-        _fail(
-            path,
-            f"truncated: expected {n} vertex lines after line {first_line + skip - 1}, found {max(n_lines - skip, 0)}",
-        )
+    read = bytes_reader(data)
+    whole = n_lines - int(len(body) > 0 and body[-1] != 10)  # lines that end with a newline
+    if whole < skip:
+        check_ascii(path, elements[:vi], read, header.length, len(data), first_line, n, tail=False)
+    if whole < skip + n:
+        vertex_cut(path, n, max(whole - skip, 0), first_line + whole - 1, n_lines - whole)
     vs, ve = int(ls[skip]), int(ls[skip + n])
+    spans = check_ascii(path, elements[:vi], read, header.length, header.length + vs, first_line, n, tail=False)
     block = body[vs:ve]
     tok = _text.Tokens(block)
     ncol = len(vertex.props)
@@ -430,29 +322,20 @@ def _read_ascii(path, data, header, vi, wanted):
     types = {name: np.dtype(props[name].type) for name in wanted}
     original = typed_columns(path, block, tok, values, cols, types, first_line + skip, 0)
     del values, tok
-    # The elements after the vertices: line counts, trailing data, triangles.
-    line = skip + n
+    # The elements after the vertices: every line checked, nothing but whitespace after them.
+    after = elements[vi + 1 :]
+    start = header.length + ve
+    spans.update(check_ascii(path, after, read, start, len(data), first_line + skip + n, n, tail=True))
+    check_final_newline(path, read, header.length, len(data))
+    spans[vertex.name] = (header.length + vs, header.length + ve)
     faces = None
-    for el in elements[vi + 1 :]:
-        if n_lines - line < el.count:
-            _fail(path, f"truncated: element '{el.name}' needs {el.count} lines, found {n_lines - line}")
-        if el.name == "face" and faces is None and el.count:
-            faces = _ascii_triangles(body[ls[line] : ls[line + el.count]], el)
-        extents[el.name] = (line, line + el.count)
-        line += el.count
-    rest = body[ls[line] :]
-    if (~_text.WHITESPACE[rest]).any():
-        _fail(
-            path,
-            f"line {first_line + line}: unexpected data after the last element (do the "
-            f"element counts in the header match the data?)",
-        )
-    # byte ranges of the lines; the last element's runs to the end of the file
+    face = next((e for e in after if e.name == "face"), None)
+    if face is not None and face.count:
+        a, b = spans[face.name]
+        faces = _ascii_triangles(np.frombuffer(data, dtype=np.uint8, count=b - a, offset=a), face)
+    # the last element's lines run to the end of the file
     last = elements[-1].name
-    spans = {
-        name: (header.length + int(ls[a]), len(data) if name == last else header.length + int(ls[b]))
-        for name, (a, b) in extents.items()
-    }
+    spans[last] = (spans[last][0], len(data))
     return original, header.length + vs, header.length + ve, faces, spans
 
 

@@ -246,8 +246,12 @@ def _ply_errors(rng):
     good_asc = ply_bytes("ascii", mesh).decode()
     h = header_len(good_bin)
     return [
-        ("cut_vertices", good_bin[: h + 50], r"truncated: 10 vertices need"),
-        ("cut_faces", good_bin[:-30], r"truncated: element 'edge'"),
+        (
+            "cut_vertices",
+            good_bin[: h + 50],
+            r"element 'vertex' declares 10 records, the file ends after 0 \(byte \d+ of \d+\)$",
+        ),
+        ("cut_faces", good_bin[:-30], r"element 'edge' declares 5 records, the file ends after 1 \(byte"),
         ("cut_header", good_bin[:40], r"end_header"),
         ("not_ply", b"hello\nworld\n", r"not a PLY file"),
         (
@@ -286,7 +290,7 @@ def _ply_errors(rng):
             b"ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
             b"property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
             b"0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n",
-            r"face 0 refers to vertex 7, but there are 3 vertices",
+            r"element 'face' record 0 refers to vertex 7, but there are 3 vertices",
         ),
         (
             "list_before_vertex",
@@ -349,7 +353,10 @@ def test_corrupt_list_count_is_a_format_error(tmp_path):
     )
     path = tmp_path / "c.ply"
     path.write_bytes(head + bytes(12) + np.array([4_000_000_000], "<u4").tobytes() + bytes(8))
-    with pytest.raises(FormatError, match=r"element 'face' record 0 has a list 'vertex_indices' of 4000000000 items"):
+    with pytest.raises(
+        FormatError,
+        match=r"element 'face' declares 2 records, the file ends after 0 \(byte 180 of 192\): record 0 has a list 'vertex_indices' of 4000000000 items$",
+    ):
         mio.read(path)
 
 
@@ -516,7 +523,10 @@ def test_variable_element_before_another_is_split_exactly_or_refused(tmp_path, r
     h = header_len(data)
     cut = data[: len(data) - 26 - 12]  # the faces and the end of the grid gone
     src.write_bytes(cut)
-    with pytest.raises(FormatError, match=r"truncated or corrupt: the records of element 'range_grid' run past"):
+    with pytest.raises(
+        FormatError,
+        match=rf"element 'range_grid' declares 2100 records, the file ends after \d+ \(byte {len(cut)} of {len(cut)}\)$",
+    ):
         mio.read(src)
     assert h < len(cut)
 
