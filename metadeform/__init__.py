@@ -15,7 +15,7 @@ Importing metadeform loads numpy and the compiled core only; Open3D, pymeshlab a
 imported by the modules that use them (``metadeform.open3d``, ``metadeform.meshlab``, ...).
 """
 
-from . import examples  # noqa: F401  (md.examples.path(...))
+from . import _signals, examples  # noqa: F401  (_signals first: the command line's signal handlers; md.examples)
 from .constraints import (
     Bezier,
     Box,

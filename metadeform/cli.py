@@ -17,6 +17,7 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
+from . import _signals
 from .errors import InputError, MetadeformError, MetadeformWarning
 
 __all__ = ["main", "build_parser"]
@@ -283,15 +284,18 @@ def _cmd_batch(args: argparse.Namespace) -> int:
             split=DEFAULT_SPLIT if args.split is None else args.split,
             crs=args.crs,
         )
-    except _Signal as exc:  # the batch has written its report and left no partial output
+    except BaseException:  # a signal (whatever a library made of it): the batch has written its report
+        signum = _signals.received()
+        if signum is None:
+            raise
         report = os.path.join(args.output, REPORT_NAME)
         done = f"the finished ones are in {report} (run again with --resume to finish)"
         print(
-            f"metadeform: interrupted by signal {exc.signum}; the files in flight were abandoned, "
+            f"metadeform: interrupted by signal {signum}; the files in flight were abandoned, "
             f"{done if '://' in report or os.path.exists(report) else 'no file was finished'}",
             file=sys.stderr,
         )
-        return 128 + exc.signum
+        return 128 + signum
     failed = [r for r in rows if r["status"] == "failed"]
     if args.quiet:
         for r in failed:
@@ -648,43 +652,110 @@ def _version() -> str:
     return __version__
 
 
-class _Signal(BaseException):
-    """A termination signal, raised where the program is so that every temporary file is removed
-    on the way out (outputs are written to temporary files, see metadeform.io._atomic)."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
+#: Commands with one output: a signal after it is complete (about to be renamed into place) lets
+#: the command finish (metadeform._signals.commit); before, it commits nothing.
+_ONE_OUTPUT = frozenset({"deform", "solve", "fit", "mlx", "bake", "deform-volume"})
 
 
-def _on_signal(signum: int, frame: Any) -> None:
-    for s in _SIGNALS:  # a second signal must not interrupt the clean-up
-        signal.signal(s, signal.SIG_IGN)
-    raise _Signal(signum)
+class _Warnings:
+    """Warnings while a command runs: metadeform's own (:class:`MetadeformWarning`) as one line
+    each, ``metadeform: warning: ...``, a repeated one once; every library's (numpy's "divide by
+    zero", laspy's, pyproj's) and the libraries' log records are not shown: what they say reaches
+    the user as metadeform's own message where it matters (METADEFORM_TRACEBACK=1 shows them)."""
 
+    def __init__(self) -> None:
+        self.shown: set[str] = set()
 
-_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP", "SIGINT") if hasattr(signal, n))
-
-
-def _show_warning(message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
-    print(f"metadeform: warning: {message}", file=sys.stderr)
+    def show(self, message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
+        if not (isinstance(category, type) and issubclass(category, MetadeformWarning)):
+            if os.environ.get("METADEFORM_TRACEBACK"):
+                print(f"metadeform: library warning: {category.__name__}: {message}", file=sys.stderr)
+            return
+        text = " ".join(str(message).split())
+        if text not in self.shown:
+            self.shown.add(text)
+            print(f"metadeform: warning: {text}", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (0 success, 2 user error, 128 + N on signal N,
-    70 for an internal error: a bug, reported in one line unless METADEFORM_TRACEBACK is set)."""
-    previous = {s: signal.signal(s, _on_signal) for s in _SIGNALS} if _main_thread() else {}
+    70 for an internal error: a bug, reported in one line unless METADEFORM_TRACEBACK is set).
+
+    Every outcome is one line on stderr: a signal at any moment (metadeform._signals: from the
+    package's first import on, where the process is the command line), a full disk or the file
+    size limit (the file being written named, metadeform.io._atomic.write_fault), an input that
+    changed while it was read, a parser's recursion or memory error, an unexpected exception."""
+    previous: dict[int, Any] = {}
+    logged: Any = None
+    unraisable: Any = None
+    _signals.reset()
     try:
+        if _main_thread():
+            handlers = dict.fromkeys(_signals.SIGNALS, _signals.on_signal)
+            if hasattr(signal, "SIGXFSZ"):  # a write beyond ulimit -f: EFBIG, not the end of the process
+                handlers[signal.SIGXFSZ] = _signals.on_file_size
+            for s, h in handlers.items():
+                previous[s] = signal.signal(s, h)
+        logged = _quiet_logging()
+        unraisable, sys.unraisablehook = sys.unraisablehook, _unraisable
         with warnings.catch_warnings():
-            warnings.simplefilter("always", MetadeformWarning)
-            warnings.showwarning = _show_warning
-            return _run(argv)
-    except _Signal as exc:
-        print(f"metadeform: interrupted by signal {exc.signum}; nothing written", file=sys.stderr)
-        return 128 + exc.signum
+            warnings.simplefilter("always")
+            warnings.showwarning = _Warnings().show
+            code = _run(argv)
+        if _signals.received() is not None and not _signals.committed() and code < 128:
+            _signals.check()  # the command swallowed the signal: it is reported all the same
+        return code
+    except BaseException as exc:
+        signum = _signals.received()
+        if signum is None and isinstance(exc, _signals.Interrupted):  # pragma: no cover - raised by hand
+            signum = exc.signum
+        if signum is None:
+            raise
+        _discard_all()
+        print(_signals.message(signum), file=sys.stderr)
+        return 128 + signum
     finally:
-        for s, h in previous.items():
-            signal.signal(s, h)
+        if logged is not None:
+            logged()
+        if unraisable is not None:
+            sys.unraisablehook = unraisable
+        if _signals.is_command_line():  # the status is decided: a late signal changes nothing
+            for s in previous:
+                signal.signal(s, signal.SIG_IGN)
+        else:  # a program calling main: its handlers back, and no signal left for its next call
+            for s, h in previous.items():
+                signal.signal(s, h)
+            _signals.reset()
+
+
+def _unraisable(u: Any) -> None:
+    """An exception Python cannot raise (in a destructor, or a library's callback that cannot
+    fail: lazrs flushing the file it wrote when it is dropped): not printed (Python would print
+    its traceback). A signal among them is recorded all the same (metadeform._signals) and
+    reported once, by main; METADEFORM_TRACEBACK=1 shows them."""
+    if os.environ.get("METADEFORM_TRACEBACK"):
+        sys.__unraisablehook__(u)
+
+
+def _discard_all() -> None:
+    """Remove the temporary files a signal left (metadeform.io._atomic.discard_all), where the
+    io package is loaded (else none was made)."""
+    atomic = sys.modules.get("metadeform.io._atomic")
+    if atomic is not None:
+        atomic.discard_all()
+
+
+def _quiet_logging() -> Callable[[], None] | None:
+    """Keep the libraries' log records off stderr (Python shows warnings of loggers without a
+    handler through ``logging.lastResort``); returns the undo."""
+    if os.environ.get("METADEFORM_TRACEBACK"):
+        return None
+    import logging
+
+    root = logging.getLogger()
+    handler = logging.NullHandler()
+    root.addHandler(handler)
+    return lambda: root.removeHandler(handler)
 
 
 def _main_thread() -> bool:
@@ -700,27 +771,46 @@ def _run(argv: list[str] | None) -> int:
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
+        if args.command in _ONE_OUTPUT:
+            _signals.arm()
         return int(args.func(args) or 0)
-    except (_UsageError, MetadeformError) as exc:
-        print(f"metadeform: error: {exc}", file=sys.stderr)
+    except BaseException as exc:
+        if _signals.received() is not None and not _signals.committed():
+            raise _signals.Interrupted(_signals.received() or 0) from None  # main reports it
+        if isinstance(exc, (SystemExit, KeyboardInterrupt, GeneratorExit)):
+            raise
+        return _fault(exc)
+
+
+def _fault(exc: BaseException) -> int:
+    """The one line of a command's exception, and the exit status."""
+    if isinstance(exc, (_UsageError, MetadeformError)):
+        print(f"metadeform: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-        print(f"metadeform: error: {where}{exc.strerror or exc}", file=sys.stderr)
+    if isinstance(exc, OSError):
+        name = getattr(exc, "filename", None)
+        if name:
+            from .io._atomic import target_of
+
+            name = target_of(name) or name
+        where = f"{name}: " if name else ""
+        print(f"metadeform: error: {where}{exc.strerror or ' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-    except MemoryError:
+    if isinstance(exc, MemoryError):
         print("metadeform: error: out of memory (the input, or what the command builds from it)", file=sys.stderr)
         return 2
-    except Exception as exc:  # a bug in metadeform: one line all the same, unless asked for the traceback
-        if os.environ.get("METADEFORM_TRACEBACK"):
-            raise
-        msg = " ".join(str(exc).split())
-        print(
-            f"metadeform: internal error: {type(exc).__name__}: {msg} "
-            "(a bug in metadeform; METADEFORM_TRACEBACK=1 shows where)",
-            file=sys.stderr,
-        )
-        return 70
+    if isinstance(exc, RecursionError):
+        print("metadeform: error: nested too deeply to read (the input or the spec)", file=sys.stderr)
+        return 2
+    if os.environ.get("METADEFORM_TRACEBACK"):
+        raise exc
+    msg = " ".join(str(exc).split())
+    print(
+        f"metadeform: internal error: {type(exc).__name__}: {msg} "
+        "(a bug in metadeform; METADEFORM_TRACEBACK=1 shows where)",
+        file=sys.stderr,
+    )
+    return 70
 
 
 if __name__ == "__main__":

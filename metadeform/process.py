@@ -8,17 +8,20 @@ input's format, converted whole otherwise; every attribute of the file kept.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
+from . import _signals, io
 from . import crs as crs_
-from . import io
 from .deformer import Deformer, as_deformer
 from .errors import InputError
+from .io._atomic import before_replace
 from .io._whole import WholeFileReader
 from .spec import load_spec, spec_crs
 
@@ -372,6 +375,59 @@ def _file_bounds(src: str, options: dict[str, Any]) -> np.ndarray | None:
     return acc.bounds
 
 
+def _identity(path: str) -> os.stat_result | None:
+    try:
+        return os.stat(path)
+    except OSError:
+        return None
+
+
+def _change(path: str, before: os.stat_result | None) -> str | None:
+    """How the file at ``path`` changed since ``before`` (its stat when the read began): its
+    size, its modification time or the file itself (replaced); None where it did not."""
+    now = _identity(path)
+    if before is None:
+        return None
+    if now is None:
+        return "it was removed"
+    if (now.st_dev, now.st_ino) != (before.st_dev, before.st_ino):
+        return "it was replaced by another file"
+    if now.st_size != before.st_size:
+        return f"its size went from {before.st_size} to {now.st_size} bytes"
+    if now.st_mtime_ns != before.st_mtime_ns:
+        return "it was modified"
+    return None
+
+
+@contextlib.contextmanager
+def _watched(src: str) -> Iterator[None]:
+    """The block reads ``src``: where another process writes, truncates or replaces it meanwhile,
+    the block's output is not committed (checked just before the rename onto the target) and any
+    error the block raises (a short read, a header that no longer matches) becomes one naming
+    ``src`` and the change. The readers do not map their files into memory, so a truncation
+    cannot kill the process (SIGBUS): it is a short read, seen here."""
+    before = _identity(src)
+    done = False
+
+    def unchanged() -> None:
+        nonlocal done
+        how = _change(src, before)
+        if how is not None:
+            raise InputError(f"{src}: changed while it was read ({how}); nothing written")
+        done = True  # from here on the output replaces its target (with --in-place, src itself)
+
+    try:
+        with before_replace(unchanged):
+            yield
+    except (_signals.Interrupted, KeyboardInterrupt, GeneratorExit):
+        raise
+    except BaseException:
+        how = None if done else _change(src, before)
+        if how is not None:
+            raise InputError(f"{src}: changed while it was read ({how}); nothing written") from None
+        raise
+
+
 def _deform_arrays(
     d: Deformer, points: np.ndarray, normals: np.ndarray | None, weights: np.ndarray | None, keep_normals: bool
 ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -449,64 +505,66 @@ def deform_file(
     t0 = time.perf_counter()
     d = as_deformer(deformer)
     src, dst = os.fspath(input), os.fspath(output)
-    fin = io.format_of(src)
-    fout = io.format_of(dst, format, "write")
-    if not in_place and os.path.exists(src) and _same_file(src, dst):
-        raise InputError(f"{dst}: is the input file; pass --in-place to replace it (atomically)")
-    options = {}
-    if columns is not None:
-        if fin.name != "xyz":
-            raise InputError(f"--columns: only for text point files (.xyz, .txt, .pts), not {fin.name}")
-        options["columns"] = columns
-    if crs is None and isinstance(deformer, (dict, str, os.PathLike)):
-        crs = load_spec(deformer).get("crs")
-    way = crs_.coordinates(src, None if crs is None else spec_crs({"crs": crs}), file_crs)
-    t = None if way.transform is None else way.transform.with_threads(d.threads)  # None: the spec's coordinates
-    near = None if t is None else _near(d, t)
-    report = FileReport(src, dst, crs=way.report)
-    tally = Tally(report, d, check, fail_on_fold)
+    with _watched(src):
+        fin = io.format_of(src)
+        fout = io.format_of(dst, format, "write")
+        if not in_place and os.path.exists(src) and _same_file(src, dst):
+            raise InputError(f"{dst}: is the input file; pass --in-place to replace it (atomically)")
+        options = {}
+        if columns is not None:
+            if fin.name != "xyz":
+                raise InputError(f"--columns: only for text point files (.xyz, .txt, .pts), not {fin.name}")
+            options["columns"] = columns
+        if crs is None and isinstance(deformer, (dict, str, os.PathLike)):
+            crs = load_spec(deformer).get("crs")
+        way = crs_.coordinates(src, None if crs is None else spec_crs({"crs": crs}), file_crs)
+        t = None if way.transform is None else way.transform.with_threads(d.threads)  # None: the spec's coordinates
+        near = None if t is None else _near(d, t)
+        report = FileReport(src, dst, crs=way.report)
+        tally = Tally(report, d, check, fail_on_fold)
 
-    mask = d.mask  # the spec's mask (metadeform.mask): masked-out points get weight 0, bit-identical
+        mask = d.mask  # the spec's mask (metadeform.mask): masked-out points get weight 0, bit-identical
 
-    if fin.open is not None and (fout.name == fin.name or fin.name in fout.variants):
-        with io.open(src, **options) as reader:
-            if mask is not None:  # before the output exists
-                mask.check_names(reader.attributes, src)
-            named = {"format": fout.name} if format is not None and fout.name != fin.name else {}  # LAS <-> COPC
-            with reader.writer(dst, **named) as writer:
-                for c in reader.chunks(chunk):
-                    w = None if mask is None else mask.weights(c.attributes, src)
-                    deform_chunk(d, c, writer, tally, w, keep_normals, t, near)
-        report.streamed = not isinstance(reader, WholeFileReader)
-    else:
-        g = io.read(src, **options)
-        w = None if mask is None else mask.weights(g.attributes, src)
-        if t is None:
-            new, normals = _deform_arrays(d, g.points, g.normals, w, keep_normals)
-            tally.add(0, g.points, new, w)
+        if fin.open is not None and (fout.name == fin.name or fin.name in fout.variants):
+            with io.open(src, **options) as reader:
+                if mask is not None:  # before the output exists
+                    mask.check_names(reader.attributes, src)
+                named = {"format": fout.name} if format is not None and fout.name != fin.name else {}  # LAS <-> COPC
+                with reader.writer(dst, **named) as writer:
+                    for c in reader.chunks(chunk):
+                        _signals.check()  # a signal a library swallowed stops the file all the same
+                        w = None if mask is None else mask.weights(c.attributes, src)
+                        deform_chunk(d, c, writer, tally, w, keep_normals, t, near)
+            report.streamed = not isinstance(reader, WholeFileReader)
         else:
-            new, normals, there = _deform_in(d, t, g.points, g.normals, w, keep_normals, None if check else near)
-            if there is not None:
-                tally.fold(0, there, w)
-            tally.add(0, g.points, new, w, fold=False)
-            tally.extent(g.points)
-        loose = None
-        if g.loose_normals is not None and not keep_normals:
-            if mask is not None:
-                raise InputError(
-                    f"{src}: the spec's mask cannot select normals stored apart from the vertices; "
-                    "pass --keep-normals (keep_normals=True)"
-                )
+            g = io.read(src, **options)
+            w = None if mask is None else mask.weights(g.attributes, src)
             if t is None:
-                loose = d.transform_normals(*g.loose_normals)
+                new, normals = _deform_arrays(d, g.points, g.normals, w, keep_normals)
+                tally.add(0, g.points, new, w)
             else:
-                at, n = g.loose_normals
-                there = t.to_spec(at)
-                turned = d.transform_normals(there, t.normals_to_spec(at, n))
-                loose = t.normals_to_file(t.back(at, there, d(there)), turned).astype(np.asarray(n).dtype)
-        report.dropped = io.write(g.with_points(new, normals, loose), dst, format, drop_attributes=drop_attributes)
-    if report.moved == 0 and report.points:
-        seen = None if t is None or tally.bounds is None else t.bounds_to_spec(tally.bounds)
-        _no_region(d, src, seen if t is not None else _file_bounds(src, options), way)
-    report.seconds = time.perf_counter() - t0
-    return report
+                new, normals, there = _deform_in(d, t, g.points, g.normals, w, keep_normals, None if check else near)
+                if there is not None:
+                    tally.fold(0, there, w)
+                tally.add(0, g.points, new, w, fold=False)
+                tally.extent(g.points)
+            loose = None
+            if g.loose_normals is not None and not keep_normals:
+                if mask is not None:
+                    raise InputError(
+                        f"{src}: the spec's mask cannot select normals stored apart from the vertices; "
+                        "pass --keep-normals (keep_normals=True)"
+                    )
+                if t is None:
+                    loose = d.transform_normals(*g.loose_normals)
+                else:
+                    at, n = g.loose_normals
+                    there = t.to_spec(at)
+                    turned = d.transform_normals(there, t.normals_to_spec(at, n))
+                    loose = t.normals_to_file(t.back(at, there, d(there)), turned).astype(np.asarray(n).dtype)
+            report.dropped = io.write(g.with_points(new, normals, loose), dst, format, drop_attributes=drop_attributes)
+        if report.moved == 0 and report.points:
+            seen = None if t is None or tally.bounds is None else t.bounds_to_spec(tally.bounds)
+            _no_region(d, src, seen if t is not None else _file_bounds(src, options), way)
+        report.seconds = time.perf_counter() - t0
+        return report

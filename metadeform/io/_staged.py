@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import builtins
 import contextlib
+import sys
 from typing import IO
 
 import numpy as np
@@ -30,8 +31,12 @@ class StagedWriter(CommittingWriter):
 
     def __init__(self, path: str, suffix: str, total: int | None):
         self._stack = contextlib.ExitStack()
-        tmp = self._stack.enter_context(atomic_path(path, suffix=suffix))
-        self.f: IO[bytes] = self._stack.enter_context(builtins.open(tmp, "wb"))
+        try:
+            tmp = self._stack.enter_context(atomic_path(path, suffix=suffix))
+            self.f: IO[bytes] = self._stack.enter_context(builtins.open(tmp, "wb"))
+        except BaseException:  # a signal included: the temporary file goes
+            self.abort()
+            raise
         self.total = total
         self.next = 0
 
@@ -60,15 +65,24 @@ class StagedWriter(CommittingWriter):
         return self.next == self.total
 
     def commit(self) -> None:
-        if not self.done():
-            of = f" of {self.total}" if self.total is not None else ""
-            raise InputError(f"chunk: only {self.next}{of} points written; write every chunk of the reader")
-        self._finish()
-        sync(self.f)
+        try:
+            if not self.done():
+                of = f" of {self.total}" if self.total is not None else ""
+                raise InputError(f"chunk: only {self.next}{of} points written; write every chunk of the reader")
+            self._finish()
+            sync(self.f)
+        except BaseException:  # the disk full at the last bytes, a signal: the temporary file goes
+            self.abort()
+            raise
         self._stack.close()
 
     def abort(self) -> None:
-        self._stack.__exit__(InputError, InputError("aborted"), None)
+        """Remove the temporary file. Called while an exception is handled, it is given to the
+        temporary file's clean-up, which names the target and the cause where the exception came
+        from the room left (a full disk, the file size limit: :func:`~metadeform.io._atomic.write_fault`)
+        and then raises that one-line error instead."""
+        exc = sys.exception() or InputError("aborted")
+        self._stack.__exit__(type(exc), exc, exc.__traceback__)
 
 
 class RangeWriter(StagedWriter):
