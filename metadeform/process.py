@@ -20,7 +20,7 @@ import numpy as np
 from . import _signals, io
 from . import crs as crs_
 from .deformer import Deformer, as_deformer
-from .errors import InputError
+from .errors import InputError, MetadeformError, ResourceError
 from .io._atomic import before_replace
 from .io._whole import WholeFileReader
 from .spec import load_spec, spec_crs
@@ -411,6 +411,8 @@ def _watched(src: str) -> Iterator[None]:
 
     def unchanged() -> None:
         nonlocal done
+        if done:  # a second file of the output (a LAS file's .wdp): src may be the first (--in-place)
+            return
         how = _change(src, before)
         if how is not None:
             raise InputError(f"{src}: changed while it was read ({how}); nothing written")
@@ -421,10 +423,14 @@ def _watched(src: str) -> Iterator[None]:
             yield
     except (_signals.Interrupted, KeyboardInterrupt, GeneratorExit):
         raise
-    except BaseException:
+    except BaseException as exc:
         how = None if done else _change(src, before)
         if how is not None:
             raise InputError(f"{src}: changed while it was read ({how}); nothing written") from None
+        if isinstance(exc, RecursionError):  # a parser's (a nesting deeper than Python's stack)
+            raise InputError(f"{src}: nested too deeply to read (beyond Python's recursion limit)") from None
+        if isinstance(exc, MemoryError) and not isinstance(exc, MetadeformError):
+            raise ResourceError(f"{src}: out of memory (the file, or what is built from it); nothing written") from None
         raise
 
 

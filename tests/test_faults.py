@@ -467,3 +467,26 @@ def spec(tmp_path):
     p = tmp_path / "spec.json"
     p.write_text(json.dumps(SPEC))
     return p
+
+
+@pytest.mark.parametrize(
+    "exc, why",
+    [
+        (RecursionError("maximum recursion depth exceeded"), "nested too deeply to read"),
+        (MemoryError(), "out of memory (the file, or what is built from it); nothing written"),
+    ],
+)
+def test_a_readers_recursion_or_memory_error_names_the_input(spec, tmp_path, monkeypatch, capsys, exc, why):
+    import metadeform.io as mio
+
+    src = tmp_path / "c.npy"
+    np.save(src, np.zeros((10, 3)))
+
+    def read(path, **kw):
+        raise exc
+
+    monkeypatch.setattr(mio, "read", read)
+    assert main(["deform", str(spec), str(src), "-o", str(tmp_path / "o.npz")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"metadeform: error: {src}: {why}") and err.count("\n") == 1, err
+    assert not (tmp_path / "o.npz").exists()
