@@ -497,7 +497,8 @@ def _next_starts(view: np.ndarray, el: Element, endian: str) -> np.ndarray:
         nxt = np.where(ok, k, past)
         np.minimum(nxt, past, out=nxt)
     if isinstance(nxt, int):  # pragma: no cover - only elements with lists are walked
-        nxt = np.minimum(np.arange(size + 2, dtype=np.int64) + nxt, past)
+        nxt = np.arange(size + 2, dtype=np.int64) + nxt
+    np.minimum(nxt, past, out=nxt)  # also past fixed properties after a list
     nxt[past] = past
     return nxt
 

@@ -17,6 +17,15 @@ and ``obj_info`` lines: a scanner's calibration), and ``ply/element/<name>`` (ea
 than the vertex element, its bytes as in the file; a ``face`` element that is nothing but the
 triangles of ``faces`` is not kept twice). npz holds them all, and :func:`write_fresh` lays a PLY
 out from them: PLY -> npz -> PLY gives back the same file.
+
+Before any value is read the file is checked against its header, here and in the streaming
+reader alike (:func:`~metadeform.io._ply_header.check_binary`,
+:func:`~metadeform.io._ply_header.check_ascii`): every element has the records it declares (a
+binary file's length is exactly the header's plus every element's, lists walked; an ASCII file
+has the lines, each with the values its properties and list lengths call for, and nothing but
+whitespace after them, its last line ended), every list length is one its type holds, and every
+vertex index of a ``face`` element names a vertex. A mismatch is one line naming the file, the
+element and what was found.
 """
 
 from __future__ import annotations
@@ -297,6 +306,12 @@ def _read_ascii(path, data, header, vi, wanted):
         vertex_cut(path, n, max(whole - skip, 0), first_line + whole - 1, n_lines - whole)
     vs, ve = int(ls[skip]), int(ls[skip + n])
     spans = check_ascii(path, elements[:vi], read, header.length, header.length + vs, first_line, n, tail=False)
+    # The elements after the vertices (every line checked, nothing but whitespace after them),
+    # before the vertex lines' values, as the streaming reader checks them when it opens the file.
+    after = elements[vi + 1 :]
+    start = header.length + ve
+    spans.update(check_ascii(path, after, read, start, len(data), first_line + skip + n, n, tail=True))
+    check_final_newline(path, read, header.length, len(data))
     block = body[vs:ve]
     tok = _text.Tokens(block)
     ncol = len(vertex.props)
@@ -322,11 +337,6 @@ def _read_ascii(path, data, header, vi, wanted):
     types = {name: np.dtype(props[name].type) for name in wanted}
     original = typed_columns(path, block, tok, values, cols, types, first_line + skip, 0)
     del values, tok
-    # The elements after the vertices: every line checked, nothing but whitespace after them.
-    after = elements[vi + 1 :]
-    start = header.length + ve
-    spans.update(check_ascii(path, after, read, start, len(data), first_line + skip + n, n, tail=True))
-    check_final_newline(path, read, header.length, len(data))
     spans[vertex.name] = (header.length + vs, header.length + ve)
     faces = None
     face = next((e for e in after if e.name == "face"), None)
