@@ -8,6 +8,14 @@ there and written back); ``f`` lines give :attr:`Geometry.faces` when every face
 a triangle. Everything else (comments, ``vt``, groups, materials, ``l``/``p`` elements, extra
 ``v`` columns such as vertex colors, the exact spacing and line endings) is kept verbatim: only the
 changed coordinates are rewritten.
+
+What is read is checked first (one line naming the file and the line, nothing written): ``v`` and
+``vn`` lines have 3 numbers, ``vt`` lines 1 to 3; a face has at least 3 corners, all of one form
+(``v``, ``v/vt``, ``v//vn`` or ``v/vt/vn``, no part left empty), and every vertex, texture
+coordinate and normal index it names (1-based, or negative: counted back from the line) is one
+the file has. A last line without a newline (a file cut there?) must be a whole statement: a
+cut that leaves a shorter but valid statement (``f 1 2 30`` of ``f 1 2 306``) cannot be told
+from one.
 """
 
 from __future__ import annotations
@@ -59,12 +67,31 @@ def _coords(path, buf, tok, lines, keyword):
     return values, starts, ends
 
 
+def _texture_coords(path, buf, tok, lines):
+    """Check the ``vt u [v [w]]`` lines: one to three numbers each."""
+    count = tok.per_line[lines] - 1
+    wrong = (count < 1) | (count > 3)
+    if wrong.any():
+        k = int(lines[np.flatnonzero(wrong)[0]])
+        _fail(path, f"line {k + 1}: 'vt' needs 1 to 3 coordinates, got {tok.per_line[k] - 1}")
+    at = np.repeat(tok.first[lines] + 1 - (np.cumsum(count) - count), count) + np.arange(int(count.sum()))
+    try:
+        _text.parse_numbers(buf, tok.starts[at], tok.ends[at])
+    except _text.BadToken as bad:
+        t = int(at[bad.index])
+        _fail(path, f"line {int(tok.line[t]) + 1}: 'vt' coordinate is not a number: {tok.text(buf, t)!r}")
+
+
 def _fail(path: str, msg: str) -> NoReturn:
     raise FormatError(f"{path}: {msg}")
 
 
+_PLURAL = {"vertex": "vertices", "normal": "normals", "texture coordinate": "texture coordinates"}
+
+
 def _resolve(path, kind, raw, before, total, line_of, text_of):
-    """0-based indices from OBJ references (1-based, or negative = relative to the end)."""
+    """0-based indices from OBJ references (1-based, or negative: relative to the ``before``
+    elements of the kind defined above the line), each checked against the ``total`` in the file."""
     bad = raw == 0
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
@@ -73,8 +100,37 @@ def _resolve(path, kind, raw, before, total, line_of, text_of):
     bad = (idx < 0) | (idx >= total)
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        _fail(path, f"line {line_of[i] + 1}: face refers to {kind} {raw[i]}, but the file has {total} {kind}s")
+        if raw[i] < 0:
+            _fail(
+                path,
+                f"line {line_of[i] + 1}: face refers to {kind} {raw[i]} (counted back), but "
+                f"{int(before[i])} {_PLURAL[kind]} come before it",
+            )
+        _fail(path, f"line {line_of[i] + 1}: face refers to {kind} {raw[i]}, but the file has {total} {_PLURAL[kind]}")
     return idx
+
+
+#: Keywords of OBJ statements (with ``#`` comments, the lines an OBJ file holds): a last line
+#: without a newline must start with one of them.
+_KEYWORDS = frozenset(
+    b"v vt vn vp f l p o g s usemtl mtllib maplib usemap cstype deg bmat step curv curv2 surf parm "
+    b"trim hole scrv sp end con mg bevel c_interp d_interp lod shadow_obj trace_obj ctech stech".split()
+)
+
+
+def _last_line(path: str, buf: np.ndarray, tok: _text.Tokens) -> None:
+    """A file that does not end with a newline was maybe cut: its last line must be a statement
+    (its own checks, for ``v``, ``vn``, ``vt`` and ``f``, see that it is whole) or a comment."""
+    if not len(buf) or buf[-1] == 10 or not tok.per_line[-1]:
+        return
+    first = int(tok.first[-1])
+    word = buf[tok.starts[first] : tok.ends[first]].tobytes()
+    if word not in _KEYWORDS and not word.startswith(b"#"):
+        _fail(
+            path,
+            f"line {tok.n_lines}: the file ends inside a line ({tok.text(buf, first)!r} is no OBJ "
+            f"statement, and no newline follows)",
+        )
 
 
 def read(path: str, data: bytes) -> Geometry:
@@ -91,18 +147,21 @@ def read(path: str, data: bytes) -> Geometry:
     b1 = buf[np.minimum(s + 1, max(len(buf) - 1, 0))]
     v_lines = lines[(width == 1) & (b0 == ord("v"))]
     vn_lines = lines[(width == 2) & (b0 == ord("v")) & (b1 == ord("n"))]
+    vt_lines = lines[(width == 2) & (b0 == ord("v")) & (b1 == ord("t"))]
     f_lines = lines[(width == 1) & (b0 == ord("f"))]
     del ft, s, width, b0, b1, lines
+    _last_line(path, buf, tok)
 
     points, v_starts, v_ends = _coords(path, buf, tok, v_lines, "v")
     vn, vn_starts, vn_ends = _coords(path, buf, tok, vn_lines, "vn")
-    n, n_vn = len(points), len(vn)
+    _texture_coords(path, buf, tok, vt_lines)
+    n, n_vn, n_vt = len(points), len(vn), len(vt_lines)
 
     # Face corners: tokens 1.. of every f line, each "v", "v/vt", "v//vn" or "v/vt/vn".
     per_face = tok.per_line[f_lines] - 1
-    if (per_face < 1).any():
-        k = int(f_lines[np.flatnonzero(per_face < 1)[0]])
-        _fail(path, f"line {k + 1}: 'f' without vertices")
+    if (per_face < 3).any():
+        k = int(f_lines[np.flatnonzero(per_face < 3)[0]])
+        _fail(path, f"line {k + 1}: 'f' needs at least 3 vertices, got {tok.per_line[k] - 1}")
     total = int(per_face.sum())
     offsets = np.cumsum(per_face) - per_face
     corner = np.repeat(tok.first[f_lines] + 1 - offsets, per_face) + np.arange(total)
@@ -114,7 +173,9 @@ def read(path: str, data: bytes) -> Geometry:
     s1 = np.minimum(pad[k1], ce)
     has1 = s1 < ce
     s2 = np.where(has1, np.minimum(pad[k1 + 1], ce), ce)
-    has_n = has1 & (s2 < ce) & (s2 + 1 < ce)
+    has2 = has1 & (s2 < ce)
+    has_t = has1 & (s2 > s1 + 1)
+    has_n = has2 & (s2 + 1 < ce)
 
     def corner_text(i):
         return buf[cs[i] : ce[i]].tobytes().decode("utf-8", "replace")
@@ -122,17 +183,50 @@ def read(path: str, data: bytes) -> Geometry:
     if (s1 == cs).any():
         i = int(np.flatnonzero(s1 == cs)[0])
         _fail(path, f"line {line_of[i] + 1}: face corner {corner_text(i)!r} has no vertex index")
+    empty = (has1 & ~has2 & ~has_t) | (has2 & ~has_n)  # "1/", "1//", "1/2/": a part is missing
+    if empty.any():
+        i = int(np.flatnonzero(empty)[0])
+        _fail(
+            path,
+            f"line {line_of[i] + 1}: face corner {corner_text(i)!r} is cut (expected v, v/vt, v//vn or v/vt/vn)",
+        )
     try:
         raw_v = _text.parse_numbers(buf, cs, s1, dtype=np.int64)
     except _text.BadToken as bad:
         _fail(path, f"line {line_of[bad.index] + 1}: invalid vertex index in face corner {corner_text(bad.index)!r}")
+    form = has_t.astype(np.int8) + 2 * has_n  # v, v/vt, v//vn, v/vt/vn: one form for every corner of a face
+    mixed = form != np.repeat(form[offsets], per_face)
+    if mixed.any():
+        i = int(np.flatnonzero(mixed)[0])
+        j = int(offsets[np.searchsorted(offsets, i, side="right") - 1])
+        _fail(
+            path,
+            f"line {line_of[i] + 1}: face corners {corner_text(j)!r} and {corner_text(i)!r} differ in form "
+            f"(a face's corners are all v, v/vt, v//vn or v/vt/vn)",
+        )
     vidx = _resolve(path, "vertex", raw_v, np.searchsorted(v_lines, line_of), n, line_of, corner_text)
     faces = vidx.reshape(-1, 3) if total and (per_face == 3).all() else None
 
+    with_t = np.flatnonzero(has_t)
+    try:
+        raw_t = _text.parse_numbers(buf, s1[with_t] + 1, s2[with_t], dtype=np.int64)
+    except _text.BadToken as bad:
+        i = int(with_t[bad.index])
+        _fail(path, f"line {line_of[i] + 1}: invalid texture coordinate index in face corner {corner_text(i)!r}")
+    _resolve(
+        path,
+        "texture coordinate",
+        raw_t,
+        np.searchsorted(vt_lines, line_of[with_t]),
+        n_vt,
+        line_of[with_t],
+        lambda i: corner_text(with_t[i]),
+    )
+
     normals = None
     loose = None
-    if n_vn:
-        with_n = np.flatnonzero(has_n)
+    with_n = np.flatnonzero(has_n)
+    if n_vn or with_n.size:
         try:
             raw_n = _text.parse_numbers(buf, s2[with_n] + 1, ce[with_n], dtype=np.int64)
         except _text.BadToken as bad:
