@@ -9,6 +9,13 @@ The format (documented in README.md and described by ``schema.json``, printed by
                      ...]}
 
 TOML uses ``[[constraints]]`` tables with the same keys. Unknown keys are errors.
+
+A spec file is bounded before it is parsed: at most :data:`MAX_SPEC_SIZE` bytes (64 MiB, checked
+from the file's size before it is read; the environment variable ``METADEFORM_MAX_SPEC_SIZE``
+raises it, in bytes or with a K, M or G suffix), arrays and objects nested at most
+:data:`MAX_SPEC_DEPTH` levels deep, and each key given once per object (JSON parsers keep the last
+value of a key given twice; a spec refuses it, naming the key and where it is). Only a regular
+file is read (a FIFO or a device is refused, never opened for reading).
 """
 
 from __future__ import annotations
@@ -16,13 +23,15 @@ from __future__ import annotations
 import difflib
 import json
 import os
+import re
 import tomllib
 from importlib import resources
 from typing import Any
 
 from ._arrays import as_scalar
 from .constraints import KINDS, Constraint, spec_base_dir
-from .errors import FormatError, SpecError
+from .errors import FormatError, InputError, SpecError
+from .io._regular import open_regular
 from .mask import parse_mask
 
 __all__ = [
@@ -42,11 +51,21 @@ __all__ = [
     "key_times",
     "spec_at",
     "frame_times",
+    "MAX_SPEC_SIZE",
+    "MAX_SPEC_DEPTH",
+    "max_spec_size",
 ]
 
 #: Values of the spec's ``"solve"`` key (see :mod:`metadeform.solve`).
 SOLVE_MODES = ("exact",)
 TOP_LEVEL_KEYS = ("constraints", "description", "model", "$schema", "solve", "mask", "crs")
+#: The largest spec file read by default, bytes (64 MiB); see :func:`max_spec_size`.
+MAX_SPEC_SIZE = 64 << 20
+#: The environment variable that sets another limit (``200M``, ``1G``, ``100000000``).
+SPEC_SIZE_ENV = "METADEFORM_MAX_SPEC_SIZE"
+#: Levels of arrays and objects within each other a spec file may have (the spec itself is 1).
+MAX_SPEC_DEPTH = 64
+_UNITS = {"": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
 
 
 def schema() -> dict:
@@ -61,18 +80,201 @@ def spec_dir(source: Any) -> str | None:
     return None
 
 
-def load_spec(source: Any) -> dict:
+def max_spec_size() -> int:
+    """The largest spec file :func:`load_spec` reads, bytes: ``METADEFORM_MAX_SPEC_SIZE`` (bytes, or
+    a number with a K, M, G or T suffix, powers of 1024: ``200M``) or :data:`MAX_SPEC_SIZE`.
+
+    Raises
+    ------
+    InputError
+        The variable is set to something that is not a size.
+    """
+    text = os.environ.get(SPEC_SIZE_ENV, "").strip()
+    if not text:
+        return MAX_SPEC_SIZE
+    m = re.fullmatch(r"(\d+(?:\.\d*)?)\s*([KMGT]?)(?:i?B)?", text, re.IGNORECASE)
+    if m is None or float(m.group(1)) * _UNITS[m.group(2).upper()] < 1:
+        raise InputError(f"{SPEC_SIZE_ENV}: expected a size in bytes, or with K, M or G (200M), got {text!r}")
+    return int(float(m.group(1)) * _UNITS[m.group(2).upper()])
+
+
+def _size(n: int) -> str:
+    """``67108864 bytes (64 MiB)``; small sizes in bytes alone."""
+    return f"{n} bytes ({n / (1 << 20):.4g} MiB)" if n >= 1 << 20 else f"{n} bytes"
+
+
+class _Repeated(dict):
+    """A JSON object that gives a key twice (:func:`_pairs`); :func:`_check_tree` names it."""
+
+    repeated: str = ""
+
+
+class _Pairs:
+    """``object_pairs_hook`` of one JSON parse: each object as a dict, marked (:class:`_Repeated`)
+    when it gives a key twice, and ``repeated`` set."""
+
+    def __init__(self) -> None:
+        self.repeated = False
+
+    def __call__(self, pairs: list[tuple[str, Any]]) -> dict:
+        d = dict(pairs)
+        if len(d) == len(pairs):
+            return d
+        self.repeated = True
+        seen: set[str] = set()
+        out = _Repeated(d)
+        for key, _ in pairs:
+            if key in seen:
+                out.repeated = key
+                break
+            seen.add(key)
+        return out
+
+
+def _trail(trail: Any) -> str:
+    """The spec path (``constraints[0].offset``) of a trail ``(parent trail, key or index)``."""
+    keys: list[Any] = []
+    while trail is not None:
+        trail, key = trail
+        keys.append(key)
+    out = "spec"
+    for key in reversed(keys):
+        if isinstance(key, int):
+            out += f"[{key}]"
+        else:
+            out = "constraints" if out == "spec" and key == "constraints" else f"{out}.{key}"
+    return out
+
+
+def _json_depth(data: bytes) -> tuple[int, int]:
+    """(deepest nesting, byte offset where it is first reached) of the arrays and objects of JSON
+    text, brackets inside strings left out: one pass of numpy over the bytes, before any parsing
+    (a quote is escaped when an odd run of backslashes precedes it)."""
+    import numpy as np
+
+    a = np.frombuffer(data, np.uint8)
+    quotes = np.flatnonzero(a == 34)
+    slashes = np.flatnonzero(a == 92)
+    if len(quotes) and len(slashes):
+        first = np.ones(len(slashes), bool)
+        first[1:] = slashes[1:] != slashes[:-1] + 1
+        starts = slashes[first]  # runs of backslashes: where each starts and ends
+        ends = slashes[np.r_[np.flatnonzero(first)[1:] - 1, len(slashes) - 1]]
+        k = np.minimum(np.searchsorted(ends, quotes - 1), len(ends) - 1)
+        escaped = (ends[k] == quotes - 1) & ((ends[k] - starts[k]) % 2 == 0)
+        quotes = quotes[~escaped]
+    step = np.zeros(256, np.int8)
+    step[[91, 123]] = 1  # [ {
+    step[[93, 125]] = -1  # ] }
+    steps = step[a]
+    at = np.flatnonzero(steps)
+    if len(quotes):
+        at = at[np.searchsorted(quotes, at) % 2 == 0]  # outside strings: an even number of quotes before
+    if not len(at):
+        return 0, 0
+    depth = np.cumsum(steps[at], dtype=np.int64)
+    deepest = int(np.argmax(depth))
+    return int(depth[deepest]), int(at[deepest])
+
+
+def _check_tree(doc: Any, path: str) -> None:
+    """Refuse a spec nested deeper than :data:`MAX_SPEC_DEPTH` or with a key given twice in an
+    object, naming where (one pass, without recursion: any depth is safe)."""
+    stack: list[tuple[Any, int, Any]] = [(doc, 1, None)]
+    while stack:
+        node, depth, trail = stack.pop()
+        if depth > MAX_SPEC_DEPTH:
+            where = _trail(trail)
+            shown = where if len(where) <= 120 else where[:60] + " ... " + where[-55:]
+            raise FormatError(f"{path}: nested more than {MAX_SPEC_DEPTH} levels deep (at {shown})")
+        if isinstance(node, _Repeated):
+            raise FormatError(
+                f"{path}: duplicate key {node.repeated!r} in {_trail(trail)} (each key once per object; "
+                "a JSON parser would keep only the last value)"
+            )
+        if isinstance(node, dict):
+            items = list(node.items())
+        elif isinstance(node, list):
+            items = list(enumerate(node))
+        else:
+            continue
+        stack.extend((v, depth + 1, (trail, k)) for k, v in reversed(items) if isinstance(v, (dict, list)))
+
+
+def _toml_error(path: str, text: str, exc: ValueError) -> FormatError:
+    """The one line of a TOML syntax error; a key set twice is named from its line."""
+    msg = " ".join(str(exc).split())
+    m = re.search(r"\(at line (\d+), column \d+\)$", msg)
+    if m and msg.startswith("Cannot overwrite a value"):
+        lines = text.splitlines()
+        n = int(m.group(1))
+        line = lines[n - 1].strip() if 0 < n <= len(lines) else ""
+        key = line.split("=", 1)[0].strip() if "=" in line else line
+        if key:
+            return FormatError(f"{path}: invalid TOML: duplicate key {key!r} at line {n} (it is already set)")
+    return FormatError(f"{path}: invalid TOML: {msg}")
+
+
+def _parse(path: str, ext: str, data: bytes) -> Any:
+    """Parse a spec file's bytes: JSON for ``.json``, and for a ``.toml`` file whose text starts
+    with ``{`` (never TOML); TOML otherwise. Errors name the parser that read it."""
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise FormatError(f"{path}: not a text file (UTF-8)") from None
+    as_json = ext == ".json" or text.lstrip()[:1] == "{"
+    deep = FormatError(f"{path}: nested more than {MAX_SPEC_DEPTH} levels deep")
+    if as_json:
+        depth, at = _json_depth(data)
+        if depth > MAX_SPEC_DEPTH:
+            line = data.count(b"\n", 0, at) + 1
+            raise FormatError(f"{path}: nested more than {MAX_SPEC_DEPTH} levels deep (line {line})")
+        pairs = _Pairs()
+        try:
+            doc = json.loads(text, object_pairs_hook=pairs)
+        except json.JSONDecodeError as exc:
+            raise FormatError(f"{path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+        except RecursionError:
+            raise deep from None
+        except ValueError as exc:  # an integer of more digits than Python converts
+            msg = " ".join(str(exc).split()).split("; use sys.")[0]
+            raise FormatError(f"{path}: invalid JSON: {msg}") from None
+        if pairs.repeated:  # a key given twice: found again, with its place (the walk, only now)
+            _check_tree(doc, path)
+        return doc
+    try:
+        doc = tomllib.loads(text)
+    except RecursionError:
+        raise deep from None
+    except ValueError as exc:  # tomllib.TOMLDecodeError, an integer of too many digits
+        raise _toml_error(path, text, exc) from None
+    _check_tree(doc, path)  # (TOML refuses keys given twice itself)
+    return doc
+
+
+def load_spec(source: Any, *, max_size: int | None = None) -> dict:
     """Read a spec from a dict, or a ``.json`` / ``.toml`` file path.
 
     Parameters
     ----------
     source : dict or str or os.PathLike
         The spec itself, or the path of a JSON or TOML file.
+    max_size : int, optional
+        The largest file read, bytes; default :func:`max_spec_size` (64 MiB, or
+        ``METADEFORM_MAX_SPEC_SIZE``).
 
     Returns
     -------
     dict
         The spec, as read (not yet checked: see :func:`parse_constraints`).
+
+    Raises
+    ------
+    FormatError
+        A path that is missing, not a regular file (a FIFO, a device, a directory) or larger than
+        the limit; text that is not valid JSON or TOML (the message says which), nested deeper
+        than :data:`MAX_SPEC_DEPTH` levels, or giving a key twice in one object (named, with its
+        spec path).
     """
     if isinstance(source, dict):
         return source
@@ -82,22 +284,23 @@ def load_spec(source: Any) -> dict:
     ext = os.path.splitext(path)[1].lower()
     if ext not in (".json", ".toml"):
         raise FormatError(f"{path}: spec files must end in .json or .toml")
+    limit = max_spec_size() if max_size is None else int(max_size)
+    if not os.path.exists(path):
+        raise FormatError(f"{path}: cannot read spec file (no such file)")
     try:
-        with open(path, "rb") as fh:
-            data = fh.read()
+        with open_regular(path) as fh:  # a FIFO, a device, a directory: refused, never read
+            size = os.fstat(fh.fileno()).st_size
+            if size > limit:
+                raise FormatError(
+                    f"{path}: the spec file is {_size(size)}, over the limit of {_size(limit)} "
+                    f"(set {SPEC_SIZE_ENV} to read larger specs)"
+                )
+            data = fh.read(limit + 1)
     except OSError as exc:
         raise FormatError(f"{path}: cannot read spec file ({exc.strerror or exc})") from None
-    try:
-        if ext == ".json":
-            spec = json.loads(data.decode("utf-8"))
-        else:
-            spec = tomllib.loads(data.decode("utf-8"))
-    except UnicodeDecodeError:
-        raise FormatError(f"{path}: not a text file (UTF-8)") from None
-    except json.JSONDecodeError as exc:
-        raise FormatError(f"{path}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
-    except ValueError as exc:  # tomllib.TOMLDecodeError
-        raise FormatError(f"{path}: invalid TOML: {exc}") from None
+    if len(data) > limit:  # it grew while read
+        raise FormatError(f"{path}: the spec file is over the limit of {_size(limit)} (set {SPEC_SIZE_ENV})")
+    spec = _parse(path, ext, data)
     if not isinstance(spec, dict):
         raise SpecError(f"{path}: the spec must be an object with a 'constraints' list")
     return spec

@@ -303,3 +303,133 @@ def test_translate_entry_and_entry_points():
     box = {"kind": "box", "center": [1, 2, 3], "half_extents": [1, 1, 1], "rotation": np.eye(3).tolist()}
     assert translate_entry(box, [1, 0, 0])["half_extents"] == [1, 1, 1]  # sizes do not move
     assert entry_points({"kind": "mesh", "path": "x.obj"}).shape == (0, 3)
+
+
+# -- bounded specs: size, nesting, keys given twice, the parser by name and content ----------------
+
+
+def test_a_spec_over_the_size_limit_is_refused_by_its_size(tmp_path, monkeypatch):
+    big = tmp_path / "big.json"
+    with open(big, "wb") as f:  # a sparse file of 64 MiB + 1 byte: refused before it is read
+        f.truncate(md.spec.MAX_SPEC_SIZE + 1)
+    read = []
+    monkeypatch.setattr(md.spec, "_parse", lambda *a: read.append(a))
+    with pytest.raises(md.FormatError) as e:
+        md.load_spec(big)
+    assert (
+        str(e.value)
+        == (
+            f"{big}: the spec file is 67108865 bytes (64 MiB), over the limit of 67108864 bytes (64 MiB) "
+            "(set METADEFORM_MAX_SPEC_SIZE to read larger specs)"
+        )
+        and not read
+    )
+    small = tmp_path / "small.json"
+    small.write_text(json.dumps(one()))
+    with pytest.raises(md.FormatError, match=r"small\.json: the spec file is \d+ bytes, over the limit of 10 bytes"):
+        md.load_spec(small, max_size=10)
+    monkeypatch.setenv("METADEFORM_MAX_SPEC_SIZE", "20")
+    with pytest.raises(md.FormatError, match=r"over the limit of 20 bytes \(set METADEFORM_MAX_SPEC_SIZE"):
+        md.load_spec(small)
+
+
+@pytest.mark.parametrize(
+    "value, size",
+    [("", 64 << 20), ("200M", 200 << 20), ("1G", 1 << 30), ("1.5k", 1536), ("100000000", 10**8), ("2 GiB", 2 << 30)],
+)
+def test_the_size_limit_from_the_environment(monkeypatch, value, size):
+    monkeypatch.setenv("METADEFORM_MAX_SPEC_SIZE", value)
+    assert md.spec.max_spec_size() == size
+
+
+@pytest.mark.parametrize("value", ["lots", "-5", "0", "12X"])
+def test_a_bad_size_limit_is_named(monkeypatch, tmp_path, value):
+    monkeypatch.setenv("METADEFORM_MAX_SPEC_SIZE", value)
+    (tmp_path / "s.json").write_text(json.dumps(one()))
+    with pytest.raises(md.InputError, match=rf"^METADEFORM_MAX_SPEC_SIZE: expected a size in bytes.*got '{value}'$"):
+        md.load_spec(tmp_path / "s.json")
+
+
+@pytest.mark.parametrize("name, text", [("deep.json", "[" * 100_000), ("deep.toml", "a = " + "[" * 100_000)])
+def test_a_spec_nested_100000_deep_is_one_line(tmp_path, name, text):
+    (tmp_path / name).write_text(text)
+    with pytest.raises(md.FormatError) as e:
+        md.load_spec(tmp_path / name)
+    line = " (line 1)" if name.endswith(".json") else ""  # (JSON: found by a scan before it is parsed)
+    assert str(e.value) == f"{tmp_path / name}: nested more than 64 levels deep{line}"
+
+
+def test_the_nesting_limit_is_64_levels(tmp_path):
+    def nested(levels, open="[", close="]"):  # the spec itself is level 1
+        return '{"constraints": ' + open * (levels - 1) + close * (levels - 1) + "}"
+
+    (tmp_path / "ok.json").write_text(nested(64))
+    assert md.load_spec(tmp_path / "ok.json")["constraints"] is not None
+    (tmp_path / "over.json").write_text('{"description": "[[[[ in a \\"string\\" ]]",\n' + nested(65)[1:])
+    with pytest.raises(md.FormatError, match=r"over\.json: nested more than 64 levels deep \(line 2\)$"):
+        md.load_spec(tmp_path / "over.json")
+    # brackets inside strings are not nesting
+    (tmp_path / "text.json").write_text('{"description": "' + "[" * 100 + '", "constraints": []}')
+    assert md.load_spec(tmp_path / "text.json")["description"] == "[" * 100
+    # TOML: the same limit, found on the parsed document
+    (tmp_path / "over.toml").write_text("a = " + "[" * 64 + "]" * 64 + "\n")
+    with pytest.raises(md.FormatError, match=r"over\.toml: nested more than 64 levels deep \(at spec\.a\[0\]"):
+        md.load_spec(tmp_path / "over.toml")
+
+
+def test_keys_given_twice_are_refused_naming_key_and_place(tmp_path):
+    cases = [
+        ('{"constraints": [{"kind": "point", "radius": 1, "radius": 2}]}', "'radius' in constraints[0]"),
+        ('{"constraints": [], "constraints": []}', "'constraints' in spec"),
+        ('{"constraints": [{"kind": "point", "offset": {"keys": [], "keys": []}}]}', "'keys' in constraints[0].offset"),
+        ('{"mask": {"a": 1, "a": 1}, "constraints": []}', "'a' in spec.mask"),
+    ]
+    for text, where in cases:
+        (tmp_path / "twice.json").write_text(text)
+        with pytest.raises(md.FormatError) as e:
+            md.load_spec(tmp_path / "twice.json")
+        assert str(e.value) == (
+            f"{tmp_path / 'twice.json'}: duplicate key {where} (each key once per object; "
+            "a JSON parser would keep only the last value)"
+        )
+    (tmp_path / "twice.toml").write_text('[[constraints]]\nkind = "point"\nradius = 1\nradius = 2\n')
+    with pytest.raises(md.FormatError, match=r"twice\.toml: invalid TOML: duplicate key 'radius' at line 4"):
+        md.load_spec(tmp_path / "twice.toml")
+
+
+def test_json_errors_say_json(tmp_path):
+    (tmp_path / "digits.json").write_text('{"constraints": [], "model": 1' + "0" * 5000 + "}")
+    with pytest.raises(md.FormatError, match=r"digits\.json: invalid JSON: Exceeds the limit \(4300 digits\)"):
+        md.load_spec(tmp_path / "digits.json")
+    # a .toml file that holds JSON (its text starts with "{", which TOML never does) is read as JSON
+    (tmp_path / "named.toml").write_text(json.dumps(one()))
+    assert md.load_spec(tmp_path / "named.toml") == one()
+    (tmp_path / "broken.toml").write_text('{"constraints": [,]}')
+    with pytest.raises(md.FormatError, match=r"broken\.toml: invalid JSON at line 1 column 18: Expecting value"):
+        md.load_spec(tmp_path / "broken.toml")
+
+
+@pytest.mark.slow
+def test_cli_bounded_specs_are_one_line_exit_2(tmp_path):
+    import subprocess
+    import sys
+
+    (tmp_path / "deep.json").write_text("[" * 100_000)
+    (tmp_path / "twice.json").write_text('{"constraints": [], "constraints": []}')
+    (tmp_path / "ok.json").write_text(json.dumps(one()))
+    for name, message in [
+        ("deep.json", "deep.json: nested more than 64 levels deep"),
+        ("twice.json", "twice.json: duplicate key 'constraints' in spec"),
+        ("ok.json", "ok.json: the spec file is"),
+    ]:
+        env = dict(__import__("os").environ, METADEFORM_MAX_SPEC_SIZE="16")
+        r = subprocess.run(
+            [sys.executable, "-m", "metadeform", "validate", name],
+            capture_output=True,
+            text=True,
+            cwd=tmp_path,
+            timeout=60,
+            env=env if name == "ok.json" else None,
+        )
+        assert r.returncode == 2 and len(r.stderr.splitlines()) == 1, r.stderr
+        assert r.stderr.startswith(f"metadeform: error: {message}")

@@ -5,23 +5,31 @@ progress display, a report, resume, and Dask beyond one machine.
 >>> rows = batch.run("spec.json", ["scans/"], "out/", jobs=4)          # doctest: +SKIP
 >>> [r["input"] for r in rows if r["status"] == "failed"]               # doctest: +SKIP
 
-=============  ===================================================================================
+=============  ==========================================================================================
 ``inputs``     files, folders (``recursive``) and glob patterns; outputs mirroring their paths
 ``cache``      mesh and points constraints baked once into ``OUTDIR/.metadeform/<key>.vdb``
 ``tasks``      the work of one task in a worker (:func:`metadeform.process.deform_file`)
 ``split``      files too large for one worker, split across workers (binary PLY, ``.npy``)
 ``local``      the local process pool (``jobs`` processes)
 ``cluster``    a dask.distributed cluster (``scheduler``)
-``engine``     tasks in flight, report lines in input order, interruption
+``engine``     tasks in flight, report lines in input order, interruption, the temporary files' sweep
+``lock``       ``OUTDIR/.metadeform/lock``: one batch at a time into an OUTDIR
 ``report``     ``OUTDIR/report.jsonl``, resume, the summary table
 ``progress``   the live bar (rich), plain lines, or nothing
-=============  ===================================================================================
+=============  ==========================================================================================
 
 The order of a run: the arguments, the inputs and the spec are checked, the scheduler (if any) is
 reached and the constraints are baked in memory, and only then is anything written (OUTDIR, the
 grid cache, the outputs, the report), so a usage or spec error leaves nothing behind. Each file's
 failure (a corrupt, truncated, unsupported or unreadable file) is its report line's ``error``; the
 batch goes on. Inputs are never modified.
+
+One batch at a time writes into an OUTDIR: from the moment it writes anything until its report is
+written, a batch holds the OUTDIR lock (:mod:`metadeform.batch.lock`), and a second batch into
+the same OUTDIR fails at once, naming the running one (its pid and start time). Under the lock, the
+batch first removes the temporary files an earlier batch killed outright left there
+(:func:`metadeform.batch.engine.sweep`), and ``resume`` checks the earlier run's outputs by their
+hashes. The local pool's workers die with the batch's process (:mod:`metadeform.batch.local`).
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ from . import cache, report, storage
 from .cache import CACHE_DIR
 from .engine import Engine, sweep
 from .inputs import Item, expand
+from .lock import OutdirLock
 from .progress import make_display
 from .report import KEYS, REPORT_NAME
 from .split import DEFAULT_SPLIT, SplitPlan
@@ -151,7 +160,7 @@ def run(
     ------
     InputError
         Bad arguments, an input that does not exist or selects no file, outputs that collide, an
-        unreachable scheduler (nothing is written).
+        unreachable scheduler, another batch running into ``out_dir`` (nothing is written).
     SpecError, FormatError, ResourceError
         An invalid spec or shape file, a bake over the memory limit (nothing is written).
     KeyboardInterrupt, BaseException
@@ -172,6 +181,8 @@ def run(
         parse_crs(crs, "--crs", "--crs")  # checked before anything is written
     out = _out_dir(out_dir)
     items = expand(inputs, out, recursive=recursive, format=format, columns=columns)
+    lock = OutdirLock(out)
+    lock.probe()  # another batch running into OUTDIR: refused now, before anything is baked
 
     display = make_display(progress)
     client = own = None
@@ -197,14 +208,7 @@ def run(
         }
         spec_hash = cache.spec_sha256(prepared, options)
         report_path = storage.join(out, REPORT_NAME)
-        skipped: dict[int, dict[str, Any]] = {}
-        if resume:
-            skipped = report.resumable(report.load(report_path), items, spec_hash, threads=max(2, n_jobs))
-        resumed = len(skipped)
-        for i, it in enumerate(items):  # not a point cloud by its content (batch.inputs): skipped
-            if it.skip is not None and i not in skipped:
-                skipped[i] = report.new_row(it.source, it.rel, spec_hash)
-                skipped[i].update(status="skipped", error=f"{it.source}: {it.skip}")
+        previous = report.load(report_path) if resume else []  # (a broken report: before anything is written)
 
         # -- from here on, things are written ---------------------------------------------------
         if not storage.is_url(out):
@@ -212,6 +216,19 @@ def run(
                 os.makedirs(out, exist_ok=True)
             except OSError as exc:
                 raise InputError(f"{out}: cannot create OUTDIR: {exc.strerror or exc}") from None
+        lock.acquire(sorted({os.path.dirname(it.rel) or "." for it in items}))
+        stale = (lock.previous or {}).get("folders") or []  # a batch that died holding the lock
+        sweep(items, out, [f for f in stale if isinstance(f, str)])
+        skipped: dict[int, dict[str, Any]] = {}
+        if resume:  # under the lock: no other batch changes the outputs while they are checked
+            if lock.fresh:
+                previous = report.load(report_path)
+            skipped = report.resumable(previous, items, spec_hash, threads=max(2, n_jobs))
+        resumed = len(skipped)
+        for i, it in enumerate(items):  # not a point cloud by its content, not a regular file: skipped
+            if it.skip is not None and i not in skipped:
+                skipped[i] = report.new_row(it.source, it.rel, spec_hash)
+                skipped[i].update(status="skipped", error=f"{it.source}: {it.skip}")
         cache.write(prepared)
         if not any(storage.is_url(b.path) for b in prepared.baked):  # (URL grids: read by the workers)
             Deformer.from_spec(prepared.spec)  # reads the grids back; fold warnings come here, once
@@ -266,3 +283,4 @@ def run(
             runner.close()
         if client is not None and own:
             client.close()
+        lock.release()

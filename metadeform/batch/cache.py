@@ -105,10 +105,8 @@ class Prepared:
 
 
 def _file_sha(path: str, where: str | None = None) -> str:
-    if not storage.is_url(path) and not os.path.isfile(path):
-        raise FormatError(f"{where + ': ' if where else ''}{path}: no such file")
     try:
-        return storage.sha256(path)
+        return storage.sha256(path)  # a local file that is not a regular file is refused by its stat
     except FormatError as exc:
         raise FormatError(f"{where}: {exc}" if where else str(exc)) from None
 

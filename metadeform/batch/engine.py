@@ -22,6 +22,7 @@ from typing import Any, Protocol
 
 from ..errors import MetadeformWarning
 from . import split, storage
+from .cache import CACHE_DIR
 from .inputs import Item
 from .local import Outcome
 from .progress import Display
@@ -311,32 +312,55 @@ class Engine:
                 split.discard(s.plan)
 
 
-def sweep(items: Sequence[Item], out_dir: str) -> int:
+def sweep(items: Sequence[Item], out_dir: str, folders: Sequence[str] = ()) -> int:
     """Remove the temporary files that writers killed outright (SIGKILL, a machine lost) left
     beside the batch's outputs (hidden ``.<name>.<12 hex>.tmp...`` files of
-    :func:`metadeform.io.atomic_path`). Called when no task of the batch runs any more.
+    :func:`metadeform.io.atomic_path`), in the grid cache ``OUTDIR/.metadeform/``, and in
+    ``folders``. Called under the OUTDIR lock (:mod:`metadeform.batch.lock`), when no task of the
+    batch runs: when the batch starts (what a batch that died left) and when it ends.
+
+    Parameters
+    ----------
+    items : sequence of Item
+        The batch's files: the temporary files of their outputs (and of the report) are removed.
+    out_dir : str
+        OUTDIR.
+    folders : sequence of str
+        Folders relative to OUTDIR where every temporary file is removed (those of a batch that
+        died holding the lock, whose files this batch may not have).
 
     Returns
     -------
     int
         Files removed.
     """
-    names: dict[str, set[str]] = {}
+    names: dict[str, set[str] | None] = {}  # folder -> the outputs whose temporaries go; None: all
     for it in items:
         if not storage.is_url(it.output):
             d, b = os.path.split(it.output)
-            names.setdefault(d, set()).add(b)
+            bases = names.setdefault(d, set())
+            if bases is not None:
+                bases.add(b)
     if not storage.is_url(out_dir):
-        names.setdefault(out_dir, set()).add(REPORT_NAME)
+        bases = names.setdefault(out_dir, set())
+        if bases is not None:
+            bases.add(REPORT_NAME)
+        names[os.path.join(out_dir, CACHE_DIR)] = None
+        root = os.path.realpath(out_dir)
+        for rel in folders:
+            d = os.path.normpath(os.path.join(out_dir, rel))
+            real = os.path.realpath(d)
+            if real == root or real.startswith(root.rstrip(os.sep) + os.sep):  # never outside OUTDIR
+                names[d] = None
     removed = 0
-    for d, bases in names.items():
+    for d, keep in names.items():
         try:
             entries = list(os.scandir(d))
         except OSError:
             continue
         for e in entries:
             m = _TMP.match(e.name)
-            if m and m.group("base") in bases:
+            if m and (keep is None or m.group("base") in keep) and e.is_file(follow_symlinks=False):
                 with contextlib.suppress(OSError):
                     os.unlink(e.path)
                     removed += 1

@@ -16,7 +16,13 @@ mirror their relative paths under OUTDIR.
 
 Files inside OUTDIR are never taken from folders or patterns, the same file named twice is taken
 once, and two inputs that would be written to the same output, or an output that would be its
-own input, are errors before anything starts. ``format`` replaces the extension of every output
+own input, are errors before anything starts. Folders (``recursive``) and ``**`` follow symbolic
+links to folders, each folder once (by its device and inode): a loop of links ends where it
+closes.
+
+Only regular files are read: a FIFO, a device or a socket, named or found, is an item with
+:attr:`Item.skip` set (``is a FIFO, not a regular file``), reported as ``skipped`` and never
+opened (a FIFO would block the batch; :mod:`metadeform.io._regular`). ``format`` replaces the extension of every output
 (a conversion, see :func:`metadeform.process.deform_file`).
 
 Only files that are point clouds by their content are deformed: a local text file (``.txt``,
@@ -29,6 +35,7 @@ first 64 KiB and four samples of the rest).
 
 from __future__ import annotations
 
+import fnmatch
 import glob
 import os
 import posixpath
@@ -37,6 +44,7 @@ from dataclasses import dataclass
 
 from .. import io
 from ..errors import FormatError, InputError
+from ..io._regular import refusal
 from . import storage
 
 __all__ = ["Item", "NOT_POINTS", "expand", "output_extension"]
@@ -57,7 +65,8 @@ class Item:
     output : str
         What the workers write: an absolute path or a URL.
     skip : str or None
-        Why the batch does not deform the file (``"not a point cloud ..."``), or None.
+        Why the batch does not deform the file (``"not a point cloud ..."``, ``"is a FIFO, not a
+        regular file"``), or None.
     """
 
     source: str
@@ -135,16 +144,25 @@ class _Collector:
         real = os.path.realpath(path)
         return real == self.out_real or real.startswith(self.out_real.rstrip(os.sep) + os.sep)
 
-    def points(self, path: str) -> bool:
-        """False for a local text file that is not point columns by its content."""
-        if storage.is_url(path) or io.EXTENSIONS.get(os.path.splitext(path)[1].lower()) != "xyz":
-            return True
+    def skip(self, path: str) -> str | None:
+        """Why a file is not deformed: a local path that is not a regular file (its ``stat``;
+        nothing is opened), a local text file that is not point columns by its content; or None."""
+        if storage.is_url(path):
+            return None
+        try:
+            why = refusal(os.stat(path).st_mode)
+        except OSError:  # missing, a loop of links, unreadable: the worker reports why
+            return None
+        if why is not None:
+            return why
+        if io.EXTENSIONS.get(os.path.splitext(path)[1].lower()) != "xyz":
+            return None
         from ..io.xyz import looks_like_points
 
         try:
-            return looks_like_points(path, self.columns)
+            return None if looks_like_points(path, self.columns) else NOT_POINTS
         except OSError:  # unreadable: the worker reports why
-            return True
+            return None
 
     def add(self, source: str, path: str, rel: str) -> None:
         key = path if storage.is_url(path) else os.path.realpath(path)
@@ -163,29 +181,116 @@ class _Collector:
             )
         if not storage.is_url(path) and not storage.is_url(output) and os.path.realpath(output) == key:
             raise InputError(f"{source}: its output {output} is the file itself; choose another OUTDIR")
-        item = Item(source, path, rel, output, None if self.points(path) else NOT_POINTS)
+        item = Item(source, path, rel, output, self.skip(path))
         self._by_rel[rel] = item
         self.items.append(item)
 
 
+def _dir_key(path: str) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
 def _walk(folder: str, recursive: bool, c: _Collector) -> Iterator[str]:
-    """Readable, non-hidden files of a local folder, sorted, OUTDIR left out."""
-    if not recursive:
+    """Files of a local folder with a readable extension, not hidden, OUTDIR left out (every level
+    below with ``recursive``: symbolic links to folders followed, each folder once). Anything that
+    is not a folder is given, the files that are not regular too (:meth:`_Collector.skip`)."""
+    seen: set[tuple[int, int]] = set()
+    stack = [folder]
+    while stack:
+        d = stack.pop()
+        key = _dir_key(d)
+        if key is None or key in seen:  # a loop of links, or a folder reached twice
+            continue
+        seen.add(key)
         try:
-            names = sorted(os.listdir(folder))
+            entries = sorted(os.scandir(d), key=lambda e: e.name)
         except OSError as exc:
-            raise InputError(f"{folder}: cannot list: {exc.strerror or exc}") from None
-        for name in names:
-            p = os.path.join(folder, name)
-            if not _hidden(name) and _readable(name) and os.path.isfile(p) and not c.inside_out_dir(p):
-                yield p
-        return
-    for root, dirs, files in os.walk(folder):
-        dirs[:] = sorted(d for d in dirs if not _hidden(d) and not c.inside_out_dir(os.path.join(root, d)))
-        for name in sorted(files):
-            p = os.path.join(root, name)
-            if not _hidden(name) and _readable(name) and not c.inside_out_dir(p):
-                yield p
+            if d == folder:
+                raise InputError(f"{folder}: cannot list: {exc.strerror or exc}") from None
+            continue  # a folder below that cannot be listed (as os.walk does)
+        below = []
+        for e in entries:
+            if _hidden(e.name) or c.inside_out_dir(e.path):
+                continue
+            try:
+                is_dir = e.is_dir()  # (follows links; False for a loop of links)
+            except OSError:
+                is_dir = False
+            if is_dir:
+                if recursive:
+                    below.append(e.path)
+            elif _readable(e.name):
+                yield e.path
+        stack.extend(reversed(below))
+
+
+def _glob(pattern: str) -> list[str]:
+    """The local paths a glob pattern matches, as :func:`glob.glob` (``recursive=True``) gives
+    them (``*`` and ``?`` match no leading dot; ``**`` alone in a part is any number of
+    folders, hidden ones left out), sorted; ``**`` follows links to folders, each once."""
+    sep = os.sep
+    parts = pattern.split(sep)
+    if parts[0] == "":  # an absolute pattern
+        paths, parts = [sep], parts[1:]
+    else:
+        paths = [""]
+
+    def join(base: str, name: str) -> str:
+        return name if not base else (base + name if base.endswith(sep) else base + sep + name)
+
+    def listing(base: str) -> list[os.DirEntry]:
+        try:
+            return sorted(os.scandir(base or os.curdir), key=lambda e: e.name)
+        except OSError:
+            return []
+
+    def is_dir(e: os.DirEntry) -> bool:
+        try:
+            return e.is_dir()
+        except OSError:
+            return False
+
+    def folders(base: str) -> list[str]:  # base and every non-hidden folder below it, each once
+        out, seen, stack = [], set(), [base]
+        while stack:
+            d = stack.pop()
+            key = _dir_key(d or os.curdir)
+            if key is None or key in seen:
+                continue
+            seen.add(key)
+            out.append(d)
+            stack.extend(reversed([join(d, e.name) for e in listing(d) if not _hidden(e.name) and is_dir(e)]))
+        return out
+
+    for k, part in enumerate(parts):
+        last = k == len(parts) - 1
+        found: list[str] = []
+        for base in paths:
+            if part == "**":
+                below = folders(base)
+                if last:  # "a/**": the folders, and the files in them
+                    files = [join(d, e.name) for d in below for e in listing(d) if not _hidden(e.name)]
+                    found += [d for d in below if d] + [f for f in files if not os.path.isdir(f)]
+                else:
+                    found += below
+            elif glob.has_magic(part):
+                for e in listing(base):
+                    if (_hidden(e.name) and not part.startswith(".")) or not fnmatch.fnmatch(e.name, part):
+                        continue
+                    if last or is_dir(e):
+                        found.append(join(base, e.name))
+            elif part == "" and last:  # a trailing separator: folders only
+                found += [base] if os.path.isdir(base or os.curdir) else []
+            else:
+                p = join(base, part)
+                if os.path.lexists(p) if last else os.path.isdir(p):
+                    found.append(p)
+        paths = list(dict.fromkeys(found))
+    return sorted(p for p in paths if p)
 
 
 def _has_subfolders(folder: str) -> bool:
@@ -200,7 +305,7 @@ def _local(spec: str, recursive: bool, c: _Collector) -> list[tuple[str, str, st
     if glob.has_magic(spec):
         base = _glob_base(spec, os.sep)
         found: list[tuple[str, str, str]] = []
-        for m in sorted(glob.glob(spec, recursive=True)):
+        for m in _glob(spec):
             if c.inside_out_dir(m):
                 continue
             if os.path.isdir(m):

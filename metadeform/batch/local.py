@@ -16,6 +16,17 @@ abandoned: the task's temporary output is removed as the exception goes through 
 A worker that dies (killed, out of memory) breaks the pool; the pool is started again and the
 tasks that were in it are submitted once more (:class:`Outcome` ``lost``), each submission an
 attempt in the file's report line.
+
+Workers die with the batch's process, however it ends (SIGKILL included), so that none goes on
+writing outputs no report lists or holds the caller's pipes open: each watches the batch's process
+(a Linux pidfd, else its pid polled every 0.2 s) from a thread and, when it ends, stops its task as
+on SIGTERM (its temporary output removed) and is killed 0.5 s later; on Linux a parent-death
+signal (``PR_SET_PDEATHSIG``) also kills it if the fork server that forked it ends. The fork server
+ends by itself once the batch's process and every worker are gone (it waits for the end of a pipe
+they all hold), and multiprocessing's resource tracker when the fork server has (started without
+its warning about the semaphores of a killed process, which it removes anyway). A temporary file
+left by a worker killed in a write is removed by the next batch into the same OUTDIR (under its
+lock, :mod:`metadeform.batch.lock`).
 """
 
 from __future__ import annotations
@@ -24,7 +35,10 @@ import contextlib
 import multiprocessing
 import os
 import queue
+import select
 import signal
+import sys
+import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -51,6 +65,7 @@ def _mp_context() -> Any:
 def warm_up() -> None:
     """Start the fork server now (if the platform has one and it is not running yet), so that its
     imports overlap the batch's preparation. Returns at once."""
+    _start_resource_tracker()
     ctx = _mp_context()
     if ctx.get_start_method() == "forkserver":
         from multiprocessing import forkserver
@@ -58,9 +73,91 @@ def warm_up() -> None:
         forkserver.ensure_running()
 
 
-def _init(ctx: Context, environ: dict[str, str]) -> None:
+#: The warning multiprocessing's resource tracker prints when it removes the semaphores of a
+#: process that was killed (SIGKILL) before it could: it cleans them up either way.
+_TRACKER_QUIET = "ignore::UserWarning:multiprocessing.resource_tracker"
+
+
+def _start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (if not running yet) without its warning about
+    the semaphores of a killed batch (two lines on the caller's stderr after the batch's own
+    process is gone): the tracker removes them, as it always does."""
+    if os.name != "posix":
+        return
+    from multiprocessing import resource_tracker
+
+    added = _TRACKER_QUIET not in sys.warnoptions
+    if added:  # (the tracker is started with this process's -W options)
+        sys.warnoptions.append(_TRACKER_QUIET)
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        if added:
+            with contextlib.suppress(ValueError):
+                sys.warnoptions.remove(_TRACKER_QUIET)
+
+
+#: Seconds a worker whose batch process ended has to stop its task before it is killed.
+ORPHAN_GRACE = 0.5
+
+
+def _parent_death_signal() -> None:
+    """Linux: SIGKILL this process when the one that forked it ends (the fork server, or the
+    batch's process under ``spawn``): ``prctl(PR_SET_PDEATHSIG, SIGKILL)``. Nothing elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+
+
+def _alive(pid: int) -> bool:
+    """Whether the process ``pid`` is there (signal 0; another user's process counts as gone: the
+    pid was reused)."""
+    try:
+        os.kill(pid, 0)
+    except OSError:
+        return False
+    return True
+
+
+def _orphaned(parent: int, fd: int | None) -> None:
+    """The watch thread of a worker: wait for the end of the batch's process ``parent``, then stop
+    the task as SIGTERM does (its temporary output removed) and, after :data:`ORPHAN_GRACE`
+    seconds, kill this process."""
+    if fd is not None:
+        with contextlib.suppress(OSError, ValueError):
+            select.select([fd], [], [])
+    else:
+        while _alive(parent):
+            time.sleep(0.2)
+    with contextlib.suppress(OSError):
+        os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(ORPHAN_GRACE)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _die_with(parent: int) -> None:
+    """Make this worker end when the batch's process ``parent`` ends (see the module docstring)."""
+    _parent_death_signal()
+    if os.name != "posix":  # (no signal 0 to ask with; Windows ends a job's processes itself)
+        return
+    fd = None
+    if hasattr(os, "pidfd_open"):
+        with contextlib.suppress(OSError):  # ProcessLookupError: gone already (seen below)
+            fd = os.pidfd_open(parent)
+    if fd is None and not _alive(parent):
+        os.kill(os.getpid(), signal.SIGKILL)
+    threading.Thread(target=_orphaned, args=(parent, fd), name="metadeform-parent-watch", daemon=True).start()
+
+
+def _init(ctx: Context, environ: dict[str, str], parent: int | None = None) -> None:
     global _CTX
     _CTX = ctx
+    if parent is not None:
+        _die_with(parent)
     if os.environ != environ:  # the parent's environment now, not the fork server's at its start
         os.environ.clear()
         os.environ.update(environ)
@@ -123,7 +220,10 @@ class LocalRunner:
 
     def _start(self) -> ProcessPoolExecutor:
         return ProcessPoolExecutor(
-            self.jobs, mp_context=_mp_context(), initializer=_init, initargs=(self.ctx, dict(os.environ))
+            self.jobs,
+            mp_context=_mp_context(),
+            initializer=_init,
+            initargs=(self.ctx, dict(os.environ), os.getpid()),
         )
 
     def submit(self, kind: str, *args: Any) -> Future:

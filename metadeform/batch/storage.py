@@ -20,6 +20,7 @@ from typing import Any
 
 from ..errors import FormatError, InputError, MissingDependencyError, require
 from ..io._atomic import atomic_output, atomic_path
+from ..io._regular import open_regular
 
 __all__ = [
     "is_url",
@@ -95,33 +96,41 @@ def sha256(path: str) -> str:
     Raises
     ------
     FormatError
-        The file cannot be read (the message names it).
+        The file cannot be read, or a local path is not a regular file (a directory, a FIFO, a
+        device: never read); the message names it.
     """
     try:
         if is_url(path):
             fs, p = filesystem(path)
             with fs.open(p, "rb") as f:
                 return _hash_stream(f)
-        with open(path, "rb") as f:
+        with open_regular(path) as f:
             return _hash_stream(f)
+    except FormatError:  # (open_regular's own line)
+        raise
     except (OSError, ValueError) as exc:
         reason = getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
         raise FormatError(f"{path}: cannot read ({reason})") from None
 
 
 def read_bytes(path: str) -> bytes | None:
-    """The bytes of a file, or None when it does not exist (local path or URL)."""
+    """The bytes of a file, or None when it does not exist (local path or URL).
+
+    Raises
+    ------
+    FormatError
+        A local path that is not a regular file (a directory, a FIFO, a device: never read).
+    """
     if is_url(path):
         fs, p = filesystem(path)
         if not fs.isfile(p):
             return None
         with fs.open(p, "rb") as f:
             return bytes(f.read())
-    try:
-        with open(path, "rb") as f:
-            return f.read()
-    except FileNotFoundError:
+    if not os.path.exists(path):
         return None
+    with open_regular(path) as f:
+        return f.read()
 
 
 def _is_local(fs: Any) -> bool:

@@ -16,6 +16,7 @@ import numpy as np
 
 from .._arrays import as_faces, as_points64, fmt
 from ..errors import FormatError, InputError, SpecError
+from ..io._regular import check_regular
 from ..io.shapes import load_mesh
 from ..vdb.bake import bake_mesh, bake_mesh_file, bake_points, bake_points_file
 from ..vdb.files import read_grid
@@ -145,8 +146,11 @@ class Mesh(_GridConstraint):
             raise SpecError(f"{p}.path: expected a file path, got {fmt(self.path)}")
         if self.exact:
             self._set("_spec_path", p)
-            if self.path is not None and not os.path.isfile(self._resolve(p)):
-                raise FormatError(f"{p}: {self._resolve(p)}: no such file")
+            if self.path is not None:
+                try:
+                    check_regular(self._resolve(p))  # missing, a directory, a FIFO
+                except FormatError as exc:
+                    raise FormatError(f"{p}: {exc}") from None
 
     def _make_grid(self) -> Grid:
         if self.vertices is not None:

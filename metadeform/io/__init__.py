@@ -19,6 +19,7 @@ input is never modified.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import warnings
 from typing import Any
@@ -28,6 +29,7 @@ from . import npy, obj, ply, xyz
 from ._atomic import atomic_output, atomic_path
 from ._format import DEFAULT_CHUNK, Chunk, ChunkReader, ChunkWriter, Format, Records
 from ._geometry import Geometry
+from ._regular import check_regular, not_regular
 from .shapes import load_mesh, load_points
 
 __all__ = [
@@ -87,7 +89,8 @@ def format_of(path: str | os.PathLike, format: str | None = None, what: str = "r
     Raises
     ------
     FormatError
-        A directory, or an extension no format has (the message lists the supported ones).
+        A directory; for reading, any file that is not a regular file (a FIFO, a device, a
+        socket); an extension no format has (the message lists the supported ones).
     InputError
         An unknown ``format``.
     """
@@ -96,8 +99,14 @@ def format_of(path: str | os.PathLike, format: str | None = None, what: str = "r
         if format not in FORMATS:
             raise InputError(f"format: expected one of {', '.join(FORMATS)}, got {format!r}")
         return FORMATS[format]
-    if os.path.isdir(p):
-        raise FormatError(f"{p}: is a directory, not a file")
+    refused = None
+    if what == "read":  # a FIFO, a device, a socket, a directory: refused before anything opens it
+        with contextlib.suppress(OSError):  # (a missing file: the extension's error, or the reader's)
+            refused = not_regular(p, os.stat(p).st_mode)
+    elif os.path.isdir(p):
+        refused = f"{p}: is a directory, not a file"
+    if refused is not None:
+        raise FormatError(refused)
     ext = split_extension(p)[1].lower()
     if ext not in EXTENSIONS:
         shown = f"extension {ext!r}" if ext else "no extension"
@@ -106,10 +115,9 @@ def format_of(path: str | os.PathLike, format: str | None = None, what: str = "r
 
 
 def _check_readable(path: str) -> None:
-    if os.path.isdir(path):
-        raise FormatError(f"{path}: is a directory, not a file")
-    if not os.path.exists(path):
-        raise FormatError(f"{path}: no such file")
+    """Refuse what is not a regular file, by its ``stat`` (nothing is opened: a FIFO would block),
+    and a file this process may not read (:mod:`metadeform.io._regular`)."""
+    check_regular(path)
     if not os.access(path, os.R_OK):
         raise FormatError(f"{path}: cannot read: permission denied")
 

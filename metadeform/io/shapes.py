@@ -1,9 +1,11 @@
 """Reading the shapes of constraints: triangle meshes and point sets (for the mesh and points kinds).
 
-Triangle meshes in PLY files are read by metadeform's own reader (the file's vertices and faces
-as they are, with no Open3D import, which costs half a second), other meshes with Open3D (or
+Triangle meshes in PLY and OBJ files are read by metadeform's own readers (the file's vertices
+and faces as they are, checked against the file's bytes, with no Open3D import, which costs half
+a second; a broken file is one line, not a library's complaint on stderr), other meshes with Open3D (or
 pymeshlab for formats Open3D does not read); point sets from ``.npy``, text columns, or anything
-Open3D reads as a point cloud. Coordinates are world units.
+Open3D reads as a point cloud. Coordinates are world units. Only regular files are read (a
+directory, a FIFO or a device is refused by its ``stat``, :mod:`metadeform.io._regular`).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 
 from .._arrays import as_points64
 from ..errors import FormatError, InputError, require
+from ._regular import check_regular
 
 __all__ = ["load_mesh", "load_points"]
 
@@ -32,19 +35,30 @@ def load_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     vertices : (V, 3) float64 ndarray
         World units.
     faces : (F, 3) int64 ndarray
+
+    Raises
+    ------
+    FormatError
+        A missing file, one that is not a regular file (a directory, a FIFO, a device), or one no
+        reader reads.
+    InputError
+        A mesh without triangles.
     """
     p = os.fspath(path)
-    if not os.path.isfile(p):
-        raise FormatError(f"{p}: no such file")
+    check_regular(p)  # a directory, a FIFO, a device: said so (a FIFO would block the readers)
     V: np.ndarray | None = None
     F: np.ndarray | None = None
     from . import read
 
-    if os.path.splitext(p)[1].lower() == ".ply":
+    if os.path.splitext(p)[1].lower() in (".ply", ".obj"):
+        from ._ply_header import UnsupportedPly
+
         try:
             g = read(p)
-        except (FormatError, InputError):
-            g = None  # left to Open3D and pymeshlab, which read more variants
+        except (UnsupportedPly, InputError):
+            g = None  # a layout metadeform does not read: left to Open3D and pymeshlab
+        # any other FormatError is a broken file: said in one line, not by Open3D's PLY library
+        # on stderr before pymeshlab reads what it can of it
         if g is not None and g.faces is not None and len(g.faces):
             return np.ascontiguousarray(g.points, dtype=np.float64), np.ascontiguousarray(g.faces, dtype=np.int64)
     try:
@@ -80,10 +94,15 @@ def load_points(path: str | os.PathLike) -> np.ndarray:
     -------
     (N, 3) float64 ndarray
         World units.
+
+    Raises
+    ------
+    FormatError
+        A missing file, one that is not a regular file (a directory, a FIFO, a device), or one
+        that holds no points.
     """
     p = os.fspath(path)
-    if not os.path.isfile(p):
-        raise FormatError(f"{p}: no such file")
+    check_regular(p)  # a directory, a FIFO, a device: said so (a FIFO would block the readers)
     ext = os.path.splitext(p)[1].lower()
     try:
         if ext == ".npy":

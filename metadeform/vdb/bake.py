@@ -45,6 +45,7 @@ import numpy as np
 from .._arrays import as_faces, as_points64, as_positive, fmt
 from .._core import vdb as _cvdb
 from ..errors import FormatError, InputError
+from ..io._regular import open_regular
 from ..io.shapes import load_mesh, load_points
 from .grid import Grid
 
@@ -153,7 +154,7 @@ def hash_file(path: str) -> str:
     """sha256 of a file's bytes (hex), read in 1 MiB blocks."""
     h = hashlib.sha256()
     try:
-        with open(path, "rb") as fh:
+        with open_regular(path) as fh:  # a directory, a FIFO, a device: said so, never read
             for chunk in iter(lambda: fh.read(1 << 20), b""):
                 h.update(chunk)
     except OSError as exc:
@@ -339,8 +340,6 @@ def bake_mesh_file(
 ) -> Grid:
     """Bake a mesh file (see :func:`bake_mesh`); the source hash is the sha256 of the file."""
     p = os.fspath(path)
-    if not os.path.isfile(p):
-        raise FormatError(f"{p}: no such file")
     h = hash_file(p)
     R = as_positive(radius, "radius")
     mode = _mode(mode)

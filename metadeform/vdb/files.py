@@ -13,6 +13,7 @@ from .._arrays import as_positive
 from .._core import vdb as _cvdb
 from ..errors import InputError
 from ..io._atomic import atomic_path
+from ..io._regular import check_regular
 from .grid import Grid
 
 __all__ = ["list_grids", "read_grid", "read_grids", "write_grids", "BAND_RTOL"]
@@ -56,6 +57,7 @@ def read_grid(path: str | os.PathLike, grid: str | None = None, *, radius: float
         No grid of that name (the message lists the file's grids), or several grids and no name.
     """
     p = os.fspath(path)
+    check_regular(p)  # a directory, a FIFO, a device: said so (the VDB library would block on a FIFO)
     h = _cvdb.read_vdb(p, grid or "", 0.0)
     if radius is not None:
         # every point within R must be inside the band, plus one voxel for the interpolation

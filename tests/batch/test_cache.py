@@ -15,8 +15,9 @@ from metadeform.spec import parse_constraints
 
 
 def vdbs(out):
+    """The grid files of OUTDIR's cache (its lock file left out)."""
     d = out / ".metadeform"
-    return sorted(os.listdir(d)) if d.is_dir() else []
+    return sorted(f for f in os.listdir(d) if f != "lock") if d.is_dir() else []
 
 
 @pytest.fixture

@@ -178,3 +178,99 @@ def test_batch_reports_skipped_files_and_leaves_them_alone(scans, tmp_path, caps
     assert res.returncode == 0, res.stderr
     assert f"skipped: {scans / 'README.txt'}: not a point cloud" in res.stdout
     assert f"skipped: {scans / 'notes.txt'}: not a point cloud" in res.stdout
+
+
+# -- only regular files; loops of symbolic links --------------------------------------------------
+
+
+@pytest.mark.parametrize("kind", ["fifo", "socket", "device"])
+def test_files_that_are_not_regular_are_skipped_never_opened(scans, tmp_path, monkeypatch, kind):
+    from special_files import NAMES, needs_posix, no_hang, special
+
+    if needs_posix.args[0]:
+        pytest.skip("POSIX special files")
+    why = f"is {NAMES[kind]}, not a regular file"
+    out = tmp_path / "out"
+    monkeypatch.chdir(tmp_path)
+    with (
+        special(kind, scans, "odd.xyz") as top,
+        special(kind, scans / "sub", "deep.ply", "/dev/null") as deep,
+        no_hang(),
+    ):
+        assert {it.rel: it.skip for it in expand([scans], out)}["odd.xyz"] == why
+        found = {it.rel: it.skip for it in expand([scans], out, recursive=True)}
+        assert found["odd.xyz"] == why and found["sub/deep.ply"] == why
+        assert {k for k, v in found.items() if v is None} == {
+            "a.npy",
+            "sub/b.xyz",
+            "t0.ply",
+            "t1.ply",
+            "t2.ply",
+            "t3.ply",
+        }
+        assert {it.rel: it.skip for it in expand(["scans/**/*.ply"], out)}["sub/deep.ply"] == why
+        (named,) = expand([top], out)  # named explicitly: the same
+        assert named.skip == why and named.source == top
+        assert expand([deep], out)[0].skip == why
+
+
+def test_a_batch_reports_a_fifo_as_skipped_and_goes_on(scans, tmp_path, capsys):
+    from batch_files import POINT_SPEC, report_rows
+    from special_files import needs_posix, no_hang, special
+
+    from metadeform import batch
+
+    if needs_posix.args[0]:
+        pytest.skip("POSIX special files")
+    out = tmp_path / "out"
+    with special("fifo", scans / "sub", "pipe.ply") as fifo, no_hang(60):
+        rows = batch.run(POINT_SPEC, [scans], out, jobs=1, recursive=True)
+    by = {r["output"]: r for r in rows}
+    r = by["sub/pipe.ply"]
+    assert r["status"] == "skipped" and r["error"] == f"{fifo}: is a FIFO, not a regular file"
+    assert r["input_sha256"] is None and not (out / "sub" / "pipe.ply").exists()
+    assert {x["status"] for k, x in by.items() if k != "sub/pipe.ply"} == {"ok"} and report_rows(out) == rows
+    assert f"skipped: {fifo}: is a FIFO, not a regular file" in capsys.readouterr().out
+
+
+def test_loops_of_symbolic_links_end_and_each_folder_is_taken_once(scans, tmp_path, monkeypatch, rng):
+    from batch_files import write_npy
+    from special_files import no_hang
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    write_npy(elsewhere / "e.npy", 10, rng)
+    os.symlink(".", scans / "self")  # loops: to the folder itself and to its parent
+    os.symlink("..", scans / "sub" / "up")
+    os.symlink("../../scans", scans / "sub" / "again")
+    os.symlink(elsewhere, scans / "linked")  # a link to a folder outside: followed, once
+    os.symlink(elsewhere, scans / "sub" / "linked2")
+    out = tmp_path / "out"
+    monkeypatch.chdir(tmp_path)
+    with no_hang():
+        got = rels(expand([scans], out, recursive=True))
+        assert got == ["a.npy", "linked/e.npy", "sub/b.xyz", "t0.ply", "t1.ply", "t2.ply", "t3.ply"]
+        assert rels(expand(["scans/**/*.npy"], out)) == ["a.npy", "linked/e.npy"]
+        assert sorted(rels(expand(["scans/**"], out))) == got
+        # one level of wildcards follows a link as glob.glob does (no loop to end there)
+        assert rels(expand(["scans/*/*.npy"], out)) == ["linked/e.npy", "self/a.npy"]
+
+
+def test_a_tree_of_many_loops_is_walked_in_linear_time(tmp_path, monkeypatch):
+    """Two links back to the root in every folder of a 12-deep chain: glob.glob's ``**`` follows
+    every path (4096 and more); the walk visits each folder once."""
+    from special_files import no_hang
+
+    d = tmp_path / "tree"
+    d.mkdir()
+    cur = d
+    for i in range(12):
+        os.symlink(d, cur / "back1")
+        os.symlink(d, cur / "back2")
+        (cur / f"f{i}.npy").write_bytes(b"x")
+        cur = cur / f"level{i}"
+        cur.mkdir()
+    monkeypatch.chdir(tmp_path)
+    with no_hang(30):
+        assert len(expand(["tree/**/*.npy"], tmp_path / "out")) == 12
+        assert len(expand(["tree"], tmp_path / "out", recursive=True)) == 12

@@ -316,7 +316,7 @@ def test_workers_remove_their_temporary_files_themselves(tmp_path, rng, monkeypa
     own clean-up leaves no temporary file."""
     folder = _many(tmp_path, rng, n_files=8, n=150_000)
     out = tmp_path / "out"
-    monkeypatch.setattr(batch, "sweep", lambda items, out_dir: 0)
+    monkeypatch.setattr(batch, "sweep", lambda *args: 0)
     seen = []
 
     class Stop(Exception):
@@ -386,3 +386,21 @@ def test_local_pool_start_method():
 
     method = local._mp_context().get_start_method()
     assert method == ("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
+
+
+@pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
+def test_a_worker_whose_batch_process_is_gone_kills_itself():
+    """What a worker does first: watch the batch's process; one that has already ended is seen at
+    once (the worker is killed, SIGKILL)."""
+    import subprocess
+    import sys
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    code = f"from metadeform.batch import local; local._die_with({gone.pid}); import time; time.sleep(30)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60)
+    assert r.returncode == -signal.SIGKILL, r.stderr
+    # a live one: the worker goes on (here: it exits by itself)
+    code = f"from metadeform.batch import local; local._die_with({os.getpid()}); print('alive')"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout == "alive\n", r.stderr
