@@ -391,7 +391,7 @@ def test_local_pool_start_method():
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
 def test_a_worker_whose_batch_process_is_gone_kills_itself():
     """What a worker does first: watch the batch's process; one that has already ended is seen at
-    once (the worker is killed, SIGKILL)."""
+    once (the worker is killed, SIGKILL; the end of a live one: test_lock)."""
     import subprocess
     import sys
 
@@ -399,8 +399,4 @@ def test_a_worker_whose_batch_process_is_gone_kills_itself():
     gone.wait()
     code = f"from metadeform.batch import local; local._die_with({gone.pid}); import time; time.sleep(30)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60)
-    assert r.returncode == -signal.SIGKILL, r.stderr
-    # a live one: the worker goes on (here: it exits by itself)
-    code = f"from metadeform.batch import local; local._die_with({os.getpid()}); print('alive')"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0 and r.stdout == "alive\n", r.stderr
+    assert r.returncode == -signal.SIGKILL, r.stderr  # (a live one: every batch's workers)

@@ -190,3 +190,37 @@ def test_no_process_of_a_killed_batch_outlives_it_by_2_seconds(tmp_path, rng):
     assert r.returncode == 0, r.stderr
     rows = report_rows(out)
     assert len(rows) == 8 and {x["status"] for x in rows} == {"ok"} and temporaries(out) == []
+
+
+@pytest.mark.slow
+def test_two_batches_into_one_outdir_the_second_fails_and_the_first_is_whole(tmp_path, rng):
+    """Two specs into one OUTDIR at once: the second batch fails at once naming the first (its pid),
+    and every output of the first has the first spec's bytes, as its report says."""
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for i in range(16):
+        write_ply(folder / f"s{i:02d}.ply", 40_000, rng)
+    out = tmp_path / "out"
+    first = write_spec(tmp_path, POINT_SPEC, "first.json")
+    other = dict(POINT_SPEC, constraints=[dict(POINT_SPEC["constraints"][0], offset=[0.05, 0, 0])])
+    second = write_spec(tmp_path, other, "second.json")
+    p = subprocess.Popen(
+        [sys.executable, "-m", "metadeform", "batch", first, str(folder), "-o", str(out), "--jobs", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert p.stdout.readline().startswith("batch: 16 files")  # the first is running
+        r = cli("batch", second, folder, "-o", out, "--jobs", "2")
+        assert r.returncode == 2 and len(r.stderr.splitlines()) == 1, r.stderr
+        assert f"another batch is writing into this OUTDIR (pid {p.pid}, started " in r.stderr
+        p.communicate(timeout=300)
+    finally:
+        p.kill()
+    assert p.returncode == 0
+    expected = batch.run(first, [folder], tmp_path / "alone", jobs=2, progress=False)
+    rows = report_rows(out)
+    assert [(x["status"], x["output_sha256"]) for x in rows] == [("ok", x["output_sha256"]) for x in expected]
+    assert all((out / x["output"]).read_bytes() == (tmp_path / "alone" / x["output"]).read_bytes() for x in rows)
+    assert temporaries(out) == []

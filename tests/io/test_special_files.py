@@ -120,6 +120,7 @@ def _cli(*args, cwd):
     )
 
 
+@pytest.mark.slow
 def test_cli_refuses_a_fifo_or_a_device_with_one_line(tmp_path):
     (tmp_path / "spec.json").write_text(json.dumps({"constraints": [dict(POINT, radius=10.0)]}))
     os.mkfifo(tmp_path / "in.las")
