@@ -32,6 +32,7 @@ __all__ = [
     "Element",
     "Header",
     "Vertex",
+    "UnsupportedPly",
     "parse_header",
     "read_header",
     "vertex_roles",
@@ -124,6 +125,12 @@ class Header:
 
 def _fail(path: str, msg: str) -> NoReturn:
     raise FormatError(f"{path}: {msg}")
+
+
+class UnsupportedPly(FormatError):
+    """A PLY file laid out in a way metadeform does not read (not a broken one): list properties
+    in the vertex element, or (binary) in an element before it. Readers of shapes may try
+    another library."""
 
 
 def parse_header(path: str, data: bytes) -> Header:
@@ -245,7 +252,7 @@ def vertex_roles(path: str, header: Header) -> Vertex:
             _fail(path, f"PLY vertex element has no property '{name}' (properties: {have})")
     listed = [p.name for p in vertex.props if p.is_list]
     if listed:
-        _fail(path, f"PLY vertex element has list properties ({', '.join(listed)}); not supported")
+        raise UnsupportedPly(f"{path}: PLY vertex element has list properties ({', '.join(listed)}); not supported")
     nrm = next((t for t in NORMALS if all(name in props for name in t)), None)
     return Vertex(vi, vertex, nrm, {p.name: np.dtype(p.type) for p in vertex.props})
 
@@ -779,7 +786,8 @@ def _check_lines(
         _fail(
             path,
             f"line {line + r}: element '{el.name}' record {first + r} has {int(per[r])} values, "
-            f"expected {int(cur[r] - begin[r]) + int(missing[r])}" + (" or more" if missing[r] else ""),
+            f"expected {int(cur[r] - begin[r]) + int(missing[r])}{' or more' if missing[r] else ''} (do the "
+            f"element counts in the header match the data?)",
         )
     if not m or not per.any():
         return

@@ -22,6 +22,7 @@ from . import _text
 from ._format import DEFAULT_CHUNK, Chunk, Records, check_records, point_range
 from ._ply_header import (
     POSITION,
+    UnsupportedPly,
     check_ascii,
     check_binary,
     check_final_newline,
@@ -128,7 +129,7 @@ class PlyStreamReader:
             endian = header.endian
             for el in elements[:vi]:
                 if not el.fixed:
-                    raise FormatError(
+                    raise UnsupportedPly(
                         f"{path}: binary PLY element '{el.name}' before the vertex element has list "
                         f"properties; not supported"
                     )

@@ -48,6 +48,7 @@ from ._ply_header import (
     Element,
     Header,
     Prop,
+    UnsupportedPly,
     bytes_reader,
     check_ascii,
     check_binary,
@@ -224,7 +225,9 @@ def _read_binary(path, data, header, vi, wanted):
     elements = header.elements
     for el in elements[:vi]:
         if not el.fixed:
-            _fail(path, f"binary PLY element '{el.name}' before the vertex element has list properties; not supported")
+            raise UnsupportedPly(
+                f"{path}: binary PLY element '{el.name}' before the vertex element has list properties; not supported"
+            )
     extents = check_binary(path, header, len(data), bytes_reader(data))
     vertex = elements[vi]
     vdtype = np.dtype([(p.name, endian + p.type) for p in vertex.props])

@@ -276,7 +276,7 @@ def _ply_errors(rng):
         (
             "ascii_count_high",
             good_asc.replace("element vertex 10", "element vertex 12").encode(),
-            r"vertex 10 has 5 values, expected 11",
+            r"line 61: element 'face' record 18 has 2 values, expected 5 \(do the element counts in the header",
         ),
         (
             "ascii_count_low",

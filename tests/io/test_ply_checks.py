@@ -144,9 +144,9 @@ def test_ascii_cuts_at_each_boundary_name_the_element_and_the_records_found(tmp_
         (at["vertex"] + 5, cut_at("vertex", 40, 0, n, n + 1, end=True, unit="line")),
         (at["face"], cut_at("face", 80, 0, n + 40, n + 40, end=True, unit="line")),
         (face_line, cut_at("face", 80, 1, n + 41, n + 41, end=True, unit="line")),
-        (face_line + 3, rf"^line {n + 42}: element 'face' record 1 has 2 values, expected \d+$"),
+        (face_line + 3, rf"^line {n + 42}: element 'face' record 1 has 2 values, expected \d+ \(do the element"),
         (at["edge"], cut_at("edge", 20, 0, n + 120, n + 120, end=True, unit="line")),
-        (at["edge"] + 2, rf"^line {n + 121}: element 'edge' record 0 has 1 values, expected 2$"),
+        (at["edge"] + 2, rf"^line {n + 121}: element 'edge' record 0 has 1 values, expected 2 \(do the element"),
         (len(data) - 1, rf"^the file ends inside its last line \(byte {len(data) - 1} of {len(data) - 1}, no newline"),
     ]
     for cut, pattern in cases:
@@ -351,15 +351,15 @@ def test_ascii_lists_are_read_and_checked(tmp_path):
     path = tmp_path / "lists.ply"
     cases = [
         ("3 0 1 2 7\n4 0 1 2 0 9\n", None),  # a triangle and a quad, variable lists
-        ("3 0 1 2 7\n4 0 1 2 0 9 1\n", r"^line 15: element 'face' record 1 has 7 values, expected 6$"),
-        ("3 0 1 2 7\n4 0 1 2\n", r"^line 15: element 'face' record 1 has 4 values, expected 6$"),
+        ("3 0 1 2 7\n4 0 1 2 0 9 1\n", r"^line 15: element 'face' record 1 has 7 values, expected 6 "),
+        ("3 0 1 2 7\n4 0 1 2\n", r"^line 15: element 'face' record 1 has 4 values, expected 6 "),
         ("3 0 1 2 7\n-1 0\n", r"^line 15: element 'face' record 1: list 'vertex_indices' has length -1$"),
         ("3 0 1 2 7\n256 0\n", r"^line 15: element 'face' record 1: list 'vertex_indices' has length 256$"),
         ("3 0 1 2 7\n2.5 0 1\n", r"^line 15: element 'face' record 1: the length of list 'vertex_indices' is '2\.5'"),
         ("3 0 1 2 7\n3 0 1 2.5 0\n", r"^line 15: element 'face' record 1: vertex index '2\.5' is not a whole number$"),
         ("3 0 1 3 7\n3 0 1 2 0\n", r"^element 'face' record 0 refers to vertex 3, but there are 3 vertices$"),
         ("3 0 1 2 x\n3 0 1 2 0\n", r"^line 14: element 'face' record 0 has a value that is not a number: 'x'$"),
-        ("3 0 1 2 7\n\n", r"^line 15: element 'face' record 1 has 0 values, expected 2 or more$"),
+        ("3 0 1 2 7\n\n", r"^line 15: element 'face' record 1 has 0 values, expected 2 or more "),
         ("3 0 1 2 7\n3 0 1 2 0", r"^the file ends inside its last line"),
     ]
     for body, pattern in cases:
@@ -425,3 +425,31 @@ def test_batch_reports_a_corrupt_ply_failed_and_writes_only_the_good_one(tmp_pat
     assert status["index.ply"][0] == "failed"
     assert "element 'face' record 3 refers to vertex 40, but there are 40 vertices" in status["index.ply"][1]
     assert sorted(p.name for p in (tmp_path / "out").iterdir() if p.suffix == ".ply") == ["good.ply"]
+
+
+@pytest.mark.seed(54)
+def test_a_broken_mesh_shape_is_one_line_not_a_library_s(tmp_path, rng):
+    # a cut PLY as a mesh constraint's shape: was Open3D's warning and RPly's error on stderr,
+    # then pymeshlab read what it could and the deform exited 0
+    mesh = make_mesh(rng, n=40)
+    data = ply_bytes("binary_little_endian", mesh)
+    (tmp_path / "shape.ply").write_bytes(data[: offsets("binary_little_endian", data, mesh)["face"] + 100])
+    (tmp_path / "shape.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 2 3")
+    np.save(tmp_path / "pts.npy", rng.random((50, 3)))
+    for shape, said in (
+        ("shape.ply", "element 'face' declares 80 records, the file ends after 5 "),
+        ("shape.obj", "line 5: 'f' needs at least 3 vertices, got 2"),
+    ):
+        spec = {"constraints": [{"kind": "mesh", "path": shape, "radius": 0.2, "offset": [0, 0, 0.1]}]}
+        (tmp_path / "s.json").write_text(json.dumps(spec))
+        run = subprocess.run(
+            [sys.executable, "-m", "metadeform", "deform", "s.json", "pts.npy", "-o", "out.npy"],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert run.returncode == 2, run.stderr
+        lines = run.stderr.splitlines()
+        assert len(lines) == 1 and said in lines[0] and str(tmp_path / shape) in lines[0], lines
+        assert not (tmp_path / "out.npy").exists()
