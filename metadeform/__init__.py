@@ -33,10 +33,11 @@ from .constraints import (
 )
 from .deformer import CheckReport, Deformer, FoldWarning, as_deformer
 from .errors import FormatError, InputError, MetadeformError, MissingDependencyError, ResourceError, SpecError
+from .fit import fit_landmarks
 from .mask import Mask
 from .metrics import Metric
 from .potentials import Potential
-from .solve import fit_landmarks, solve_exact
+from .solve import solve_exact
 from .spec import load_spec, parse_constraints, schema
 from .transform import Transform
 

@@ -5,7 +5,7 @@ A keyed spec (see :mod:`metadeform.spec`: any numeric field of a constraint writ
 t; frame k of N is the spec at t0 + k (t_last - t0) / (N - 1). Each frame deforms the input
 through :func:`metadeform.process.deform_file` (streamed, every attribute of the file kept) into
 ``DIR/frame_0000.EXT``, ``DIR/frame_0001.EXT``, ...; with ``movie=True`` the frames are rendered
-offscreen (:mod:`metadeform.render`, one camera for all of them) into ``DIR/animation.gif`` and
+offscreen (:func:`metadeform.frames.render_frames`, one camera for all of them) into ``DIR/animation.gif`` and
 ``DIR/animation.mp4`` through imageio and the ffmpeg of the imageio-ffmpeg wheel.
 
 >>> from metadeform.animate import animate                                           # doctest: +SKIP
@@ -21,11 +21,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from .errors import InputError, SpecError, require
 
-__all__ = ["AnimationReport", "animate", "frame_specs", "render_frames", "write_movie"]
+__all__ = ["AnimationReport", "animate", "frame_specs"]
 
 
 @dataclass
@@ -141,7 +139,7 @@ def animate(
     width, height : int
         Movie size in pixels (rounded up to even numbers, as H.264 needs).
     direction : (3,) array_like, optional
-        View direction (from the model towards the camera); default :data:`metadeform.demo.VIEW_DIRECTION`.
+        View direction (from the model towards the camera); default :data:`metadeform.frames.VIEW_DIRECTION`.
     progress : bool, optional
         A progress bar; default: when stdout is a terminal.
     threads : int, optional
@@ -200,107 +198,11 @@ def animate(
     finally:
         close()
     if movie:
-        images = render_frames(report.frames, deformers, width=width, height=height, direction=direction)
+        from . import io
+        from .frames import render_frames, write_movie
+
+        rest = io.read(src).points  # the surface colored by how far it moves
+        images = render_frames(report.frames, deformers, rest=rest, width=width, height=height, direction=direction)
         report.gif, report.mp4 = write_movie(images, os.path.join(out, "animation"), fps=fps)
     report.seconds = time.perf_counter() - t_start
     return report
-
-
-def _geometry(o3d: Any, path: str) -> Any:
-    """An Open3D mesh (faces) or point cloud of a frame file."""
-    from . import io
-
-    g = io.read(path)
-    pts = np.asarray(g.points, dtype=np.float64)
-    if g.faces is not None and len(g.faces):
-        from .viz import model_mesh
-
-        return model_mesh(pts, g.faces)
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    pc.paint_uniform_color([0.45, 0.38, 0.30])
-    return pc
-
-
-def render_frames(
-    frames: Sequence[str],
-    specs: Sequence[Any] | None = None,
-    *,
-    width: int = 480,
-    height: int = 360,
-    direction: Sequence[float] | None = None,
-    box: np.ndarray | None = None,
-    influence: bool = True,
-) -> list[np.ndarray]:
-    """Render frame files with one camera (framing every frame), each with its constraints drawn.
-
-    Parameters
-    ----------
-    frames : list of str
-        Mesh or point files.
-    specs : list of dict or Deformer, optional
-        The spec (or the deformer) of each frame: its constraints are drawn where they pull space
-        to (moved by their offsets), the region of influence on the first frame.
-    width, height : int
-        Image size in pixels (rounded up to even numbers).
-    direction : (3,) array_like, optional
-        View direction (from the model towards the camera).
-    box : (2, 3) array_like, optional
-        What the camera frames, [lo, hi] in world units (default: every frame).
-    influence : bool
-        Draw the region of influence on the first frame.
-
-    Returns
-    -------
-    list of (height, width, 3) uint8 ndarray
-    """
-    from . import render, viz
-    from .demo import VIEW_DIRECTION, moved_spec
-
-    o3d = require("open3d", "metadeform.animate.render_frames", "pip install 'metadeform[render]'")
-    width, height = width + width % 2, height + height % 2
-    geoms = [_geometry(o3d, p) for p in frames]
-    view = direction if direction is not None else VIEW_DIRECTION
-    camera = render.camera_for(geoms if box is None else np.asarray(box, dtype=np.float64), direction=view)
-    images = []
-    for k, g in enumerate(geoms):
-        scene = [g]
-        if specs is not None:
-            scene += viz.constraint_geometry(
-                moved_spec(specs[k]), influence=influence and k == 0, offsets=False, solid=False
-            )
-        images.append(render.render_geometries(scene, camera=camera, width=width, height=height))
-    return images
-
-
-def write_movie(images: Sequence[np.ndarray], stem: str | os.PathLike, fps: float = 12.0) -> tuple[str, str]:
-    """Write images as ``stem.gif`` (looping) and ``stem.mp4`` (H.264), each atomically.
-
-    Parameters
-    ----------
-    images : list of (H, W, 3) uint8 ndarray
-        Frames of one size (even sizes for the MP4).
-    stem : str or os.PathLike
-        Output path without extension.
-    fps : float
-        Frames per second.
-
-    Returns
-    -------
-    (gif path, mp4 path)
-    """
-    from .io._atomic import atomic_path
-
-    iio = require("imageio.v3", "metadeform animate --movie", "pip install 'metadeform[render]'")
-    require("imageio_ffmpeg", "metadeform animate --movie (MP4)", "pip install 'metadeform[render]'")
-    if not images:
-        raise InputError("images: expected at least one frame")
-    if not fps > 0:
-        raise InputError(f"fps: must be > 0, got {fps!r}")
-    stack = np.stack([np.ascontiguousarray(im, dtype=np.uint8) for im in images])
-    stem = os.fspath(stem)
-    gif, mp4 = stem + ".gif", stem + ".mp4"
-    with atomic_path(gif, suffix=".gif") as tmp:
-        iio.imwrite(tmp, stack, extension=".gif", duration=1000.0 / fps, loop=0)
-    with atomic_path(mp4, suffix=".mp4") as tmp:
-        iio.imwrite(tmp, stack, extension=".mp4", plugin="FFMPEG", fps=fps, codec="libx264", macro_block_size=2)
-    return gif, mp4

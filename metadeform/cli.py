@@ -93,7 +93,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _cmd_solve(args: argparse.Namespace) -> int:
-    from .solve import solve_spec
+    from .solved import solve_spec
     from .spec import write_spec
 
     spec, report = solve_spec(args.spec, samples=args.samples, max_condition=args.max_condition)
@@ -103,9 +103,9 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
+    from .fit import fit_landmarks
     from .io import read
     from .io.landmarks import read_landmarks
-    from .solve import fit_landmarks
     from .spec import write_spec
 
     source, target = read_landmarks(args.landmarks)

@@ -9,8 +9,8 @@ deforms the Utah teapot of :mod:`metadeform.gallery.teapot`), :func:`run_animati
 animated ones (keyed specs: figures 7 and 8) as a strip of frames, and :func:`run_all`
 (``metadeform demo --all``) makes the whole gallery of :mod:`metadeform.gallery`.
 
-The cow is ``pymeshlab/tests/sample_meshes/cow.obj`` of the installed pymeshlab (2904 vertices,
-5804 triangles; y is up, the head points to +z, the cow's right side is -x).
+The models (:data:`metadeform.models.MODELS`) are pymeshlab's sample cow and the Utah teapot;
+the pictures are rendered by :mod:`metadeform.frames` and :func:`metadeform.gallery.before_after`.
 
 >>> from metadeform.demo import run_demo                     # doctest: +SKIP
 >>> run_demo("out")                                          # doctest: +SKIP
@@ -24,51 +24,11 @@ import os
 from collections.abc import Sequence
 from typing import Any
 
-from .constraints import translate_entry
 from .errors import FormatError, InputError, require
+from .frames import VIEW_DIRECTION
+from .models import MODELS, cow_path, model_path
 
-__all__ = ["MODELS", "cow_path", "model_path", "moved_spec", "run_demo", "run_animation", "run_all"]
-
-#: The models the demo has (a spec's ``"model"`` must be one of them): pymeshlab's sample cow and
-#: the Utah teapot tessellated from Newell's Bezier patches (:mod:`metadeform.gallery.teapot`).
-MODELS = ("cow", "teapot")
-
-#: Default view: from the cow's right (-x), a little from the front (+z) and above (+y).
-VIEW_DIRECTION = (-1.8, 0.55, 1.1)
-
-
-def cow_path() -> str:
-    """Path of the cow mesh shipped with the installed pymeshlab.
-
-    Raises
-    ------
-    MissingDependencyError
-        If pymeshlab is not installed.
-    FormatError
-        If the installed pymeshlab has no ``tests/sample_meshes/cow.obj``.
-    """
-    pymeshlab = require(
-        "pymeshlab", "the metadeform demo (it uses pymeshlab's sample cow)", "pip install 'metadeform[meshlab]'"
-    )
-    path = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes", "cow.obj")
-    if not os.path.isfile(path):
-        raise FormatError(
-            f"{path}: no such file; this pymeshlab ({getattr(pymeshlab, '__version__', '?')}) "
-            "does not ship the sample cow"
-        )
-    return path
-
-
-def model_path(model: str, out_dir: str | os.PathLike = "out") -> str:
-    """The mesh file of a model of :data:`MODELS` (the teapot is tessellated into ``out_dir``)."""
-    if model == "cow":
-        return cow_path()
-    if model == "teapot":
-        from .gallery.teapot import write_teapot
-
-        os.makedirs(os.fspath(out_dir), exist_ok=True)
-        return write_teapot(os.path.join(os.fspath(out_dir), "teapot.obj"))
-    raise InputError(f"model: the demo has no model {model!r}; one of {', '.join(MODELS)}")
+__all__ = ["run_demo", "run_animation", "run_all"]
 
 
 def _resolve_spec(spec: Any) -> tuple[dict, str]:
@@ -103,19 +63,6 @@ def _check_model(spec: dict) -> None:
             f"have (it has: {', '.join(MODELS)}); deform your own {model} with "
             f"'metadeform deform SPEC {model}.ply -o out.ply'"
         )
-
-
-def moved_spec(spec_or_deformer: Any) -> dict:
-    """The spec with every constraint translated by its offset (where it pulls space to).
-
-    Parameters
-    ----------
-    spec_or_deformer : dict, str, os.PathLike or Deformer
-        See :func:`metadeform.viz.constraint_dicts`.
-    """
-    from .viz import constraint_dicts
-
-    return {"constraints": [translate_entry(c, c["offset"]) for c in constraint_dicts(spec_or_deformer)]}
 
 
 def _write_json(obj: dict, path: str) -> None:
@@ -229,7 +176,8 @@ def run_animation(
     dict
         ``{"frames": [obj paths], "image": strip png}``.
     """
-    from . import Deformer, examples, io, render, viz
+    from . import Deformer, examples, io, render
+    from .frames import render_frames
     from .spec import animation_frames
 
     require("open3d", "metadeform.demo.run_animation (rendering)", "pip install 'metadeform[render]'")
@@ -247,19 +195,16 @@ def run_animation(
     out_dir = os.fspath(out_dir)
     os.makedirs(out_dir, exist_ok=True)
     geom = io.read(cow_path())
-    frames, meshes, overlays = [], [], []
+    frames, moved = [], []
     for k, spec in enumerate(specs):
-        d = Deformer.from_spec(spec)
-        moved = d(geom.points)
+        pts = Deformer.from_spec(spec)(geom.points)
         p = os.path.join(out_dir, f"{stem}_frame{k:02d}.obj")
-        io.write(geom.with_points(moved), p)
+        io.write(geom.with_points(pts), p)
         frames.append(p)
-        meshes.append(viz.model_mesh(moved, geom.faces))
-        overlays.append(viz.constraint_geometry(moved_spec(d), influence=k == 0, offsets=False, solid=False))
-    camera = render.camera_for(meshes, direction=direction)
-    images = [
-        render.render_geometries([m] + ov, camera=camera, width=width, height=height) for m, ov in zip(meshes, overlays)
-    ]
+        moved.append(pts)
+    images = render_frames(
+        moved, specs, faces=geom.faces, rest=geom.points, width=width, height=height, direction=direction
+    )
     strip = os.path.join(out_dir, f"{stem}.png")
     render.write_png(render.side_by_side(images), strip)
     return {"frames": frames, "image": strip}

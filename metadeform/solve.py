@@ -25,9 +25,8 @@ system and estimated (Hager-Higham) for a sparse one, or for least squares in th
 ratio of A's extreme singular values, estimated as sqrt of the 1-norm condition of A^T A when
 sparse. A system whose condition number exceeds ``max_condition`` is an error.
 
-Landmark fitting (:func:`fit_landmarks`, ``metadeform fit``) builds one point constraint per
-landmark pair, offset = target - source, and solves them: each source moves exactly onto its
-target.
+Landmark fitting (:mod:`metadeform.fit`) and solved specs (:mod:`metadeform.solved`) are built
+on :func:`solve_exact`; this module depends on the constraints alone.
 """
 
 from __future__ import annotations
@@ -35,27 +34,22 @@ from __future__ import annotations
 import copy
 import math
 import time
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._arrays import as_points64, fmt
-from .constraints import Constraint, Point
-from .errors import InputError, MetadeformWarning, SpecError, require
-from .potentials import parse_potential
+from ._arrays import fmt
+from .errors import InputError, SpecError, require
+
+if TYPE_CHECKING:
+    from .constraints import Constraint
 
 __all__ = [
     "SolveReport",
-    "FitReport",
-    "FoldedFitWarning",
     "solve_exact",
     "constraint_samples",
-    "auto_radius",
-    "fit_landmarks",
-    "solve_spec",
     "DENSE_MAX",
     "MAX_CONDITION",
     "DEFAULT_SAMPLES",
@@ -67,16 +61,7 @@ DENSE_MAX = 1000
 MAX_CONDITION = 1e12
 #: Default samples per edge or axis of a sampled constraint.
 DEFAULT_SAMPLES = 16
-#: Multiple of the median nearest-neighbour spacing of the landmarks that ``radius="auto"`` uses.
-AUTO_SPACING = 2.0
-#: Multiple of (largest landmark displacement x the potential's largest slope) under which
-#: ``radius="auto"`` never goes (a single constraint of that radius cannot fold).
-AUTO_FOLD_MARGIN = 2.0
 _SAMPLED = ("segment", "polyline", "bezier", "polygon", "triangle", "sphere", "box", "capsule", "mesh", "points")
-
-
-class FoldedFitWarning(MetadeformWarning):
-    """The fitted warp folds space (det J <= 0) at some landmarks or check points."""
 
 
 @dataclass(frozen=True)
@@ -406,211 +391,3 @@ def _sparse(r, c, v, m, K, B, square):
     if not np.isfinite(X).all():
         cond = math.inf
     return X, cond, "1-norm estimate", method
-
-
-# -- landmark fitting ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FitReport:
-    """What :func:`fit_landmarks` made.
-
-    Attributes
-    ----------
-    spec : dict
-        A plain spec (point constraints with the solved offsets, no ``"solve"`` key).
-    solve : SolveReport
-    radius : float
-        The influence radius of every landmark, world units.
-    min_det : float
-        Smallest det J at the landmarks and check points.
-    folded_landmarks : (M,) int64 ndarray
-        Indices of the landmarks where det J <= 0.
-    folded_points : int
-        Check points where det J <= 0.
-    """
-
-    spec: dict
-    solve: SolveReport
-    radius: float
-    min_det: float
-    folded_landmarks: np.ndarray
-    folded_points: int
-
-
-def auto_radius(source: Any, target: Any, potential: Any = "wyvill") -> float:
-    """The landmark radius of ``radius="auto"``.
-
-    R = max(AUTO_SPACING x the median nearest-neighbour distance of the sources,
-    AUTO_FOLD_MARGIN x the largest |target - source| x the potential's largest slope): wide
-    enough for neighbouring landmarks' regions to overlap (a smooth warp between them), and wide
-    enough that no single landmark can fold space (|dD| max|f'| / R < 1 / AUTO_FOLD_MARGIN).
-
-    Parameters
-    ----------
-    source, target : (K, 3) array_like
-        World units.
-    potential : str or dict
-        The landmarks' potential.
-
-    Returns
-    -------
-    float
-        World units.
-
-    Raises
-    ------
-    InputError
-        When neither rule gives a length (one landmark that does not move).
-    """
-    src, dst = as_points64(source, "source"), as_points64(target, "target")
-    spacing = 0.0
-    if len(src) > 1:
-        tree = require("scipy.spatial", "radius='auto'", "pip install 'metadeform[solve]'").cKDTree(src)
-        d, _ = tree.query(src, k=2)
-        spacing = float(np.median(d[:, 1]))
-    slope = parse_potential(potential, "potential").max_slope()
-    reach = float(np.linalg.norm(dst - src, axis=1).max()) if len(src) else 0.0
-    radius = max(AUTO_SPACING * spacing, AUTO_FOLD_MARGIN * slope * reach)
-    if not radius > 0:
-        raise InputError("radius: 'auto' needs two distinct landmarks or one that moves; give --radius")
-    return radius
-
-
-def fit_landmarks(
-    source: Any,
-    target: Any,
-    *,
-    radius: float | str = "auto",
-    potential: Any = "wyvill",
-    check_on: Any = None,
-    max_condition: float = MAX_CONDITION,
-    threads: int | None = None,
-) -> FitReport:
-    """Point constraints whose solved offsets move each source landmark exactly onto its target.
-
-    Parameters
-    ----------
-    source, target : (K, 3) array_like
-        Landmark positions, world units; the rows pair up.
-    radius : float or "auto"
-        Influence radius of every landmark, world units; ``"auto"``: :func:`auto_radius`.
-    potential : str or dict
-        Potential of the landmarks (``"wyvill"`` by default).
-    check_on : (N, 3) array_like, optional
-        More points where the fold check (det J <= 0) is made, e.g. the scan's vertices.
-    max_condition : float
-        Largest condition number accepted (see :func:`solve_exact`).
-    threads : int, optional
-        Worker threads (all cores by default).
-
-    Returns
-    -------
-    FitReport
-        Its ``spec`` works with ``metadeform deform`` and ``batch`` as it is.
-
-    Warns
-    -----
-    FoldedFitWarning
-        When det J <= 0 at a landmark or check point (the warp folds space there).
-
-    Raises
-    ------
-    InputError
-        Mismatched shapes, non-finite landmarks, a bad radius.
-    SpecError
-        Two landmarks with the same source, or an ill-conditioned system.
-    """
-    from .deformer import Deformer
-
-    src = as_points64(source, "source")
-    dst = as_points64(target, "target")
-    if src.shape != dst.shape:
-        raise InputError(f"target: expected shape {src.shape} (one per source), got {dst.shape}")
-    for name, arr in (("source", src), ("target", dst)):
-        if not np.isfinite(arr).all():
-            bad = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
-            raise InputError(f"{name}[{bad}]: not finite ({fmt(arr[bad])})")
-    if len(src) == 0:
-        raise InputError("source: no landmarks")
-    if isinstance(radius, str):
-        if radius != "auto":
-            raise InputError(f"radius: expected a number > 0 or 'auto', got {radius!r}")
-        R = auto_radius(src, dst, potential)
-    else:
-        R = float(radius)
-        if isinstance(radius, bool) or not (math.isfinite(R) and R > 0):
-            raise InputError(f"radius: must be > 0, got {fmt(radius)}")
-    _, first, inverse = np.unique(src, axis=0, return_index=True, return_inverse=True)
-    dup = np.flatnonzero(first[inverse.reshape(-1)] != np.arange(len(src)))
-    if dup.size:
-        i = int(first[inverse.reshape(-1)][dup[0]])
-        raise SpecError(f"source[{dup[0]}]: the same point as source[{i}] ({fmt(src[i])}); remove one of them")
-    items = [Point(center=s, radius=R, offset=t - s, potential=potential) for s, t in zip(src, dst, strict=True)]
-    report = solve_exact(items, max_condition=max_condition, threads=threads)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", MetadeformWarning)  # the fold check below says it plainly
-        d = Deformer(report.constraints, threads=threads)
-    at = d.check(src)
-    min_det, folded_pts = at.min_det, 0
-    if check_on is not None:
-        extra = d.check(as_points64(check_on, "check_on"))
-        min_det, folded_pts = min(min_det, extra.min_det), int(extra.folded.size)
-    if at.folded.size or folded_pts:
-        where = (
-            [f"{at.folded.size} of {len(src)} landmarks (first: source[{int(at.folded[0])}])"] if at.folded.size else []
-        )
-        where += [f"{folded_pts} check points"] if folded_pts else []
-        warnings.warn(
-            f"the fitted warp folds space (det J <= 0, min {min_det:.3g}) at {' and '.join(where)}; "
-            f"use a larger radius than {R:.6g}",
-            FoldedFitWarning,
-            stacklevel=2,
-        )
-    spec = {
-        "description": f"landmark fit: {len(src)} landmarks, radius {R:.6g}, solved offsets (exact at the landmarks)",
-        "constraints": [c.to_dict() for c in report.constraints],
-    }
-    return FitReport(spec, report, R, float(min_det), at.folded, folded_pts)
-
-
-def solve_spec(
-    source: Any,
-    *,
-    samples: int = DEFAULT_SAMPLES,
-    max_condition: float = MAX_CONDITION,
-    threads: int | None = None,
-) -> tuple[dict, SolveReport]:
-    """Solve a spec's constraints exactly and return the spec with the solved offsets written in.
-
-    Parameters
-    ----------
-    source : dict or path
-        A spec (``"solve": "exact"`` or not: it is solved either way).
-    samples, max_condition, threads
-        See :func:`solve_exact`.
-
-    Returns
-    -------
-    spec : dict
-        The spec as given, each constraint entry with its solved ``offset`` and without the
-        ``"solve"`` key: a plain spec that any client (MeshLab scripts included) evaluates to the
-        exact deformation.
-    report : SolveReport
-    """
-    from .spec import keyed_values, load_spec, parse_constraints, spec_dir
-
-    spec = load_spec(source)
-    keyed = keyed_values(spec) if isinstance(spec.get("constraints"), list) else {}
-    if keyed:
-        raise SpecError(
-            f'solve: {next(iter(keyed))} is keyed; a keyed spec with "solve": "exact" is solved at every '
-            "frame when it is deformed, and metadeform solve writes one plain spec: give it a spec without keys"
-        )
-    plain = {k: v for k, v in spec.items() if k != "solve"}
-    report = solve_exact(
-        parse_constraints(plain, base_dir=spec_dir(source)),
-        samples=samples,
-        max_condition=max_condition,
-        threads=threads,
-    )
-    entries = [dict(e, offset=report.offsets[i].tolist()) for i, e in enumerate(plain["constraints"])]
-    return dict(plain, constraints=entries), report

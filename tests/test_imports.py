@@ -187,7 +187,7 @@ MISSING = [
     ("rich", "from metadeform.animate import _progress; _progress(True, 3)", "render"),
     ("fsspec", "from metadeform.batch.storage import filesystem; filesystem('s3://bucket/scans')", "batch"),
     ("distributed", "from metadeform.batch.cluster import connect; connect('tcp://127.0.0.1:9')", "batch"),
-    ("scipy", "from metadeform.solve import auto_radius as a; import numpy as n; a(n.eye(3), n.eye(3))", "solve"),
+    ("scipy", "from metadeform.fit import auto_radius as a; import numpy as n; a(n.eye(3), n.eye(3))", "solve"),
     ("PIL", "from metadeform.gallery import fields; fields.label(__import__('numpy').zeros((4, 4, 3)), 'x')", "render"),
     ("laspy", "import metadeform.io as io; open('x.las', 'wb').write(b'LASF' + bytes(400)); io.read('x.las')", "scans"),
     ("pyproj", "import metadeform.crs as c; c._pyproj()", "scans"),

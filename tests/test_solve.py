@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from reference import constraint_field, reference_displacement, transform_delta
 
 import metadeform as md
-from metadeform import solve
+from metadeform import fit as mdfit
+from metadeform import solve, solved
 from metadeform.cli import main
 from metadeform.errors import InputError, MetadeformWarning, SpecError
 from metadeform.spec import parse_constraints
@@ -275,7 +276,7 @@ def test_keyed_specs_are_solved_per_frame_not_written_back(tmp_path):
     other = {"kind": "point", "center": [0.2, 0, 0], "radius": 0.5, "offset": [0, 0.1, 0]}
     spec = {"constraints": [entry, other], "solve": "exact"}
     with pytest.raises(SpecError, match=r"solve: constraints\[0\]\.offset is keyed"):
-        solve.solve_spec(spec)
+        solved.solve_spec(spec)
     from metadeform.spec import spec_at
 
     d = md.Deformer.from_spec(spec_at(spec, 1.0))  # a frame: solved like any spec
@@ -305,7 +306,7 @@ def test_fit_moves_every_source_onto_its_target(k, seed):
     src, dst = landmarks(np.random.default_rng(seed), k)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MetadeformWarning)  # folds are tested below
-        fit = solve.fit_landmarks(src, dst)
+        fit = mdfit.fit_landmarks(src, dst)
         d = md.Deformer.from_spec(fit.spec)  # the spec as written: plain point constraints
     assert np.abs(d(src) - dst).max() < 1e-9
     assert all(e["kind"] == "point" and e["radius"] == fit.radius for e in fit.spec["constraints"])
@@ -318,43 +319,43 @@ def test_auto_radius_rule(rng):
     nn = cKDTree(src).query(src, k=2)[0][:, 1]
     slope = md.Point(center=[0, 0, 0], radius=1.0, offset=[0, 0, 0]).potential.max_slope()
     want = max(2.0 * np.median(nn), 2.0 * slope * np.linalg.norm(dst - src, axis=1).max())
-    assert solve.auto_radius(src, dst) == pytest.approx(want)
-    one = solve.auto_radius(src[:1], src[:1] + [0.1, 0, 0])
+    assert mdfit.auto_radius(src, dst) == pytest.approx(want)
+    one = mdfit.auto_radius(src[:1], src[:1] + [0.1, 0, 0])
     assert one == pytest.approx(2.0 * slope * 0.1)
     with pytest.raises(InputError, match=r"radius: 'auto' needs two distinct landmarks or one that moves"):
-        solve.auto_radius(src[:1], src[:1])
+        mdfit.auto_radius(src[:1], src[:1])
 
 
 def test_fit_warns_when_the_warp_folds(rng):
     src = np.array([[0, 0, 0], [0.05, 0, 0.0]])
     dst = src + [[0.2, 0, 0], [-0.2, 0, 0]]  # crossing landmarks: the warp must fold
-    with pytest.warns(solve.FoldedFitWarning, match=r"the fitted warp folds space \(det J <= 0, min -?[0-9.e+-]+\) at"):
-        fit = solve.fit_landmarks(src, dst, radius=0.5)
+    with pytest.warns(mdfit.FoldedFitWarning, match=r"the fitted warp folds space \(det J <= 0, min -?[0-9.e+-]+\) at"):
+        fit = mdfit.fit_landmarks(src, dst, radius=0.5)
     assert fit.folded_landmarks.size > 0 and fit.min_det <= 0
 
 
 def test_fit_check_on_points(rng):
     src = np.array([[0, 0, 0.0]])
     dst = np.array([[0.3, 0, 0.0]])
-    with pytest.warns(solve.FoldedFitWarning, match=r"check points"):
-        fit = solve.fit_landmarks(src, dst, radius=0.25, check_on=rng.uniform(-0.3, 0.3, (2000, 3)))
+    with pytest.warns(mdfit.FoldedFitWarning, match=r"check points"):
+        fit = mdfit.fit_landmarks(src, dst, radius=0.25, check_on=rng.uniform(-0.3, 0.3, (2000, 3)))
     assert fit.folded_points > 0
 
 
 def test_fit_errors(rng):
     src, dst = landmarks(rng, 5)
     with pytest.raises(SpecError, match=r"source\[3\]: the same point as source\[1\]"):
-        solve.fit_landmarks(np.vstack([src[:3], src[1:2]]), np.vstack([dst[:3], dst[1:2]]))
+        mdfit.fit_landmarks(np.vstack([src[:3], src[1:2]]), np.vstack([dst[:3], dst[1:2]]))
     with pytest.raises(InputError, match=r"target: expected shape \(5, 3\) \(one per source\), got \(4, 3\)"):
-        solve.fit_landmarks(src, dst[:4])
+        mdfit.fit_landmarks(src, dst[:4])
     with pytest.raises(InputError, match=r"radius: must be > 0, got -1"):
-        solve.fit_landmarks(src, dst, radius=-1)
+        mdfit.fit_landmarks(src, dst, radius=-1)
     with pytest.raises(InputError, match=r"radius: expected a number > 0 or 'auto', got 'big'"):
-        solve.fit_landmarks(src, dst, radius="big")
+        mdfit.fit_landmarks(src, dst, radius="big")
     bad = src.copy()
     bad[2, 1] = np.nan
     with pytest.raises(InputError, match=r"source\[2\]: not finite"):
-        solve.fit_landmarks(bad, dst)
+        mdfit.fit_landmarks(bad, dst)
 
 
 def test_cli_fit_csv_then_deform(tmp_path, capsys, rng):

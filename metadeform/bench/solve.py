@@ -13,7 +13,8 @@ import numpy as np
 from ..constraints import Point, Segment
 from ..deformer import Deformer
 from ..errors import MetadeformWarning
-from ..solve import fit_landmarks, solve_exact
+from ..fit import fit_landmarks
+from ..solve import solve_exact
 from ._timing import interleaved, time_median
 
 __all__ = ["rows", "landmarks"]
@@ -33,7 +34,7 @@ def landmarks(k: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
     """Rows of the solve section.
 
-    * ``fit``: :func:`metadeform.solve.fit_landmarks` (radius ``"auto"``) for K = 10 to 10,000
+    * ``fit``: :func:`metadeform.fit.fit_landmarks` (radius ``"auto"``) for K = 10 to 10,000
       landmarks: the solve's wall time (median of up to ``repeat`` runs within a time budget), its
       method, condition number, nonzeros of A and worst residual at the landmarks (the deformer
       with the solved offsets evaluated there, world units, in a cube of side 1);

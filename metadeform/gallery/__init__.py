@@ -134,17 +134,6 @@ def _model(points: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = No
     return model_mesh(points, faces, colors)
 
 
-def _heat_colors(fraction: np.ndarray) -> np.ndarray:
-    """Vertex colors in [0, 1]: the mesh color where nothing moves, the heat map of fig. 1 elsewhere."""
-    from ..render import MESH_COLOR
-    from .fields import colormap
-
-    f = np.clip(np.asarray(fraction, dtype=np.float64), 0.0, 1.0)
-    heat = colormap(f)
-    heat[f <= 1e-9] = MESH_COLOR
-    return heat
-
-
 def _focus(deformer: Any, points: np.ndarray, pad: float = 0.15) -> np.ndarray:
     """A box around what the constraints reach of the model (their influence bounds, clipped to
     the model's box), grown by ``pad`` of its size."""
@@ -190,11 +179,11 @@ def before_after(
     (height, 2 width + 8, 3) uint8 ndarray
     """
     from .. import render, viz
-    from ..demo import moved_spec
+    from ..frames import heat_colors, moved_spec
 
     moved = deformer(points)
     largest = max(float(np.linalg.norm(c.offset)) for c in deformer.constraints) or 1.0
-    heat = _heat_colors(np.linalg.norm(moved - points, axis=1) / largest)
+    heat = heat_colors(np.linalg.norm(moved - points, axis=1) / largest)
     before = [_model(points, faces)] + viz.constraint_geometry(deformer)
     after = [_model(moved, faces, heat)] + viz.constraint_geometry(
         moved_spec(deformer), influence=False, offsets=False, solid=False
@@ -244,6 +233,7 @@ def fig1_slices(out: str, s: Settings, **_: Any) -> dict[str, str]:
 def fig1_closeups(out: str, s: Settings, cow: Any, **_: Any) -> dict[str, str]:
     from .. import render, viz
     from ..deformer import Deformer
+    from ..frames import heat_colors
     from .fields import label
 
     require("open3d", "metadeform.gallery", "pip install 'metadeform[render]'")
@@ -257,7 +247,7 @@ def fig1_closeups(out: str, s: Settings, cow: Any, **_: Any) -> dict[str, str]:
         c = d.to_spec()["constraints"][0]
         disp = d.displacement(pts)
         frac = np.linalg.norm(disp, axis=1) / np.linalg.norm(c["offset"])
-        mesh = _model(pts + disp, faces, _heat_colors(frac))
+        mesh = _model(pts + disp, faces, heat_colors(frac))
         center, radius = np.asarray(c["center"]), float(c["radius"])
         box = np.stack([center - 1.1 * radius, center + 1.1 * radius])
         cam = render.camera_for(box, direction=(-1.0, 0.3, 0.45), margin=0.75)
@@ -303,10 +293,10 @@ def _animation(
     name: str, spec: str, direction: Sequence[float], up: Sequence[float] = (0.0, 1.0, 0.0), fine: bool = False
 ) -> Callable:
     def figure(out: str, s: Settings, cow: Any, cow_file: str, **_: Any) -> dict[str, str]:
-        from .. import io, render, viz
-        from ..animate import animate, frame_specs, write_movie
+        from .. import io, render
+        from ..animate import animate, frame_specs
         from ..deformer import Deformer
-        from ..demo import moved_spec
+        from ..frames import render_frames, write_movie
 
         require("open3d", "metadeform.gallery", "pip install 'metadeform[render]'")
         frames_dir = os.path.join(out, f"{name}_frames")
@@ -315,23 +305,18 @@ def _animation(
             cow = io.read(cow_file)
         report = animate(_spec(spec), cow_file, frames_dir, frames=s.frames, progress=False)
         specs = frame_specs(_spec(spec), s.frames)[1]
-        last = Deformer.from_spec(specs[-1])
-        box = _focus(last, cow.points)
-        # the surface colored by the fraction of the largest offset it moves; the constraint drawn
-        # where it pulls space to, on the first frame at rest with its region and the last offset
-        cam = render.camera_for(box, direction=direction, up=up, margin=0.75)
-        largest = max(float(np.linalg.norm(c.offset)) for c in last.constraints) or 1.0
-        images = []
-        for k, frame in enumerate(report.frames):
-            g = io.read(frame)
-            frac = np.linalg.norm(g.points - cow.points, axis=1) / largest
-            geoms = [_model(g.points, cow.faces, _heat_colors(frac))]
-            if k == 0:  # the constraint at rest, its region of influence, the last frame's offset
-                geoms += viz.constraint_geometry(specs[0], offsets=False, solid=False)
-                geoms += viz.constraint_geometry(specs[-1], influence=False, solid=False)
-            else:
-                geoms += viz.constraint_geometry(moved_spec(specs[k]), influence=False, offsets=False, solid=False)
-            images.append(render.render_geometries(geoms, camera=cam, width=s.width, height=s.height))
+        box = _focus(Deformer.from_spec(specs[-1]), cow.points)
+        images = render_frames(
+            report.frames,
+            specs,
+            rest=cow.points,
+            width=s.width,
+            height=s.height,
+            direction=direction,
+            up=up,
+            box=box,
+            margin=0.75,
+        )
         gif, mp4 = write_movie(images, os.path.join(out, name), fps=s.fps)
         png = os.path.join(out, f"{name}.png")
         render.write_png(_strip(images, s.strip), png)
@@ -411,7 +396,7 @@ def run_gallery(
         If pymeshlab (the cow), Open3D (rendering), Pillow or imageio is missing.
     """
     from .. import io
-    from ..demo import cow_path
+    from ..models import cow_path
     from .teapot import write_teapot
 
     s = settings or Settings()

@@ -13,7 +13,7 @@ from metadeform import io as mdio
 
 def _cow():
     pytest.importorskip("pymeshlab")
-    from metadeform.demo import cow_path
+    from metadeform.models import cow_path
 
     return mdio.read(cow_path())
 
