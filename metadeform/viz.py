@@ -20,7 +20,19 @@ import numpy as np
 from .constraints import entry_points
 from .errors import require
 
-__all__ = ["constraint_geometry", "constraint_dicts", "model_mesh", "COLORS"]
+__all__ = [
+    "constraint_geometry",
+    "constraint_dicts",
+    "model_mesh",
+    "COLORS",
+    "ANALYTIC_KINDS",
+    "influence_wire",
+    "influence_radius",
+    "offset_anchor",
+    "curve_path",
+    "constraints_span",
+    "constraint_wire",
+]
 
 #: Colors (RGB in [0, 1]) of the drawn parts.
 COLORS = {
@@ -333,6 +345,154 @@ def _arrow(o3d, origin, offset, scale, color):
     return m
 
 
+# -- the numpy pieces of a constraint's picture (shared with metadeform.edit) ----------------------
+#: The kinds drawn from their own geometry; the others (grid-backed: mesh, points, vdb) are drawn by
+#: their influence bounds only.
+ANALYTIC_KINDS = ("point", "segment", "polyline", "bezier", "polygon", "triangle", "sphere", "box", "capsule")
+
+
+def influence_radius(c: dict) -> float:
+    """R of a constraint spec dict (the largest of an anisotropic point's ``radii``), world units."""
+    return float(c["radius"]) if c.get("radius") is not None else float(np.max(c["radii"]))
+
+
+def constraints_span(cons: list[dict]) -> float:
+    """The largest extent of the constraints' own points (0 for fewer than two), world units."""
+    pts = [entry_points(c) for c in cons if c["kind"] in ANALYTIC_KINDS]
+    all_pts = np.vstack(pts) if pts else np.zeros((0, 3))
+    return float(np.ptp(all_pts, axis=0).max()) if len(all_pts) > 1 else 0.0
+
+
+def curve_path(c: dict) -> np.ndarray:
+    """The polyline drawn for a segment, polyline or Bezier curve (sampled, 96 points), ``(M, 3)``."""
+    if c["kind"] == "segment":
+        return np.asarray([c["start"], c["end"]], float)
+    if c["kind"] == "polyline":
+        return np.asarray(c["points"], float)
+    return _bezier_curve(np.asarray(c["control_points"], float))
+
+
+def influence_wire(c: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """The region of influence of an analytic constraint as a wireframe.
+
+    Parameters
+    ----------
+    c : dict
+        A constraint's spec dict, defaults filled in (:func:`constraint_dicts`).
+
+    Returns
+    -------
+    (points, lines) or None
+        ``(M, 3) float64`` vertices, world units, and ``(L, 2) int`` index pairs: the points within
+        R of the constraint in its metric (see :func:`constraint_geometry`); None for the kinds
+        not in :data:`ANALYTIC_KINDS`.
+    """
+    kind = c["kind"]
+    R = influence_radius(c)
+    if kind == "point":
+        return _unit_ball_wire(
+            c.get("metric", "euclidean"),
+            np.asarray(c["center"], float),
+            R,
+            rotation=c.get("rotation"),
+            radii=c.get("radii"),
+        )
+    if kind in ("segment", "polyline", "bezier"):
+        path = curve_path(c)
+        if kind == "bezier":
+            tube_path = path[:: max(1, len(path) // 12)]
+            if not np.array_equal(tube_path[-1], path[-1]):
+                tube_path = np.vstack([tube_path, path[-1:]])
+        else:
+            tube_path = path
+        return _tube_wire(tube_path, R)
+    if kind in ("polygon", "triangle"):
+        verts = np.asarray(c["vertices"], float)
+        normal = _polygon_frame(verts)[1]
+        parts = [(verts + s * R * normal, _polyline_lines(len(verts), closed=True)) for s in (-1, 1)]
+        parts.append(_tube_wire(verts, R, closed=True, n_long=4))
+        return _merge_lines(parts)
+    if kind == "sphere":
+        return _sphere_wire(np.asarray(c["center"], float), float(c["sphere_radius"]) + R)
+    if kind == "box":
+        center = np.asarray(c["center"], float)
+        h = np.asarray(c["half_extents"], float)
+        axes = np.asarray(c.get("rotation", np.eye(3)), float).T  # rows: the box axes in world coordinates
+        parts = [_rounded_rect(center, axes[i], axes[j], h[i], h[j], R) for i, j in ((0, 1), (1, 2), (2, 0))]
+        return _merge_lines(parts)
+    if kind == "capsule":
+        ends = np.stack([np.asarray(c["start"], float), np.asarray(c["end"], float)])
+        return _tube_wire(ends, float(c["capsule_radius"]) + R)
+    return None
+
+
+def constraint_wire(c: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """An analytic constraint itself as a wireframe (what ``solid=False`` draws, as numpy).
+
+    Parameters
+    ----------
+    c : dict
+        A constraint's spec dict, defaults filled in (:func:`constraint_dicts`).
+
+    Returns
+    -------
+    (points, lines) or None
+        ``(M, 3) float64`` vertices, world units, and ``(L, 2) int`` index pairs: a point's small
+        ring triple (5% of R), a curve's polyline (a Bezier curve sampled, its control polygon
+        appended), a polygon's outline, a sphere's or capsule's wireframe, a box's 12 edges; None
+        for the kinds not in :data:`ANALYTIC_KINDS`.
+    """
+    kind = c["kind"]
+    if kind == "point":
+        center = np.asarray(c["center"], float)
+        rr = 0.05 * influence_radius(c)
+        return _merge_lines([_ring_parts(center, axis, rr, n=16) for axis in np.eye(3)])
+    if kind in ("segment", "polyline", "bezier"):
+        path = curve_path(c)
+        parts = [(path, _polyline_lines(len(path)))]
+        if kind == "bezier":
+            ctrl = np.asarray(c["control_points"], float)
+            parts.append((ctrl, _polyline_lines(len(ctrl))))
+        return _merge_lines(parts)
+    if kind in ("polygon", "triangle"):
+        verts = np.asarray(c["vertices"], float)
+        return verts, _polyline_lines(len(verts), closed=True)
+    if kind == "sphere":
+        return _sphere_wire(np.asarray(c["center"], float), float(c["sphere_radius"]), n_lat=3, n_lon=4)
+    if kind == "box":
+        h = np.asarray(c["half_extents"], float)
+        rot = np.asarray(c.get("rotation", np.eye(3)), float)
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+        lines = np.array([[i, j] for i in range(8) for j in range(i + 1, 8) if np.abs(signs[i] - signs[j]).sum() == 2])
+        return (signs * h) @ rot.T + np.asarray(c["center"], float), lines
+    if kind == "capsule":
+        ends = np.stack([np.asarray(c["start"], float), np.asarray(c["end"], float)])
+        return _tube_wire(ends, float(c["capsule_radius"]))
+    return None
+
+
+def offset_anchor(c: dict) -> np.ndarray | None:
+    """Where a constraint's offset arrow starts, ``(3,) float64``, world units: the centre of a
+    point, sphere or box, the middle (by length) of a curve, a polygon's centroid, a capsule's
+    midpoint; None for the kinds not in :data:`ANALYTIC_KINDS`."""
+    kind = c["kind"]
+    if kind in ("point", "sphere", "box"):
+        return np.asarray(c["center"], float)
+    if kind in ("segment", "polyline", "bezier"):
+        path = curve_path(c)
+        lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        half = 0.5 * lengths.sum()
+        k = min(int(np.searchsorted(np.cumsum(lengths), half)), len(lengths) - 1)
+        before = np.cumsum(lengths)[k] - lengths[k]
+        t = (half - before) / lengths[k] if lengths[k] > 0 else 0.0
+        return path[k] + t * (path[k + 1] - path[k])
+    if kind in ("polygon", "triangle"):
+        return np.asarray(c["vertices"], float).mean(axis=0)
+    if kind == "capsule":
+        return 0.5 * (np.asarray(c["start"], float) + np.asarray(c["end"], float))
+    return None
+
+
 # -- public ---------------------------------------------------------------------------------------
 def model_mesh(points: np.ndarray, faces: np.ndarray, colors: np.ndarray | None = None) -> Any:
     """The model itself (a mesh being deformed) as an Open3D mesh, with vertex normals.
@@ -395,64 +555,33 @@ def constraint_geometry(
     col = dict(COLORS, **(colors or {}))
     out = []
     cons = constraint_dicts(spec_or_deformer)
-    all_pts = np.vstack([entry_points(c) for c in cons]) if cons else np.zeros((0, 3))
-    span = float(np.ptp(all_pts, axis=0).max()) if len(all_pts) > 1 else 0.0
+    span = constraints_span(cons)
     for c in cons:
-        R = float(c["radius"]) if c.get("radius") is not None else float(np.max(c["radii"]))
-        scale = max(span, R)
         kind = c["kind"]
-        metric = c.get("metric", "euclidean")
-        anchor = None
+        if kind not in ANALYTIC_KINDS:  # grid-backed kinds (metadeform.vdb) and future kinds: not drawn
+            continue
+        scale = max(span, influence_radius(c))
+        wire = influence_wire(c) if influence else None
         if kind == "point":
-            center = np.asarray(c["center"], float)
-            radii, rot = c.get("radii"), c.get("rotation")
-            rr = 0.05 * (float(np.mean(radii)) if radii is not None else R)
-            out.append(_sphere_mesh(o3d, center, rr, col["constraint"]))
-            if influence:
-                out.append(
-                    _lineset(o3d, *_unit_ball_wire(metric, center, R, rotation=rot, radii=radii), col["influence"])
-                )
-            anchor = center
+            radii = c.get("radii")
+            rr = 0.05 * (float(np.mean(radii)) if radii is not None else influence_radius(c))
+            out.append(_sphere_mesh(o3d, np.asarray(c["center"], float), rr, col["constraint"]))
         elif kind in ("segment", "polyline", "bezier"):
-            if kind == "segment":
-                path = np.asarray([c["start"], c["end"]], float)
-            elif kind == "polyline":
-                path = np.asarray(c["points"], float)
-            else:
+            path = curve_path(c)
+            if kind == "bezier":
                 ctrl = np.asarray(c["control_points"], float)
-                path = _bezier_curve(ctrl)
                 out.append(_lineset(o3d, ctrl, _polyline_lines(len(ctrl)), col["control"]))
             out.append(_lineset(o3d, path, _polyline_lines(len(path)), col["constraint"]))
             # a thin tube makes the curve visible where wide lines are not supported
             for a, b in zip(path[:-1], path[1:]):
                 out.append(_capsule_mesh(o3d, a, b, 0.012 * scale, col["constraint"], n=12, n_cap=2))
-            if influence:
-                if kind == "bezier":
-                    tube_path = path[:: max(1, len(path) // 12)]
-                    if not np.array_equal(tube_path[-1], path[-1]):
-                        tube_path = np.vstack([tube_path, path[-1:]])
-                else:
-                    tube_path = path
-                out.append(_lineset(o3d, *_tube_wire(tube_path, R), col["influence"]))
-            lengths = np.linalg.norm(np.diff(path, axis=0), axis=1)
-            half = 0.5 * lengths.sum()
-            k = int(np.searchsorted(np.cumsum(lengths), half))
-            k = min(k, len(lengths) - 1)
-            before = np.cumsum(lengths)[k] - lengths[k]
-            t = (half - before) / lengths[k] if lengths[k] > 0 else 0.0
-            anchor = path[k] + t * (path[k + 1] - path[k])
         elif kind in ("polygon", "triangle"):
             verts = np.asarray(c["vertices"], float)
-            center, normal, u, v = _polygon_frame(verts)
+            center, _, u, v = _polygon_frame(verts)
             xy = np.stack([(verts - center) @ u, (verts - center) @ v], axis=1)
             if solid:
                 out.append(_mesh(o3d, verts, _ear_clip(xy), col["constraint"], two_sided=True))
             out.append(_lineset(o3d, verts, _polyline_lines(len(verts), closed=True), col["constraint"]))
-            if influence:
-                parts = [(verts + s * R * normal, _polyline_lines(len(verts), closed=True)) for s in (-1, 1)]
-                parts.append(_tube_wire(verts, R, closed=True, n_long=4))
-                out.append(_lineset(o3d, *_merge_lines(parts), col["influence"]))
-            anchor = center
         elif kind == "sphere":
             center = np.asarray(c["center"], float)
             rs = float(c["sphere_radius"])
@@ -460,9 +589,6 @@ def constraint_geometry(
                 out.append(_sphere_mesh(o3d, center, rs, col["constraint"]))
             else:
                 out.append(_lineset(o3d, *_sphere_wire(center, rs, n_lat=3, n_lon=4), col["constraint"]))
-            if influence:
-                out.append(_lineset(o3d, *_sphere_wire(center, rs + R), col["influence"]))
-            anchor = center
         elif kind == "box":
             center = np.asarray(c["center"], float)
             h = np.asarray(c["half_extents"], float)
@@ -476,11 +602,6 @@ def constraint_geometry(
                 out.append(m)
             else:
                 out.append(o3d.geometry.LineSet.create_from_triangle_mesh(m).paint_uniform_color(col["constraint"]))
-            if influence:
-                axes = rot.T  # rows: the box axes in world coordinates
-                parts = [_rounded_rect(center, axes[i], axes[j], h[i], h[j], R) for i, j in ((0, 1), (1, 2), (2, 0))]
-                out.append(_lineset(o3d, *_merge_lines(parts), col["influence"]))
-            anchor = center
         elif kind == "capsule":
             start, end = np.asarray(c["start"], float), np.asarray(c["end"], float)
             rc = float(c["capsule_radius"])
@@ -488,13 +609,10 @@ def constraint_geometry(
                 out.append(_capsule_mesh(o3d, start, end, rc, col["constraint"]))
             else:
                 out.append(_lineset(o3d, *_tube_wire(np.stack([start, end]), rc), col["constraint"]))
-            if influence:
-                out.append(_lineset(o3d, *_tube_wire(np.stack([start, end]), rc + R), col["influence"]))
-            anchor = 0.5 * (start + end)
-        else:  # grid-backed kinds (metadeform.vdb) and future kinds: not drawn
-            continue
+        if wire is not None:
+            out.append(_lineset(o3d, *wire, col["influence"]))
         if offsets:
-            arrow = _arrow(o3d, anchor, c["offset"], scale, col["offset"])
+            arrow = _arrow(o3d, offset_anchor(c), c["offset"], scale, col["offset"])
             if arrow is not None:
                 out.append(arrow)
     return out
