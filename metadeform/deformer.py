@@ -3,6 +3,10 @@
 Evaluated by the C++ core in one parallel pass over the points, with the GIL released; each point
 looks only at the constraints whose influence bounds contain it (a uniform grid over the bounds
 when there are many constraints).
+
+With a global base B(P) = A P + t (a spec's ``"base"``, docs/paper.md section 11.8) the warp is
+Deform(P) = B(P) + sum_i dD_i f(r(P, C_i), R_i), the local terms evaluated at the original P and
+the affine part applied over whole arrays in numpy; its Jacobian is A + sum_i dD_i grad f_i^T.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from ._arrays import as_out, as_points, as_weights
 from .constraints import Constraint
 from .errors import InputError, MetadeformWarning
 from .mask import Mask, parse_mask
-from .spec import load_spec, parse_constraints, spec_dir
+from .spec import load_spec, parse_constraints, spec_base, spec_dir
+from .transform import parse_base
 
 __all__ = ["Deformer", "CheckReport", "FoldWarning", "as_deformer", "as_constraints"]
 
@@ -86,6 +91,11 @@ class Deformer:
         0 at the edge of a constraint's reach, where f is small and its float32 value
         inexact, differ by more ulp of their own). Other
         constraints, and float64 points, always use float64.
+    base : (4, 4) array_like or dict, optional
+        The global affine part B(P) = A P + t of the warp (a spec's ``"base"``: a 4x4 matrix
+        ``[[A, t], [0, 0, 0, 1]]`` or its spec value, :func:`metadeform.transform.parse_base`):
+        every point moves to B(P) plus the constraints' displacement at P. An identity base is no
+        base (the same results bit for bit).
 
     Examples
     --------
@@ -102,6 +112,7 @@ class Deformer:
         threads: int | None = None,
         mask: Any = None,
         precision: str = "float64",
+        base: Any = None,
     ):
         if isinstance(constraints, Constraint):
             constraints = [constraints]
@@ -130,6 +141,16 @@ class Deformer:
             if not c.outside_core:
                 c._add_to(self._ev, f"constraints[{i}]")
         self._mask = parse_mask(mask)
+        M = parse_base(base, "base")
+        #: the base's 4x4 matrix, None without one or for the identity (then nothing is added)
+        self._base = None if M is None or np.array_equal(M, np.eye(4)) else M
+        if self._base is not None and np.linalg.det(self._base[:3, :3]) < 0:
+            warnings.warn(
+                "base: the linear part has a negative determinant (a mirror): det J <= 0 wherever the "
+                "constraints do not turn it back, and Deformer.check reports those points as folded",
+                FoldWarning,
+                stacklevel=2,
+            )
         for i, c in enumerate(items):
             with np.errstate(over="ignore"):  # an offset near the float64 limit: the slope is inf
                 slope = c.max_slope() * c._reach()
@@ -157,7 +178,8 @@ class Deformer:
             Number of worker threads; all cores by default.
         """
         doc = load_spec(spec)
-        return cls(parse_constraints(doc, base_dir=spec_dir(spec)), threads=threads, mask=doc.get("mask"))
+        constraints = parse_constraints(doc, base_dir=spec_dir(spec))
+        return cls(constraints, threads=threads, mask=doc.get("mask"), base=spec_base(doc))
 
     # -- properties ------------------------------------------------------------------------------
     @property
@@ -171,6 +193,12 @@ class Deformer:
         return self._mask
 
     @property
+    def base(self) -> np.ndarray | None:
+        """The global base's 4x4 matrix ``[[A, t], [0, 0, 0, 1]]`` (read-only float64; B(P) =
+        A P + t, world units), or None (no base, or the identity)."""
+        return self._base
+
+    @property
     def threads(self) -> int | None:
         """Worker threads (None: all cores)."""
         return self._threads or None
@@ -180,29 +208,38 @@ class Deformer:
 
     def __repr__(self) -> str:
         kinds = ", ".join(c.kind for c in self._constraints[:8]) + (", ..." if len(self) > 8 else "")
-        return f"Deformer({len(self)} constraints: {kinds})"
+        return f"Deformer({len(self)} constraints: {kinds}{', and a base' if self._base is not None else ''})"
 
     def to_spec(self) -> dict:
         """The spec of this deformer (round-trips through :meth:`from_spec`)."""
         spec: dict[str, Any] = {"constraints": [c.to_dict() for c in self._constraints]}
         if self._mask is not None:
             spec["mask"] = self._mask.to_spec()
+        if self._base is not None:
+            from .transform import base_spec
+
+            spec["base"] = base_spec(self._base)
         return spec
 
     def bounds(self) -> np.ndarray:
         """Influence bounds of each constraint, ``(K, 2, 3) float64`` [lo, hi], world units.
 
-        Points outside every box do not move.
+        Points outside every box do not move, but for the base (:attr:`base`), which moves every
+        point.
         """
         core = iter(np.asarray(self._ev.bounds(), dtype=np.float64).reshape(-1, 2, 3))
         rows = [c._bounds_box() if c.outside_core else next(core) for c in self._constraints]
         return np.array(rows, dtype=np.float64).reshape(-1, 2, 3)
 
     # -- evaluation ------------------------------------------------------------------------------
-    def _run(self, points: Any, deformed: bool, weights: Any = None, out: Any = None) -> np.ndarray:
+    def _run(
+        self, points: Any, deformed: bool, weights: Any = None, out: Any = None, with_base: bool = True
+    ) -> np.ndarray:
         pts = as_points(points)
         w = None if weights is None else as_weights(weights, pts.shape[0])
         res = np.empty(pts.shape, dtype=pts.dtype) if out is None else as_out(out, pts.shape, pts.dtype)
+        if with_base and self._base is not None:
+            return self._run_base(pts, deformed, w, res)
         if self._external and np.shares_memory(res, pts):
             pts = pts.copy()  # the external terms read the points after the core wrote res
         self._ev.displace(pts, res, deformed and not self._external, self._threads, w, self._f32)
@@ -218,6 +255,30 @@ class Deformer:
                 if w is not None:
                     still = w == 0
                     res[still] = pts[still]
+        return res
+
+    def _run_base(self, pts: np.ndarray, deformed: bool, w: np.ndarray | None, res: np.ndarray) -> np.ndarray:
+        """:meth:`_run` with the base: B(P) + the constraints' displacement at P, in float64 over
+        whole arrays, into ``res``; non-finite points and points of weight 0 stay as they were."""
+        assert self._base is not None
+        P = pts.astype(np.float64)  # a copy: res may be pts itself
+        local = self._run(P, False, with_base=False)  # the sum term at the original P
+        new = P @ self._base[:3, :3].T
+        new += self._base[:3, 3]
+        new += local
+        if w is not None:  # P + w (Deform(P) - P)
+            new -= P
+            new *= w[:, None]
+            new += P
+        fin = np.isfinite(P)
+        still = ~(fin[:, 0] & fin[:, 1] & fin[:, 2])
+        if w is not None:
+            still |= w == 0
+        if still.any():
+            new[still] = P[still]
+        if not deformed:
+            new -= P
+        res[...] = new
         return res
 
     def __call__(self, points: Any, *, weights: Any = None, out: Any = None) -> np.ndarray:
@@ -246,7 +307,8 @@ class Deformer:
 
     def displacement(self, points: Any, *, weights: Any = None, out: Any = None) -> np.ndarray:
         """Displacement sum_i dD_i f(r(P, C_i), R_i) of each point (f_i(P) (T_i(P) - P) for a
-        transform constraint, :mod:`metadeform.transform`).
+        transform constraint, :mod:`metadeform.transform`); with a base, Deform(P) - P = B(P) - P
+        plus that sum.
 
         Parameters
         ----------
@@ -311,7 +373,7 @@ class Deformer:
             if out_normals is None
             else as_out(out_normals, nrm.shape, nrm.dtype, "out_normals")
         )
-        if self._external:
+        if self._external or self._base is not None:  # n' = J^-T n from the whole Jacobian
             if np.shares_memory(res, pts) or np.shares_memory(nout, pts):
                 pts = pts.copy()
             if np.shares_memory(nout, nrm):
@@ -341,7 +403,11 @@ class Deformer:
         (``start`` is the index of the first record in the file).
         """
         arr = records.array
-        if self._external or not (arr.ndim == 1 and arr.flags.c_contiguous and arr.flags.writeable):
+        if (
+            self._external
+            or self._base is not None
+            or not (arr.ndim == 1 and arr.flags.c_contiguous and arr.flags.writeable)
+        ):
             return None
         fields: dict[str, Any] = dict(arr.dtype.fields or {})
 
@@ -387,6 +453,12 @@ class Deformer:
         self._ev.jacobian(pts, out, self._threads)
         for c in self._external:
             out += c._outside_jacobian(pts, self._threads)
+        if self._base is not None:  # J = A + sum_i dD_i grad f_i^T (the identity of the core's J replaced by A)
+            out += self._base[:3, :3] - np.eye(3)
+            fin = np.isfinite(pts)
+            bad = ~(fin[:, 0] & fin[:, 1] & fin[:, 2])
+            if bad.any():  # non-finite points do not move: the identity
+                out[bad] = np.eye(3)
         if w is not None:
             eye = np.eye(3)
             out -= eye
@@ -396,7 +468,8 @@ class Deformer:
 
     def jacobian(self, points: Any, *, weights: Any = None) -> np.ndarray:
         """Jacobian of the deformation, J = I + sum_i dD_i grad f_i^T, computed analytically (a
-        transform constraint adds (T_i - P) grad f_i^T + f_i (dT_i/dP - I)).
+        transform constraint adds (T_i - P) grad f_i^T + f_i (dT_i/dP - I); a base's linear part
+        A replaces I).
 
         Parameters
         ----------
@@ -462,7 +535,7 @@ class Deformer:
         with them (e.g. ``"exact": true`` meshes) Newton's method calls back into
         :meth:`displacement` and :meth:`jacobian`, so every constraint is part of the result.
         """
-        if not self._external:
+        if not self._external and self._base is None:
             return self._ev.deform_grid(handle, tol_voxels, max_iter, self._threads)
         return _core.vdb.deform_grid(handle, self._displacement_and_jacobian, tol_voxels, max_iter)
 
@@ -485,7 +558,7 @@ class Deformer:
         """
         pts = as_points(points)
         w = None if weights is None else as_weights(weights, len(pts))
-        if self._external:  # the transform constraints' Jacobians are added in numpy
+        if self._external or self._base is not None:  # the terms outside the core added in numpy
             return _report(np.linalg.det(self._jacobian(pts, w)) if len(pts) else np.ones(0))
         det = np.empty(len(pts), dtype=np.float64)
         self._ev.det(pts, det, w, self._threads)  # one pass, no (N, 3, 3) array
@@ -526,9 +599,10 @@ def as_constraints(obj: Any, name: str = "deformer") -> tuple[Constraint, ...]:
 
 def as_deformer(obj: Any, name: str = "deformer", threads: int | None = None) -> Deformer:
     """``obj`` itself if it is a :class:`Deformer`, else a Deformer of :func:`as_constraints`
-    (with the spec's ``mask`` when ``obj`` is a spec)."""
+    (with the spec's ``mask`` and ``base`` when ``obj`` is a spec)."""
     if isinstance(obj, Deformer):
         return obj
     if isinstance(obj, (dict, str, os.PathLike)):
-        return Deformer(as_constraints(obj, name), threads=threads, mask=load_spec(obj).get("mask"))
+        doc = load_spec(obj)
+        return Deformer(as_constraints(obj, name), threads=threads, mask=doc.get("mask"), base=spec_base(doc))
     return Deformer(as_constraints(obj, name), threads=threads)

@@ -48,6 +48,17 @@ split across passes so that none exceeds :data:`MAX_EXPRESSION` characters.
 Constraint kinds a muparser expression cannot evaluate (Bezier curves, which need root finding,
 and sampled kinds such as meshes, grids or point sets) raise :class:`~metadeform.errors.SpecError`.
 
+A spec's ``base`` (the global affine part B(P) = A P + t, :func:`metadeform.spec.spec_base`) is
+MeshLab's own matrix filter, ``Matrix: Set/Copy Transformation`` (pymeshlab: ``set_matrix``, the
+same name and parameters in 2020.09 and since), applied after the coordinate pass with *Freeze
+Matrix* (coordinates and normals changed): the coordinate pass then adds A^-1 d instead of the
+displacement d, so that the vertex lands on A (P + A^-1 d) + t = B(P) + d (MeshLab reads a
+script's matrix in single precision: the filter gets A and t rounded to float32, and the
+coordinate pass, in double, the rest: X = A_f^-1 (A P + t - t_f + d)). MeshLab's matrix
+filter moves every vertex, so with a mask or ``selected_only`` the base is written into the
+coordinate functions instead (``x = a00*x+a01*y+a02*z+t0+md_dx`` under the same condition), and
+the other vertices keep their exact coordinates.
+
 The registers stay on the mesh as custom attributes after the script ran (MeshLab has no filter
 that deletes a custom attribute); they are not written by the usual mesh formats unless asked for.
 """
@@ -69,6 +80,8 @@ __all__ = [
     "mlx_text",
     "write_mlx",
     "mlx_passes",
+    "mlx_matrix",
+    "MATRIX_FILTER",
     "MAX_EXPRESSION",
     "MASK_VARIABLES",
     "EXPRESSIBLE_KINDS",
@@ -92,6 +105,22 @@ N_WEIGHT_REGISTERS = 8
 GOLDEN_ITERATIONS = 80
 
 _INVPHI = (math.sqrt(5.0) - 1.0) / 2.0  # 0.618...
+
+#: MeshLab's matrix filter (the spec's base), the same in 2020.09 and since (pymeshlab: set_matrix).
+MATRIX_FILTER = "Matrix: Set/Copy Transformation"
+_MATRIX_PARAMS = (
+    (
+        "compose",
+        "Compose with current",
+        "If selected, the new matrix will be composed with the current one (matrix=new*old)",
+    ),
+    (
+        "Freeze",
+        "Freeze Matrix",
+        "The transformation is explicitly applied, and the vertex coordinates are actually changed",
+    ),
+    ("allLayers", "Apply to all visible Layers", "If selected the filter will be applied to all visible mesh layers"),
+)
 
 
 # --------------------------------------------------------------------------------------------
@@ -530,7 +559,7 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def mlx_passes(spec: Any) -> tuple[list[tuple[str, str]], tuple[str, str, str]]:
+def mlx_passes(spec: Any, *, selected_only: bool = False) -> tuple[list[tuple[str, str]], tuple[str, str, str]]:
     """The script's computation: register passes and the final coordinate functions.
 
     Parameters
@@ -538,6 +567,9 @@ def mlx_passes(spec: Any) -> tuple[list[tuple[str, str]], tuple[str, str, str]]:
     spec : dict, str, os.PathLike or Deformer
         A deformation spec (dict or path of a ``.json``/``.toml`` file) or a
         :class:`metadeform.Deformer`.
+    selected_only : bool
+        The script moves only the selected vertices (see :func:`mlx_text`): a base is then written
+        into the coordinate functions (see :func:`mlx_matrix`).
 
     Returns
     -------
@@ -545,13 +577,52 @@ def mlx_passes(spec: Any) -> tuple[list[tuple[str, str]], tuple[str, str, str]]:
         ``(attribute name, muparser expression)`` in order, each one
         ``compute_new_custom_scalar_attribute_per_vertex`` call.
     coords : (str, str, str)
-        The ``x``, ``y``, ``z`` functions of the final ``compute_coord_by_function``.
+        The ``x``, ``y``, ``z`` functions of the final ``compute_coord_by_function``; with a base
+        applied by the matrix filter (:func:`mlx_matrix`), they add A^-1 times the displacement.
 
     Raises
     ------
     SpecError
         If the spec is invalid or a constraint cannot be expressed with MeshLab's filters.
     """
+    passes, coords, _ = _program(spec, selected_only)
+    return passes, coords
+
+
+def mlx_matrix(spec: Any, *, selected_only: bool = False) -> Any:
+    """The matrix of MeshLab's matrix filter that the script applies after its coordinate pass:
+    the spec's base rounded to single precision (MeshLab reads a script's matrix as float); the
+    coordinate pass makes up the difference in double precision.
+
+    Parameters
+    ----------
+    spec : dict, str, os.PathLike or Deformer
+        As for :func:`mlx_passes`.
+    selected_only : bool
+        As for :func:`mlx_passes`.
+
+    Returns
+    -------
+    (4, 4) float64 ndarray or None
+        The spec's base (:func:`metadeform.spec.spec_base`) in float32 values; None without a
+        base, and with a mask or ``selected_only`` (MeshLab's matrix filter moves every vertex: the
+        base is then in the coordinate functions).
+    """
+    return _program(spec, selected_only)[2]
+
+
+def _base_of(spec: Any) -> Any:
+    """The base's 4x4 matrix of a spec or a Deformer (None: none)."""
+    from .deformer import Deformer
+    from .spec import load_spec, spec_base
+
+    return spec.base if isinstance(spec, Deformer) else spec_base(load_spec(spec))
+
+
+def _program(spec: Any, selected_only: bool) -> tuple[list[tuple[str, str]], tuple[str, str, str], Any]:
+    """(register passes, coordinate functions, the matrix filter's matrix or None)."""
+    import numpy as np
+
     constraints = _constraint_dicts(spec)
 
     prog = _Program()
@@ -592,11 +663,35 @@ def mlx_passes(spec: Any) -> tuple[list[tuple[str, str]], tuple[str, str, str]]:
             accumulate()
     accumulate()
     cond = _mask_condition(spec)
-    coords = tuple(
-        (f"{v}+{reg}" if cond is None else f"({cond})?({v}+{reg}):{v}") if started[k] else v
-        for k, (v, reg) in enumerate(zip("xyz", ("md_dx", "md_dy", "md_dz")))
-    )
-    return prog.passes, coords  # type: ignore[return-value]
+    regs = ("md_dx", "md_dy", "md_dz")
+    base = _base_of(spec)
+    matrix = None
+    if base is not None and cond is None and not selected_only:
+        with np.errstate(over="ignore"):
+            matrix = base.astype(np.float32).astype(np.float64)  # what MeshLab reads (single precision)
+        if not np.isfinite(matrix).all():  # beyond float32's range: in the coordinate functions
+            matrix = None
+    if matrix is not None:
+        # the matrix filter F (X) = A_f X + t_f follows: the coordinate pass leaves
+        # X = A_f^-1 (A P + t - t_f + d), so that F (X) = B(P) + d in double precision
+        inv = np.linalg.inv(matrix[:3, :3])
+        exact = bool((matrix == base).all())
+        G = np.eye(3) if exact else inv @ base[:3, :3]
+        h = np.zeros(3) if exact else inv @ (base[:3, 3] - matrix[:3, 3])
+    new: list[str] = []
+    for k, v in enumerate("xyz"):
+        if matrix is not None:
+            terms = [(float(G[k, j]), "xyz"[j]) for j in range(3)]
+            terms += [(float(inv[k, j]), regs[j]) for j in range(3) if started[j]]
+            expr = _lin(terms, float(h[k]))
+            new.append(v if expr == f"({v})" else expr)
+            continue
+        fn = _lin([(float(base[k, j]), "xyz"[j]) for j in range(3)], float(base[k, 3])) if base is not None else v
+        if started[k]:
+            fn = f"{fn}+{regs[k]}"
+        new.append(fn if cond is None or fn == v else f"({cond})?({fn}):{v}")
+    coords = tuple(new)
+    return prog.passes, coords, matrix  # type: ignore[return-value]
 
 
 #: Per-vertex attributes a spec's mask may test in a script: their muparser variables.
@@ -675,7 +770,7 @@ def mlx_text(spec: Any, *, meshlab: str | None = None, selected_only: bool = Fal
     row = release(meshlab)
     named = meshlab if meshlab and meshlab.strip().lower() not in ("auto", "newest", "latest") else row.version
     selection = require_selection(row, named) if selected_only else row.selection_param
-    passes, coords = mlx_passes(spec)
+    passes, coords, matrix = _program(spec, selected_only)
     name_param, expr_param = row.attribute_params
     out = ["<!DOCTYPE FilterScript>\n<FilterScript>\n"]
     for reg, expr in passes:
@@ -688,7 +783,15 @@ def mlx_text(spec: Any, *, meshlab: str | None = None, selected_only: bool = Fal
         out.append(_param(param, expr))
     if selection is not None:
         out.append(_param(selection, "true" if selected_only else "false"))
-    out.append(" </filter>\n</FilterScript>\n")
+    out.append(" </filter>\n")
+    if matrix is not None:
+        out.append(f" <filter name={quoteattr(MATRIX_FILTER)}>\n")
+        vals = " ".join(f'val{k}="{_n(v).strip("()")}"' for k, v in enumerate(matrix.reshape(-1)))  # row-major
+        out.append(f'  <Param type="RichMatrix44f" name="TransformMatrix" {vals} description="" tooltip=""/>\n')
+        for (name, description, tooltip), value in zip(_MATRIX_PARAMS, ("false", "true", "false")):
+            out.append(_param(Param(name, "RichBool", description, tooltip), value))
+        out.append(" </filter>\n")
+    out.append("</FilterScript>\n")
     return "".join(out)
 
 

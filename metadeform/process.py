@@ -319,7 +319,10 @@ def _deform_there(
 
 def _near(d: Deformer, t: crs_.CrsTransform) -> np.ndarray | None:
     """Boxes in the file's coordinates containing the constraints' regions (K, 2, 3); one box
-    around them all beyond 32 constraints; None where one is unbounded."""
+    around them all beyond 32 constraints; None where one is unbounded or the deformer has a
+    base (which moves every point)."""
+    if d.base is not None:
+        return None
     regions = d.bounds()
     if not len(regions):
         return None

@@ -6,7 +6,11 @@ The format (documented in README.md and described by ``schema.json``, printed by
     {"description": "optional text",
      "model": "optional: the model the spec is made for (e.g. \"cow\")",
      "constraints": [{"kind": "point", "center": [0, 0, 0], "radius": 1.0, "offset": [0, 0, 0.5]},
-                     ...]}
+                     ...],
+     "base": {"translate": [0, 0, 0.2]}}
+
+``"base"`` is optional: the global affine part B of the warp, Deform(P) = B(P) + sum_i
+dD_i f(r(P, C_i), R_i) (:func:`spec_base`, :func:`metadeform.transform.parse_base`).
 
 TOML uses ``[[constraints]]`` tables with the same keys. Unknown keys are errors.
 
@@ -44,6 +48,7 @@ __all__ = [
     "animation_times",
     "TOP_LEVEL_KEYS",
     "spec_crs",
+    "spec_base",
     "write_spec",
     "Keyed",
     "keyed_values",
@@ -58,7 +63,7 @@ __all__ = [
 
 #: Values of the spec's ``"solve"`` key (see :mod:`metadeform.solve`).
 SOLVE_MODES = ("exact",)
-TOP_LEVEL_KEYS = ("constraints", "description", "model", "$schema", "solve", "mask", "crs")
+TOP_LEVEL_KEYS = ("constraints", "description", "model", "$schema", "solve", "mask", "crs", "base")
 #: The largest spec file read by default, bytes (64 MiB); see :func:`max_spec_size`.
 MAX_SPEC_SIZE = 64 << 20
 #: The environment variable that sets another limit (``200M``, ``1G``, ``100000000``).
@@ -350,6 +355,7 @@ def parse_constraints(spec: dict, base_dir: str | os.PathLike | None = None) -> 
     if spec.get("mask") is not None:
         parse_mask(spec["mask"])
     spec_crs(spec)
+    spec_base(spec)
     with spec_base_dir(None if base_dir is None else os.fspath(base_dir)):
         built = [_parse_one(item, i) for i, item in enumerate(items)]
     if solve == "exact":  # effective offsets (metadeform.solve)
@@ -386,6 +392,45 @@ def spec_crs(spec: dict) -> Any:
             "give a projected CRS (e.g. the file's UTM zone)"
         )
     return fc
+
+
+def spec_base(spec: dict) -> Any:
+    """The spec's ``"base"`` as its 4x4 matrix, or None when it has none.
+
+    The base is the global affine part of the warp, B(P) = A P + t in
+    ``Deform(P) = B(P) + sum_i dD_i f(r(P, C_i), R_i)`` (the local terms evaluated at the original
+    P), in the spec's coordinates (its ``"crs"``, when it has one). Written as a transform's
+    ``pivot``, ``scale``, ``rotate`` and ``translate`` or as a ``matrix`` (see
+    :mod:`metadeform.transform`); a keyed base is taken at the spec's first key time.
+
+    Parameters
+    ----------
+    spec : dict
+
+    Returns
+    -------
+    (4, 4) float64 ndarray or None
+        ``[[A, t], [0, 0, 0, 1]]``, read-only.
+
+    Raises
+    ------
+    SpecError
+        ``base...: ...``, naming the spec path: an unknown key, a matrix whose last row is not
+        ``[0, 0, 0, 1]`` or whose linear part is not invertible.
+    """
+    value = spec.get("base") if isinstance(spec, dict) else None
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise SpecError(
+            'base: expected an object: {"translate": [x, y, z]}, {"rotate": {"axis": [...], "degrees": a}}, '
+            f'{{"scale": s}} or {{"matrix": 4x4}}, got {type(value).__name__}'
+        )
+    if keyed_values({"base": value}):  # an animated base: the spec at its first key time
+        value = spec_at(spec, key_times(spec)[0])["base"]
+    from .transform import parse_base
+
+    return parse_base(value, "base")
 
 
 def write_spec(spec: dict, path: str | os.PathLike) -> str:

@@ -21,6 +21,17 @@ Spec form (every part optional)::
 
 The pivot defaults to the centroid of the constraint's positions (its centre, end points or
 vertices; the origin for a kind without positions).
+
+The spec's global base (docs/paper.md, section 11.8) uses the same vocabulary: the whole warp is
+``Deform(P) = B(P) + sum_i dD_i f(r(P, C_i), R_i)``, the local terms evaluated at the original P,
+with the affine ``B(P) = A P + t`` written as a top-level ``"base"``::
+
+    "base": {"pivot": [x, y, z], "scale": [sx, sy, sz] | s,
+             "rotate": {"axis": [ax, ay, az], "degrees": a}, "translate": [tx, ty, tz]}
+    "base": {"matrix": [[a00, a01, a02, t0], [a10, a11, a12, t1], [a20, a21, a22, t2], [0, 0, 0, 1]]}
+
+(the first: B(P) = pivot + R S (P - pivot) + translate, the pivot the origin by default; no
+twist). :func:`parse_base` reads either into a 4x4 matrix, :func:`base_spec` writes one back.
 """
 
 from __future__ import annotations
@@ -34,13 +45,27 @@ import numpy as np
 from ._arrays import as_scalar, as_vec3, fmt
 from .errors import SpecError
 
-__all__ = ["Transform", "parse_transform", "rotation_matrix", "bezier_points", "TWIST_KINDS"]
+__all__ = [
+    "Transform",
+    "parse_transform",
+    "parse_base",
+    "base_spec",
+    "rotation_matrix",
+    "bezier_points",
+    "TWIST_KINDS",
+    "BASE_KEYS",
+    "MAX_BASE_CONDITION",
+]
 
 #: Constraint kinds that accept a twist (a constraint with a tangent axis).
 TWIST_KINDS = ("segment", "polyline", "bezier")
 #: Chords of a Bezier curve on which the twist parameter of a point is found.
 BEZIER_CHORDS = 128
 _KEYS = ("pivot", "scale", "rotate", "translate", "twist")
+#: Keys of a spec's ``"base"``: the transform's (less the twist), or ``matrix`` alone.
+BASE_KEYS = ("pivot", "scale", "rotate", "translate", "matrix")
+#: A base whose linear part has a larger condition number (2-norm) is refused as not invertible.
+MAX_BASE_CONDITION = 1e12
 
 
 def rotation_matrix(axis: Any, radians: Any) -> np.ndarray:
@@ -253,3 +278,102 @@ def parse_transform(value: Any, path: str, kind: str) -> Transform | None:
     for arr in (scale, axis, translate):
         arr.setflags(write=False)
     return Transform(pivot, scale, axis, float(degrees), translate, twist)
+
+
+def _base_matrix(value: Any, path: str) -> np.ndarray:
+    """A base's ``matrix``: 4 rows of 4 finite numbers, the last ``[0, 0, 0, 1]``."""
+    if not isinstance(value, (list, tuple, np.ndarray)) or len(value) != 4:
+        raise SpecError(f"{path}: expected a 4x4 matrix (4 rows of 4 numbers), got {fmt(value)}")
+    M = np.empty((4, 4), dtype=np.float64)
+    for i, row in enumerate(value):  # a loop over the 16 entries (errors name each one)
+        if not isinstance(row, (list, tuple, np.ndarray)) or len(row) != 4:
+            raise SpecError(f"{path}[{i}]: expected a row of 4 numbers, got {fmt(row)}")
+        for j, x in enumerate(row):
+            M[i, j] = as_scalar(x.item() if isinstance(x, np.generic) else x, f"{path}[{i}][{j}]")
+    if not (M[3] == [0.0, 0.0, 0.0, 1.0]).all():
+        raise SpecError(f"{path}[3]: the last row of an affine matrix must be [0, 0, 0, 1], got {fmt(M[3])}")
+    return M
+
+
+def parse_base(value: Any, path: str = "base") -> np.ndarray | None:
+    """Read a spec's ``"base"`` (see the module docstring) into its 4x4 matrix.
+
+    Parameters
+    ----------
+    value : dict or (4, 4) array_like or None
+        The spec value (``{"translate": [...]}``, ``{"rotate": ...}``, ``{"scale": ...}``,
+        ``{"matrix": 4x4}``, or the pivot, scale, rotate and translate together), or a 4x4
+        matrix itself; None: no base.
+    path : str
+        Its spec path, for errors.
+
+    Returns
+    -------
+    (4, 4) float64 ndarray or None
+        ``[[A, t], [0, 0, 0, 1]]``, read-only: B(P) = A P + t (world units); None for None.
+
+    Raises
+    ------
+    SpecError
+        Naming the spec path and the problem (``base.matrix[3]: the last row of an affine matrix
+        must be [0, 0, 0, 1], got [0, 0, 1, 1]``); a linear part that is not invertible
+        (condition number over :data:`MAX_BASE_CONDITION`).
+    """
+    if value is None:
+        return None
+    if isinstance(value, (list, tuple, np.ndarray)):
+        M = _base_matrix(value, path)
+        where = path
+    elif isinstance(value, dict):
+        for key in value:
+            if key not in BASE_KEYS:
+                hint = " (a base is global: no twist)" if key == "twist" else ""
+                raise SpecError(f"{path}: unknown key '{key}'{hint}; allowed: {', '.join(BASE_KEYS)}")
+        if "matrix" in value:
+            others = [k for k in value if k != "matrix"]
+            if others:
+                raise SpecError(f"{path}: 'matrix' stands alone; give {', '.join(others)} in it, not beside it")
+            where = f"{path}.matrix"
+            M = _base_matrix(value["matrix"], where)
+        else:
+            tr = parse_transform(value, path, "base")
+            assert tr is not None
+            A = tr.linear()
+            c = np.zeros(3) if tr.pivot is None else tr.pivot
+            M = np.eye(4)
+            M[:3, :3] = A
+            M[:3, 3] = c - A @ c + tr.translate
+            where = path
+    else:
+        raise SpecError(
+            f"{path}: expected an object with keys among {', '.join(BASE_KEYS)} (or a 4x4 matrix), got {fmt(value)}"
+        )
+    cond = float(np.linalg.cond(M[:3, :3]))
+    if not cond <= MAX_BASE_CONDITION:
+        raise SpecError(
+            f"{where}: the linear part (the first 3 rows and columns) must be invertible, "
+            f"got det = {float(np.linalg.det(M[:3, :3])):.3g} (condition number {cond:.3g})"
+        )
+    M.setflags(write=False)
+    return M
+
+
+def base_spec(matrix: Any) -> dict:
+    """The spec value of a base given as its 4x4 matrix (the inverse of :func:`parse_base`).
+
+    Parameters
+    ----------
+    matrix : (4, 4) array_like
+        ``[[A, t], [0, 0, 0, 1]]``; checked as :func:`parse_base` checks a spec's.
+
+    Returns
+    -------
+    dict
+        ``{"translate": t}`` where A is the identity, else ``{"matrix": rows}`` (plain lists of
+        floats): :func:`parse_base` of it gives ``matrix`` back bit for bit.
+    """
+    M = parse_base(np.asarray(matrix, dtype=np.float64), "base")
+    assert M is not None
+    if (M[:3, :3] == np.eye(3)).all():
+        return {"translate": M[:3, 3].tolist()}
+    return {"matrix": M.tolist()}

@@ -180,3 +180,35 @@ def test_experiment_scripts_agree_with_metadeform_deform(samples, tmp_path):
         assert err <= _bound(ref), f"{name}: meshlabserver and metadeform deform differ by {err:.3g}"
         worst = max(worst, err)
     print(f"MeshLab {VERSION} (meshlabserver): experiments agree with metadeform deform to {worst:.3g}")
+
+
+@pytest.mark.parametrize("selected", [False, True])
+def test_a_base_agrees_with_metadeform_deform(samples, tmp_path, selected):
+    """A spec's base: MeshLab 2020.09's matrix filter after the coordinate pass (with
+    ``selected_only``, in the coordinate functions instead: the others stay bit for bit)."""
+    spec_dict = {
+        "constraints": md.load_spec(md.examples.path("fig3_cow_segment"))["constraints"],
+        "base": {
+            "rotate": {"axis": [0.2, 1, 0.3], "degrees": 17},
+            "scale": [1.1, 0.9, 1.05],
+            "translate": [0.3, -0.1, 0.2],
+        },
+    }
+    text = mlx.mlx_text(spec_dict, meshlab=VERSION, selected_only=selected)
+    assert (mlx.MATRIX_FILTER in text) is not selected
+    if selected:
+        select = (
+            ' <filter name="Conditional Vertex Selection">\n'
+            '  <Param type="RichString" name="condSelect" value="z &lt; 0" description="boolean function" '
+            'tooltip="type a boolean function that will be evaluated in order to select a subset of vertices"/>\n'
+            " </filter>\n"
+        )
+        head, body = text.split("<FilterScript>\n", 1)
+        text = f"{head}<FilterScript>\n{select}{body}"
+    got = _apply(samples["cow"], text, tmp_path, "base")
+    src = io.read(str(samples["cow"])).points
+    chosen = src[:, 2] < 0 if selected else np.ones(len(src), dtype=bool)
+    ref = md.Deformer.from_spec(spec_dict)(src, weights=chosen.astype(np.float64))
+    np.testing.assert_array_equal(got[~chosen], src[~chosen])
+    assert np.abs(ref[chosen] - src[chosen]).max() > 0.05
+    assert np.abs(got - ref).max() <= _bound(ref)

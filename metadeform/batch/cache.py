@@ -40,7 +40,8 @@ from ..constraints.grid import Mesh, Points, Vdb
 from ..deformer import Deformer, FoldWarning
 from ..errors import FormatError, InputError, SpecError
 from ..io.shapes import load_mesh, load_points
-from ..spec import load_spec, parse_constraints, spec_dir
+from ..spec import load_spec, parse_constraints, spec_base, spec_dir
+from ..transform import base_spec
 from ..vdb.bake import bake_mesh, bake_points, band_voxels, default_voxel_size, extent, hash_arrays
 from ..vdb.files import read_grid, write_grids
 from ..vdb.grid import Grid
@@ -231,8 +232,12 @@ def prepare(
         entries.append(entry)
         identity.append(ident)
     # the spec's mask (metadeform.mask) travels to the workers and is part of the spec's identity
-    # and so does its crs (metadeform.crs)
+    # and so does its crs (metadeform.crs), and its base as the matrix it stands for (a keyed
+    # base taken at the spec's first key time, as the constraints are)
     top = {k: doc[k] for k in ("mask", "crs") if doc.get(k) is not None}
+    base_matrix = spec_base(doc)
+    if base_matrix is not None:
+        top["base"] = base_spec(base_matrix)
     return Prepared({"constraints": entries, **top}, baked, {"constraints": identity, **top})
 
 
