@@ -103,20 +103,27 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from .fit import fit_landmarks
+    from .fit import fit_landmarks, landmarks_crs
     from .io import read
-    from .io.landmarks import read_landmarks
+    from .io.landmarks import load_landmarks
     from .spec import write_spec
 
-    source, target = read_landmarks(args.landmarks)
+    lm = load_landmarks(args.landmarks, args.target)
     radius = args.radius if args.radius == "auto" else _positive(args.radius, "--radius")
+    lm, spec_crs = landmarks_crs(lm, args.crs, args.check_on)
     check_on = read(args.check_on).points if args.check_on else None
     fit = fit_landmarks(
-        source, target, radius=radius, potential=args.potential, check_on=check_on, max_condition=args.max_condition
+        lm.source,
+        lm.target,
+        radius=radius,
+        potential=args.potential,
+        check_on=check_on,
+        max_condition=args.max_condition,
     )
-    write_spec(fit.spec, args.output)
+    spec = dict(fit.spec, crs=spec_crs) if spec_crs is not None else fit.spec
+    write_spec(spec, args.output)
     print(
-        f"{args.output}: {len(source)} landmarks, radius {fit.radius:.6g}, {fit.solve.method}, condition number "
+        f"{args.output}: {len(lm)} landmarks, radius {fit.radius:.6g}, {fit.solve.method}, condition number "
         f"{fit.solve.condition:.3g}, worst residual {fit.solve.residual:.3g}, min det J {fit.min_det:.3g}"
     )
     return 0
@@ -427,7 +434,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "landmarks",
         metavar="LANDMARKS",
-        help='.csv with the header sx,sy,sz,tx,ty,tz, or .json {"source": [...], "target": [...]}',
+        help="landmark pairs: .csv (header name,sx,sy,sz,tx,ty,tz or x,y,z,tx,ty,tz; comma, semicolon or "
+        'whitespace separated) or .json {"source": [...], "target": [...]}; with TARGET: the source points, '
+        "a MeshLab PickPoints .pp or a .csv of name,x,y,z",
+    )
+    p.add_argument(
+        "target",
+        metavar="TARGET",
+        nargs="?",
+        default=None,
+        help="the target points (.pp or .csv of name,x,y,z), paired with LANDMARKS by name (inactive .pp points "
+        "left out)",
+    )
+    p.add_argument(
+        "--crs",
+        default=None,
+        metavar="CRS",
+        help="the CRS of the landmarks (e.g. EPSG:4326 for GPS); converted into the CRS that --check-on's file "
+        'records, else written into the spec as "crs" (deform then converts the scan)',
     )
     p.add_argument("-o", "--output", required=True, metavar="OUTPUT", help="spec file (.json, written atomically)")
     p.add_argument(

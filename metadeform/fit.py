@@ -20,7 +20,15 @@ from .errors import InputError, MetadeformWarning, SpecError, require
 from .potentials import parse_potential
 from .solve import MAX_CONDITION, SolveReport, solve_exact
 
-__all__ = ["FitReport", "FoldedFitWarning", "auto_radius", "fit_landmarks", "AUTO_SPACING", "AUTO_FOLD_MARGIN"]
+__all__ = [
+    "FitReport",
+    "FoldedFitWarning",
+    "auto_radius",
+    "fit_landmarks",
+    "landmarks_crs",
+    "AUTO_SPACING",
+    "AUTO_FOLD_MARGIN",
+]
 
 #: Multiple of the median nearest-neighbour spacing of the landmarks that ``radius="auto"`` uses.
 AUTO_SPACING = 2.0
@@ -195,3 +203,53 @@ def fit_landmarks(
         "constraints": [c.to_dict() for c in report.constraints],
     }
     return FitReport(spec, report, R, float(min_det), at.folded, folded_pts)
+
+
+def landmarks_crs(landmarks: Any, crs: Any = None, scan: Any = None) -> tuple[Any, str | None]:
+    """Landmarks given in another CRS than the scan, in the scan's coordinates.
+
+    Parameters
+    ----------
+    landmarks : Landmarks
+        See :mod:`metadeform.io.landmarks`.
+    crs : str, optional
+        The CRS of the landmarks (any pyproj input; ``--crs``). None: the scan's own coordinates.
+    scan : str or os.PathLike, optional
+        The scan (``--check-on``): when it records its CRS (LAS/LAZ/COPC), the landmarks are
+        converted into it (:func:`metadeform.crs.transform`, heights by the ratio of the vertical
+        units).
+
+    Returns
+    -------
+    landmarks : Landmarks
+        In the scan's CRS where it is known, else as given.
+    spec_crs : str or None
+        The spec's ``"crs"``: the scan's CRS (its EPSG code, else its WKT) after a conversion,
+        ``crs`` itself when the scan records none (``metadeform deform`` then converts the scan's
+        coordinates), None without ``crs``.
+
+    Raises
+    ------
+    SpecError
+        ``--crs`` that is not a CRS.
+    InputError
+        Longitude/latitude landmarks with no projected scan CRS to convert them into; what
+        cannot be converted.
+    """
+    if crs is None:
+        return landmarks, None
+    from . import crs as mdcrs
+    from .io.landmarks import Landmarks
+
+    given = mdcrs.parse_crs(crs, "--crs", "--crs")
+    to = mdcrs.read_crs(scan) if scan is not None else None
+    if to is None:
+        if given.geographic:
+            raise InputError(
+                f"--crs: {given.label} is longitude/latitude in degrees, which the fit's radius and offsets would be "
+                "too; give --check-on a scan that records its projected CRS (the landmarks are converted into it)"
+            )
+        return landmarks, str(crs)
+    t = mdcrs.transform(given, to)
+    out = Landmarks(landmarks.names, t.to_spec(landmarks.source), t.to_spec(landmarks.target))
+    return out, to.code or to.crs.to_wkt()

@@ -387,7 +387,11 @@ def test_cli_fit_json_and_check_on(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("name", "text", "message"),
     [
-        ("a.csv", "sx,sy,sz,tx,ty\n", r"a\.csv: row 1: expected the header sx,sy,sz,tx,ty,tz, got 'sx,sy,sz,tx,ty'"),
+        (
+            "a.csv",
+            "sx,sy,sz,tx,ty\n",
+            r"a\.csv: row 1: expected the header name,sx,sy,sz,tx,ty,tz \(or x,y,z with tx,ty,tz\), got",
+        ),
         ("b.csv", "sx,sy,sz,tx,ty,tz\n0,0,0,1,1,1\n0,0,0,1,x,1\n", r"b\.csv: row 3 column ty: expected a number"),
         ("c.csv", "sx,sy,sz,tx,ty,tz\n0,0,0,1,1\n", r"c\.csv: row 2: expected 6 values, got 5"),
         ("d.json", '{"source": [[0, 0, 0]], "target": [[0, 0]]}', r"d\.json: target\[0\]: expected \[x, y, z\]"),
