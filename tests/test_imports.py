@@ -32,6 +32,7 @@ DISTRIBUTION = {
     "pyproj": "pyproj",
     "rich": "rich",
     "scipy": "scipy",
+    "tomli_w": "tomli-w",
     "trimesh": "trimesh",
 }
 #: The MeshLab adapter is a distribution of its own, on no index: installed from its folder.
