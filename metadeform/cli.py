@@ -94,7 +94,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 def _cmd_solve(args: argparse.Namespace) -> int:
     from .solved import solve_spec
-    from .spec import write_spec
+    from .specfile import write_spec
 
     spec, report = solve_spec(args.spec, samples=args.samples, max_condition=args.max_condition)
     write_spec(spec, args.output)
@@ -106,7 +106,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     from .fit import fit_landmarks, landmarks_crs
     from .io import read
     from .io.landmarks import load_landmarks
-    from .spec import write_spec
+    from .specfile import write_spec
 
     lm = load_landmarks(args.landmarks, args.target)
     radius = args.radius if args.radius == "auto" else _positive(args.radius, "--radius")
@@ -417,7 +417,9 @@ def build_parser() -> argparse.ArgumentParser:
         "the worst residual.",
     )
     p.add_argument("spec", metavar="SPEC", help="spec file (.json or .toml)")
-    p.add_argument("-o", "--output", required=True, metavar="OUTPUT", help="solved spec (.json, written atomically)")
+    p.add_argument(
+        "-o", "--output", required=True, metavar="OUTPUT", help="solved spec (.json or .toml, written atomically)"
+    )
     p.add_argument("--samples", type=int, default=16, help="samples per edge or axis of non-point constraints")
     p.add_argument(
         "--max-condition", type=float, default=1e12, help="refuse a system worse conditioned than this (1e12)"
@@ -453,7 +455,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="the CRS of the landmarks (e.g. EPSG:4326 for GPS); converted into the CRS that --check-on's file "
         'records, else written into the spec as "crs" (deform then converts the scan)',
     )
-    p.add_argument("-o", "--output", required=True, metavar="OUTPUT", help="spec file (.json, written atomically)")
+    p.add_argument(
+        "-o", "--output", required=True, metavar="OUTPUT", help="spec file (.json or .toml, written atomically)"
+    )
     p.add_argument(
         "--radius",
         default="auto",
