@@ -27,7 +27,7 @@ class Geometry:
         Every other per-point attribute: name -> ``(N,)`` or ``(N, k)`` array in the file's type
         (intensity, classification, colors, confidence, GPS time, ...).
     extras : sequence of str, optional
-        What else the file holds that has no per-point form (other PLY elements, LAS VLRs, OBJ
+        What else the file holds that has no per-point form and no :attr:`metadata` item (OBJ
         texture coordinates, ...), by name: kept by a same-format write, listed as lost by a
         conversion.
     metadata : dict of str to bytes, optional
@@ -53,10 +53,11 @@ class Geometry:
         Names of the file's content that has no per-point form (see Parameters).
     metadata : dict of str to bytes
         File-level content that a conversion carries to a format that holds it, keyed
-        ``"<format>/<item>"`` (``"las/header"``, ``"las/vlrs"``, ``"ply/header"``,
-        ``"pcd/header"``, ...): UTF-8 JSON for structured items, the file's raw bytes for binary
-        ones. A fresh writer of format X uses the ``X/...`` items; npz stores every item, so that
-        X -> npz -> X gives back X's header. A format that holds neither lists the keys as lost.
+        ``"<format>/<item>"`` (``"las/header"``, ``"las/vlrs"``, ``"ply/comments"``,
+        ``"ply/element/<name>"``, ``"pcd/header"``, ...): UTF-8 JSON for structured items, the
+        file's raw bytes for binary ones. A fresh writer of format X uses the ``X/...`` items; npz
+        stores every item, so that X -> npz -> X gives back X's header. A format that holds
+        neither lists the keys as lost.
     loose_normals : ((M, 3) float64 ndarray, (M, 3) ndarray) or None
         Normals that are not one per point (OBJ ``vn`` shared by the face corners that use them):
         their sites (the mean position of the vertices whose corners use each one, world units)

@@ -338,18 +338,274 @@ class _E57State:
 
 
 def _check_file(path: str) -> None:
-    """The E57 file header (signature and declared length), for a clear message before libE57."""
+    """The E57 file header (signature, declared length, page size) and what the XML section
+    declares against the file (see :func:`_check_xml`), for a clear message before libE57."""
     size = os.path.getsize(path)
     with open(path, "rb") as f:
         head = f.read(48)
-    if not head.startswith(b"ASTM-E57"[: len(head)]) or len(head) == 0:
-        _fail(path, "not an E57 file (no ASTM-E57 signature)")
-    if len(head) < 48:
-        _fail(path, f"truncated: {size} bytes, shorter than the 48-byte E57 file header")
-    (declared,) = struct.unpack_from("<Q", head, 16)
-    if declared != size:
-        what = "truncated" if declared > size else "wrong length"
-        _fail(path, f"{what}: the E57 header declares {declared} bytes, the file has {size}")
+        if not head.startswith(b"ASTM-E57"[: len(head)]) or len(head) == 0:
+            _fail(path, "not an E57 file (no ASTM-E57 signature)")
+        if len(head) < 48:
+            _fail(path, f"truncated: {size} bytes, shorter than the 48-byte E57 file header")
+        declared, xml_at, xml_length, page = struct.unpack_from("<QQQQ", head, 16)
+        if declared != size:
+            what = "truncated" if declared > size else "wrong length"
+            _fail(path, f"{what}: the E57 header declares {declared} bytes, the file has {size}")
+        if page != _PAGE:
+            _fail(path, f"corrupt E57 header: page size {page}, the standard's is {_PAGE}")
+        if _logical_position(xml_at) + xml_length > _logical_position(size):
+            _fail(path, f"corrupt E57 header: its XML section ({xml_length} bytes at byte {xml_at}) ends past the file")
+        _check_xml(path, _Pages(f, size), xml_at, xml_length)
+
+
+# --------------------------------------------------------------------------- the XML against the file
+#
+# E57 files are pages of 1024 bytes, 1020 of data and a CRC-32C (ASTM E2807 section 7): the
+# "logical" byte stream is the pages' data, one after the other; the header's offsets are physical.
+# libE57 parses the XML section and trusts it: a recordCount that is not a number reads as 0
+# records, one smaller than what the binary section holds reads fewer, a pose of "nan" reads as 0.
+# The XML is read here (the standard's element types and attributes) and checked: every
+# compressed vector's recordCount and fileOffset, each against the bytes its binary section holds
+# per field (its data packets' bytestream lengths: a field of b bits per record, bit-packed,
+# takes n * b / 8 bytes, plus at most a register's padding per packet), every ScaledInteger's
+# scale (finite, non-zero) and offset (finite), and every scan's pose (finite numbers, a unit
+# quaternion: see _QUATERNION_TOLERANCE).
+
+_PAGE = 1024
+_PAGE_DATA = 1020
+_E57_NS = "{http://www.astm.org/COMMIT/E57/2010-e57-v1.0}"
+#: How far from 1 a pose's quaternion norm may be (ASTM E2807 8.4.23: a unit quaternion): 1e-6
+#: admits quaternions written with 7 significant digits (the rotation is that of the normalized
+#: quaternion, as pye57 applies it); anything farther (a zero quaternion, a component lost) is
+#: refused.
+_QUATERNION_TOLERANCE = 1e-6
+#: Bytes a bit-packed field may take past n * b / 8 per data packet (its last register's padding).
+_PACKET_SLACK = 8
+
+
+def _logical_position(physical: int) -> int:
+    page, within = divmod(physical, _PAGE)
+    return page * _PAGE_DATA + min(within, _PAGE_DATA)
+
+
+class _Pages:
+    """The logical bytes of an E57 file (the pages' data without their checksums)."""
+
+    def __init__(self, f: Any, size: int):
+        self.f, self.size = f, size
+        self.end = _logical_position(size)
+
+    def read(self, logical: int, n: int) -> bytes:
+        """``n`` logical bytes from logical position ``logical`` (fewer at the end of the file)."""
+        out = []
+        while n > 0 and logical < self.end:
+            page, within = divmod(logical, _PAGE_DATA)
+            take = min(n, _PAGE_DATA - within)
+            self.f.seek(page * _PAGE + within)
+            block = self.f.read(take)
+            if not block:
+                break
+            out.append(block)
+            n -= len(block)
+            logical += len(block)
+        return b"".join(out)
+
+
+def _local(tag: str) -> str:
+    return tag.rsplit("}", 1)[-1] if tag.startswith("{") else tag
+
+
+def _check_xml(path: str, pages: _Pages, at: int, length: int) -> None:
+    """Check what the XML section declares against the file (see the comment above); an XML that
+    does not parse is left to libE57's message."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.fromstring(pages.read(_logical_position(at), length))
+    except (ET.ParseError, ValueError):
+        return
+
+    def walk(node: Any, where: str, scan: str | None) -> None:
+        kind = node.get("type")
+        if kind == "CompressedVector":
+            _check_records(path, pages, node, where)
+        elif kind == "ScaledInteger":
+            for attr, default in (("scale", "1"), ("offset", "0")):
+                value = _number(path, f"{where}: ScaledInteger {attr}", node.get(attr, default))
+                if attr == "scale" and value == 0:
+                    _fail(path, f"{where}: ScaledInteger scale is 0 (a scale must be finite and non-zero)")
+        if scan is not None and _local(node.tag) == "pose" and kind == "Structure":
+            _check_pose(path, node, where, scan)
+        vector = kind == "Vector"
+        for i, child in enumerate(node):
+            name = str(i) if vector else _local(child.tag)
+            inner = scan
+            if vector and where == "/data3D":
+                label = child.find(_E57_NS + "name")
+                inner = f"scan {i}" + (f" ({label.text!r})" if label is not None and label.text else "")
+            walk(child, f"{where}/{name}" if where != "/" else f"/{name}", inner)
+
+    walk(root, "/", None)
+
+
+def _number(path: str, label: str, text: str | None) -> float:
+    """A finite float from an XML text or attribute (empty: 0, the standard's default); ``label``
+    names it in the message."""
+    text = (text or "").strip() or "0"
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not np.isfinite(value):
+        _fail(path, f"{label} is {text!r}, not a finite number")
+    return value
+
+
+def _integer(path: str, where: str, what: str, text: str | None, default: int | None = None) -> int:
+    if text is None and default is not None:
+        return default
+    text = (text or "").strip()
+    if not (text.lstrip("+-").isdigit() and text.isascii()):
+        _fail(path, f"{where}: {what} {text!r} is not an integer")
+    return int(text)
+
+
+def _check_pose(path: str, node: Any, where: str, scan: str) -> None:
+    """A scan's pose: finite numbers, a unit quaternion (within _QUATERNION_TOLERANCE)."""
+    for part, names in (("rotation", "wxyz"), ("translation", "xyz")):
+        el = node.find(_E57_NS + part)
+        if el is None:
+            continue  # no rotation: the identity; no translation: none (as pye57 reads them)
+        values = []
+        for k in names:
+            c = el.find(_E57_NS + k)
+            if c is None:
+                _fail(path, f"{scan}: pose {part} has no {k} ({where}/{part})")
+            values.append(_number(path, f"{scan}: pose {part} {k} ({where}/{part}/{k})", c.text))
+        if part == "rotation":
+            norm = float(np.sqrt(sum(v * v for v in values)))
+            if abs(norm - 1) > _QUATERNION_TOLERANCE:
+                _fail(
+                    path,
+                    f"{scan}: pose rotation (w, x, y, z) = ({', '.join(f'{v:g}' for v in values)}) is not a unit "
+                    f"quaternion (norm {norm:.9g}; {where}/rotation)",
+                )
+
+
+def _leaf_bits(path: str, node: Any, where: str) -> list:
+    """Bits per record of each terminal field of a prototype, depth first (None: strings)."""
+    out: list = []
+    for child in node:
+        kind = child.get("type")
+        here = f"{where}/{_local(child.tag)}"
+        if kind in ("Structure", "Vector"):
+            out += _leaf_bits(path, child, here)
+        elif kind == "Float":
+            out.append((here, 32 if child.get("precision") == "single" else 64))
+        elif kind in ("Integer", "ScaledInteger"):
+            lo = _integer(path, here, "minimum", child.get("minimum"), -(2**63))
+            hi = _integer(path, here, "maximum", child.get("maximum"), 2**63 - 1)
+            if hi < lo:
+                _fail(path, f"{here}: maximum {hi} is below minimum {lo}")
+            out.append((here, (hi - lo).bit_length()))
+        else:
+            out.append((here, None))
+    return out
+
+
+def _check_records(path: str, pages: _Pages, node: Any, where: str) -> None:
+    """A compressed vector's recordCount and fileOffset against its binary section."""
+    n = _integer(path, where, "recordCount", node.get("recordCount", ""))
+    if n < 0:
+        _fail(path, f"{where}: recordCount {n} is negative")
+    at = _integer(path, where, "fileOffset", node.get("fileOffset", ""))
+    proto = node.find(_E57_NS + "prototype")
+    if proto is None:
+        return  # libE57 says what is missing
+    fields = _leaf_bits(path, proto, f"{where}/prototype")
+    if not 0 < at < pages.size:
+        _fail(path, f"{where}: fileOffset {at} is outside the file ({pages.size} bytes)")
+    start = _logical_position(at)
+    head = pages.read(start, 32)
+    if len(head) < 32 or head[0] != 1:
+        _fail(path, f"{where}: no compressed vector section at byte {at}")
+    length, data_at, _ = struct.unpack_from("<QQQ", head, 8)
+    end = start + length
+    if end > pages.end:
+        _fail(path, f"truncated: {where}: its binary section ({length} bytes at byte {at}) ends past the file")
+    if n == 0 and data_at == 0:
+        return
+    pos = _logical_position(data_at)
+    if not start + 32 <= pos <= end:
+        _fail(path, f"{where}: its data packets (at byte {data_at}) are outside its binary section")
+    totals = [0] * len(fields)
+    packets = 0
+    while pos < end:
+        h = pages.read(pos, 6)
+        if len(h) < 4:
+            _fail(path, f"truncated: {where}: the file ends inside its binary section")
+        kind, _, size = struct.unpack_from("<BBH", h)
+        if kind == 1:
+            (streams,) = struct.unpack_from("<H", h, 4)
+            if streams != len(fields):
+                _fail(
+                    path,
+                    f"{where}: a data packet at logical byte {pos} has {streams} bytestreams, the prototype "
+                    f"{len(fields)} fields",
+                )
+            lengths = struct.unpack(f"<{streams}H", pages.read(pos + 6, 2 * streams))
+            totals = [a + b for a, b in zip(totals, lengths)]
+            packets += 1
+        elif kind not in (0, 2):  # index and empty packets
+            _fail(path, f"{where}: unknown packet type {kind} at logical byte {pos} of its binary section")
+        pos += size + 1
+    for (field, bits), have in zip(fields, totals):
+        if not bits:
+            continue
+        need = -(-n * bits // 8)
+        if need <= have <= need + _PACKET_SLACK * packets:
+            continue
+        holds = have * 8 // bits
+        what = "truncated" if have < need else "wrong record count"
+        _fail(
+            path,
+            f"{what}: {where} declares {n} records (recordCount), its binary section holds {holds} of "
+            f"{field.rsplit('/', 1)[-1]} ({have} bytes of {bits}-bit values)",
+        )
+
+
+def _pose(header: Any) -> tuple:
+    """(rotation matrix, translation) of a scan's pose, its quaternion taken by the names of its
+    components (``w x y z``; pye57 takes them in the order stored) and normalized (ASTM E2807
+    8.4.23: the rotation of a unit quaternion)."""
+    try:
+        pose = header.node["pose"]
+    except Exception:  # no pose: the identity
+        return np.eye(3), np.zeros(3)
+
+    def values(part: str, names: str, default: list) -> list:
+        try:
+            node = pose[part]
+        except Exception:
+            return default
+        return [float(node[k].value()) for k in names]
+
+    q = values("rotation", "wxyz", [1.0, 0.0, 0.0, 0.0])
+    t = values("translation", "xyz", [0.0, 0.0, 0.0])
+    return _rotation(q), np.asarray(t, dtype=np.float64)
+
+
+def _rotation(q: Any) -> np.ndarray:
+    """The (3, 3) rotation matrix of a quaternion ``(w, x, y, z)``, normalized first (ASTM E2807
+    8.4.23); the one the reader applies and the writers undo."""
+    w, x, y, z = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _read_scan(rd: _Reader, pye57: Any, node: Any, index: int, start: int) -> tuple:
@@ -375,6 +631,7 @@ def _read_scan(rd: _Reader, pye57: Any, node: Any, index: int, start: int) -> tu
         )
     normals = _NRM if all(k in leaves and leaves[k].kind == "float" for k in _NRM) else None
     posed = bool(header.has_pose())
+    rotation, translation = _pose(header)
     scan = _Scan(
         index,
         name,
@@ -382,8 +639,8 @@ def _read_scan(rd: _Reader, pye57: Any, node: Any, index: int, start: int) -> tu
         start,
         n,
         posed,
-        np.asarray(header.rotation_matrix, dtype=np.float64),
-        np.asarray(header.translation, dtype=np.float64).reshape(3),
+        rotation,
+        translation,
         leaves,
         coords,
         normals,
@@ -601,6 +858,7 @@ def _describe(path: str, pye57: Any, imf: Any) -> dict[str, Any]:
         names = _CART if coords == "cartesian" else _SPH
         coord_types.add(", ".join(sorted({_field_type(leaves[c]) for c in names})))
         posed = bool(header.has_pose())
+        rotation, translation = _pose(header)
         scan = _Scan(
             k,
             name,
@@ -608,8 +866,8 @@ def _describe(path: str, pye57: Any, imf: Any) -> dict[str, Any]:
             total,
             n,
             posed,
-            np.asarray(header.rotation_matrix, dtype=np.float64),
-            np.asarray(header.translation, dtype=np.float64).reshape(3),
+            rotation,
+            translation,
             leaves,
             coords,
             None,
@@ -1077,8 +1335,6 @@ def _write_structured(geometry: Geometry, doc: dict, path: str) -> None:
     """Rebuild the scans of ``doc`` (an ``e57/structure``) from the geometry's points and
     attributes: every node as it was, each scan's points brought back to its frame and stored in
     its fields' types, its bounds recomputed (as a same-format write does for moved points)."""
-    from pyquaternion import Quaternion  # pye57's own (its ScanHeader's rotation matrix)
-
     md = geometry.metadata
     extensions = [tuple(e) for e in doc["extensions"]]
     root = [
@@ -1117,7 +1373,7 @@ def _write_structured(geometry: Geometry, doc: dict, path: str) -> None:
         if pose is not None and posed:
             parts = {name: dict(node[1]) for name, node in pose[1] if node[0] == "struct"}
             q = [parts.get("rotation", {}).get(a, ("float", 1.0 if a == "w" else 0.0))[1] for a in "wxyz"]
-            rotation = np.asarray(Quaternion(q).rotation_matrix, dtype=np.float64)
+            rotation = _rotation(q)
             translation = np.array([parts.get("translation", {}).get(a, ("float", 0.0))[1] for a in "xyz"], float)
         name = kids["name"][1] if kids.get("name", ("",))[0] == "string" else f"scan {k}"
         scan = _Scan(

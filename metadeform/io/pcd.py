@@ -24,13 +24,24 @@ What a geometry holds
   the cloud is organized (``HEIGHT > 1``) or the viewpoint is not the identity: content that a
   conversion to another format lists as lost. npz holds both, so PCD -> npz -> PCD keeps them.
 
+The header against the data
+----------------------------
+Before anything is read into a geometry (and before a streaming writer exists), the header's
+counts are checked against the bytes: ``WIDTH x HEIGHT`` is ``POINTS``; ``binary``: the data after
+the header are exactly ``POINTS`` records of the declared fields (fewer bytes: truncated; more:
+refused, naming how many bytes lie past the last point); ``binary_compressed``: the uncompressed
+size word is ``POINTS`` times the record size, the compressed one the bytes that follow the size
+words (the block ends the file), and the block decompresses to exactly that size; ``ascii``: one
+line of ``sum(COUNT)`` values per point, ``POINTS`` lines (blank lines aside). Each mismatch is one
+:class:`~metadeform.errors.FormatError` line naming the file, the element and what was found.
+
 Writing back (same format)
 --------------------------
 The header is written back byte for byte (comments, ``VERSION``, ``VIEWPOINT``, ``WIDTH`` and
 ``HEIGHT`` of an organized cloud, field order), with the same ``DATA`` encoding; only the values of
 ``x y z`` (and the normal fields) that changed are replaced, stored in the field's type (a float32
 coordinate that overflows, or an integer one out of its range, is an :class:`InputError` naming the
-point). ``binary``: every other byte of the file is kept, padding and trailing bytes included.
+point). ``binary``: every other byte of the file is kept, padding fields included.
 ``binary_compressed``: the data are decompressed, the changed values replaced, and the block
 compressed again with LZF (unchanged files are copied verbatim); every other field keeps its
 exact bytes. ``ascii``: every token of the file is kept as it is (spacing, line ends, the text of
@@ -67,7 +78,7 @@ Streaming
 :func:`open` reads the data block of a ``binary`` PCD a slice of records at a time
 (:class:`metadeform.io._records.RecordFile`, with the record type derived from the header) and yields
 chunks of records; its writer writes the header, then
-each chunk's records with the new positions, then the file's trailing bytes, to a temporary file
+each chunk's records with the new positions, to a temporary file
 renamed on commit. Memory: one chunk (its records plus float64 copies of its positions, normals and
 attributes), whatever the file size. ``ascii`` and ``binary_compressed`` files are read whole and
 served as one chunk (:class:`metadeform.io._whole.WholeFileReader`): LZF has no random access, and
@@ -346,7 +357,6 @@ def _metadata_model(
 class _PcdState:
     header: _Header
     head: bytes  # the header, byte for byte
-    tail: bytes  # bytes after the data block
     pos_keys: tuple
     nrm_keys: tuple | None
     original: dict  # moved field key -> (N,) values as read (native type)
@@ -401,29 +411,41 @@ def _stack(columns: dict, keys: tuple, header: _Header) -> np.ndarray:
     return out
 
 
-def _binary_records(path: str, data: bytes, header: _Header) -> tuple:
-    rec_dt = header.record
-    need = header.n * rec_dt.itemsize
-    have = len(data) - header.length
+def _check_binary_size(path: str, header: _Header, have: int) -> None:
+    """The bytes after the header of a binary PCD are exactly POINTS records."""
+    size = header.record.itemsize
+    need = header.n * size
     if need > have:
         _fail(
             path,
             f"truncated: the header declares {header.n} points ({need} bytes of binary data), the "
             f"file has {have} bytes of data",
         )
-    rec = np.frombuffer(data, dtype=rec_dt, count=header.n, offset=header.length)
-    return rec, data[header.length + need :]
+    if have > need:
+        more = have - need
+        whole = f", {more // size} more records" if size and more >= size else ""
+        _fail(
+            path,
+            f"wrong counts: the header declares {header.n} points (POINTS, {need} bytes of binary data), the "
+            f"file has {have} bytes of data ({more} bytes past the last point{whole})",
+        )
+
+
+def _binary_records(path: str, data: bytes, header: _Header) -> np.ndarray:
+    _check_binary_size(path, header, len(data) - header.length)
+    return np.frombuffer(data, dtype=header.record, count=header.n, offset=header.length)
 
 
 def _compressed(path: str, data: bytes, header: _Header) -> tuple:
-    """(block bytes, decompressed bytes, field offsets, tail)."""
+    """(block bytes, decompressed bytes, field offsets): the size words checked against the file
+    (the block ends the file) and the declared layout."""
     import lzf
 
     off = header.length
     rec_size = header.record.itemsize
     expect = header.n * rec_size
-    if header.n == 0 and len(data) - off < 8:
-        return data[off:], b"", {}, b""
+    if header.n == 0 and len(data) == off:
+        return b"", b"", {}
     if len(data) - off < 8:
         _fail(
             path, f"truncated: the binary_compressed block has no size words ({len(data) - off} bytes after the header)"
@@ -438,6 +460,14 @@ def _compressed(path: str, data: bytes, header: _Header) -> tuple:
     have = len(data) - off - 8
     if csize > have:
         _fail(path, f"truncated: the compressed block declares {csize} bytes, the file has {have}")
+    if csize < have:
+        _fail(
+            path,
+            f"wrong length: the compressed block declares {csize} bytes, the file has {have} after its "
+            f"size words ({have - csize} bytes past the block)",
+        )
+    if usize and not csize:
+        _fail(path, f"corrupt compressed block: 0 bytes for {usize} bytes of data")
     try:
         raw = lzf.decompress(data[off + 8 : off + 8 + csize], usize) if usize else b""
     except ValueError as exc:
@@ -450,7 +480,7 @@ def _compressed(path: str, data: bytes, header: _Header) -> tuple:
     for f in header.fields:
         offsets[f.key] = pos
         pos += header.n * f.size * f.count
-    return data[off : off + 8 + csize], raw, offsets, data[off + 8 + csize :]
+    return data[off : off + 8 + csize], raw, offsets
 
 
 def _compressed_column(raw: bytes, f: _Field, offset: int, n: int) -> np.ndarray:
@@ -538,15 +568,15 @@ def read(path: str) -> Geometry:
     pos, nrm, attr_fields = _roles(path, header)
     moved = pos + (nrm or ())
     n = header.n
-    state = _PcdState(header=header, head=data[: header.length], tail=b"", pos_keys=pos, nrm_keys=nrm, original={})
+    state = _PcdState(header=header, head=data[: header.length], pos_keys=pos, nrm_keys=nrm, original={})
     if header.encoding == "binary":
-        rec, state.tail = _binary_records(path, data, header)
+        rec = _binary_records(path, data, header)
         state.records = rec
 
         def column(f: _Field) -> np.ndarray:
             return np.ascontiguousarray(rec[f.key], dtype=f.dtype)
     elif header.encoding == "binary_compressed":
-        state.block, state.raw, state.offsets, state.tail = _compressed(path, data, header)
+        state.block, state.raw, state.offsets = _compressed(path, data, header)
 
         def column(f: _Field) -> np.ndarray:
             return _compressed_column(state.raw, f, state.offsets[f.key], n)
@@ -741,7 +771,6 @@ def _write_same(geometry: Geometry, state: _PcdState, f: IO[bytes]) -> None:
             f.write(body.tobytes())
         else:
             f.write(state.body.tobytes())
-    f.write(state.tail)
 
 
 def _fresh_columns(geometry: Geometry, layout: _Header | None) -> list[tuple[_Field, np.ndarray | None]]:
@@ -921,7 +950,7 @@ class _Abort(Exception):
 
 
 class _PcdWriter(CommittingWriter):
-    """Writes a binary PCD chunk by chunk: header, records with new positions, trailing bytes."""
+    """Writes a binary PCD chunk by chunk: header, records with new positions."""
 
     def __init__(self, reader: _PcdReader, path: str):
         self._reader = reader
@@ -969,7 +998,7 @@ class _PcdWriter(CommittingWriter):
         self._next += len(rec)
 
     def commit(self) -> None:
-        """Write the trailing bytes and rename the file onto the target."""
+        """Rename the file onto the target (every point written)."""
         if self._done:
             return
         n = self._reader.n_points
@@ -977,10 +1006,6 @@ class _PcdWriter(CommittingWriter):
             self.abort()
             raise InputError(f"{self._path}: only {self._next} of the {n} points were written; nothing was written")
         try:
-            with builtins.open(self._reader.source, "rb") as src:
-                src.seek(self._reader._data_end)
-                while block := src.read(1 << 20):
-                    self._f.write(block)
             sync(self._f)
         except BaseException:
             self.abort()
@@ -1003,20 +1028,13 @@ class _PcdReader:
     def __init__(self, path: str, header: _Header, head: bytes, size: int):
         pos, nrm, attrs = _roles(path, header)
         rec_dt = header.record
-        need = header.n * rec_dt.itemsize
-        if need > size - header.length:
-            _fail(
-                path,
-                f"truncated: the header declares {header.n} points ({need} bytes of binary data), the "
-                f"file has {size - header.length} bytes of data",
-            )
+        _check_binary_size(path, header, size - header.length)
         self.format = "pcd"
         self.source = path
         self.n_points = header.n
         self.has_normals = nrm is not None
         self.attributes = {f.name: f.dtype for f in attrs}
         self._header, self._head, self._pos, self._nrm, self._attrs = header, head, pos, nrm, attrs
-        self._data_end = header.length + need
         self._rec: np.ndarray | None = (
             RecordFile(path, rec_dt, header.length, header.n)  # type: ignore[assignment]
             if header.n

@@ -536,3 +536,115 @@ def test_a_structure_that_no_longer_fits_is_not_used(tmp_path, rng):
         a, _ = raw_scan(tmp_path / "m.e57", k)
         local = np.stack([a[c] for c in CART], axis=1).astype(np.float64)
         assert np.allclose(head["min"], local.min(axis=0)) and np.allclose(head["max"], local.max(axis=0))
+
+
+# ------------------------------------------------------------- the XML section checked against the file
+
+ROTATION = '<w type="Float">9.39372712847378888e-01</w>\n          <x type="Float">6.03809370702442852e-02</x>'
+
+
+@pytest.mark.seed(31)
+@pytest.mark.parametrize(
+    ("old", "new", "pattern"),
+    [
+        # a pose libE57 reads as 0 (deformation silently not applied), or that is not a rotation
+        (
+            "9.39372712847378888e-01</w>",
+            "nan</w>",
+            r"scan 1 \('spherical'\): pose rotation w \(/data3D/1/pose/"
+            r"rotation/w\) is 'nan', not a finite number",
+        ),
+        (
+            ROTATION,
+            ROTATION.replace("9.39372712847378888e-01", "0").replace("6.03809370702442852e-02", "0"),
+            r"scan 1 \('spherical'\): pose rotation \(w, x, y, z\) = \(0, 0, -0.150952, 0.301905\) is not a unit "
+            r"quaternion \(norm 0.337",
+        ),
+        (
+            '<x type="Float">-1e+01</x>',
+            '<x type="Float">inf</x>',
+            r"pose translation x .* is 'inf', not a "
+            "finite number",
+        ),
+        # record counts: not a number (libE57 reads 0 records), fewer than the binary section holds
+        (
+            'fileOffset="4616" recordCount="300"',
+            'fileOffset="4616" recordCount="x"',
+            r"/data3D/1/points: recordCount 'x' is not an integer",
+        ),
+        (
+            'fileOffset="4616" recordCount="300"',
+            'fileOffset="4616" recordCount="200"',
+            r"wrong record count: /data3D/1/points declares 200 records \(recordCount\), its binary section holds "
+            r"300 of sphericalRange \(2400 bytes of 64-bit values\)",
+        ),
+        (
+            'fileOffset="48" recordCount="300"',
+            'fileOffset="48" recordCount="301"',
+            r"truncated: /data3D/0/points declares 301 records",
+        ),
+        # scaled integers: a scale of 0 or a non-finite offset
+        (
+            'scale="1.00000000000000002e-03" offset="1e+02"/>\n          <cartesianY',
+            'scale="0" offset="1e+02"/>\n          <cartesianY',
+            r"/data3D/0/points/prototype/cartesianX: ScaledInteger scale is 0 \(a scale must be finite and non-zero\)",
+        ),
+        (
+            'scale="1.00000000000000002e-03" offset="1e+02"/>\n          <cartesianZ',
+            'scale="1.00000000000000002e-03" offset="nan"/>\n          <cartesianZ',
+            r"/data3D/0/points/prototype/cartesianY: ScaledInteger offset is 'nan', not a finite number",
+        ),
+    ],
+)
+def test_what_the_xml_declares_is_checked_before_libe57(tmp_path, rng, old, new, pattern):
+    """What libE57 trusts (record counts, poses, scales) is checked against the file: one line
+    naming the file, the node and what was found, for reading whole and streaming."""
+    from fuzz.mutants import e57_with_xml
+    from fuzz.strict import e57_xml
+
+    src = tmp_path / "hand.e57"
+    hand_built(src, rng)
+    data = src.read_bytes()
+    _, xml = e57_xml(data)
+    text = xml.decode()
+    assert text.count(old) == 1, old
+    bad = tmp_path / "bad.e57"
+    bad.write_bytes(e57_with_xml(data, text.replace(old, new).encode()))
+    for stream in (False, True):
+        with pytest.raises(FormatError, match=pattern) as info:
+            if stream:
+                with mio.open(bad) as r:
+                    list(r.chunks(100))
+            else:
+                mio.read(bad)
+        msg = str(info.value)
+        assert "\n" not in msg and msg.startswith(f"{bad}: "), msg
+    # the same file with the original XML back is read
+    bad.write_bytes(e57_with_xml(data, xml))
+    assert len(mio.read(bad).points) == 600
+
+
+@pytest.mark.seed(32)
+def test_a_quaternion_of_seven_digits_is_normalized(tmp_path, rng):
+    """A pose written with 7 significant digits (norm 1 within 1e-6) is read, its rotation that of
+    the normalized quaternion."""
+    from fuzz.mutants import e57_with_xml
+    from fuzz.strict import e57_xml
+
+    src = tmp_path / "hand.e57"
+    hand_built(src, rng)
+    data = src.read_bytes()
+    _, xml = e57_xml(data)
+    q = np.array([9.39372712847378888e-01, 6.03809370702442852e-02, -1.50952342675610696e-01, 3.01904685351221391e-01])
+    short = [float(f"{v:.7g}") for v in q]
+    text = xml.decode()
+    for full, cut in zip(
+        ("9.39372712847378888e-01", "6.03809370702442852e-02", "-1.50952342675610696e-01", "3.01904685351221391e-01"),
+        short,
+    ):
+        text = text.replace(f">{full}<", f">{cut!r}<")
+    seven = tmp_path / "seven.e57"
+    seven.write_bytes(e57_with_xml(data, text.encode()))
+    a, b = mio.read(src).points, mio.read(seven).points
+    assert abs(np.linalg.norm(short) - 1) > 1e-9  # not a unit quaternion as written
+    assert np.allclose(a, b, rtol=0, atol=1e-5)

@@ -187,13 +187,13 @@ def test_padding_fields_and_nx_names(tmp_path):
         b"COUNT 1 1 1 4 1 1 1 1\nWIDTH 4\nHEIGHT 1\nPOINTS 4\nDATA binary\n"
     )
     src = tmp_path / "pad.pcd"
-    src.write_bytes(head + rec.tobytes() + b"\0\0")  # two trailing bytes, as some writers leave
+    src.write_bytes(head + rec.tobytes())
     g = mio.read(src)
     assert g.points.dtype == np.float64 and g.normals.dtype == np.float32
     assert list(g.attributes) == ["label"] and g.attributes["label"].dtype == np.uint32
     mio.write(g.with_points(g.points + 0.5, -g.normals), tmp_path / "o.pcd")
     got = (tmp_path / "o.pcd").read_bytes()
-    assert got.startswith(head) and got.endswith(b"\0\0") and len(got) == len(src.read_bytes())
+    assert got.startswith(head) and len(got) == len(src.read_bytes())
     back = np.frombuffer(got, rec.dtype, n, len(head))
     assert (back["_"] == 0xAB).all() and bits_equal(back["label"], rec["label"])
     assert bits_equal(back["x"], rec["x"] + 0.5) and bits_equal(back["nz"], -rec["nz"])
@@ -653,3 +653,32 @@ def test_normal_field_case_variants_are_the_normals(tmp_path):
     src.write_bytes(head.replace(b"Normal_X", b"X") + b"0 0 0 7 0 1\n1 0 0 8 0 0\n")
     g = mio.read(src)
     assert np.array_equal(g.points[:, 0], [0, 1]) and np.array_equal(g.attributes["X"], [7, 8])
+
+
+@pytest.mark.seed(11)
+def test_bytes_past_the_declared_points_are_refused(tmp_path, rng):
+    """A binary PCD whose POINTS says fewer records than its data hold (or with bytes appended), or
+    a compressed block that does not end the file: one line, whole-file and streaming (the bytes
+    were carried to the output as a trailing block)."""
+    _src, data, _ = pcd_file(tmp_path, rng, "binary", n=1000, width=1000, height=1)
+    bad = tmp_path / "bad.pcd"
+    fewer = data.replace(b"WIDTH 1000", b"WIDTH 990").replace(b"POINTS 1000", b"POINTS 990")
+    for content, pattern in [
+        (
+            fewer,
+            r"wrong counts: the header declares 990 points \(POINTS, 33660 bytes of binary data\), the file has "
+            r"34000 bytes of data \(340 bytes past the last point, 10 more records\)$",
+        ),
+        (data + b"\0\0", r"\(2 bytes past the last point\)$"),
+    ]:
+        bad.write_bytes(content)
+        one_line_error(bad, pattern)
+        with pytest.raises(FormatError, match=pattern):
+            mio.open(bad)
+    _src, cdata, _ = pcd_file(tmp_path, rng, "binary_compressed", n=1000, width=1000, height=1)
+    bad.write_bytes(cdata + b"\x01" * 5)
+    one_line_error(
+        bad,
+        r"wrong length: the compressed block declares \d+ bytes, the file has \d+ after its size "
+        r"words \(5 bytes past the block\)$",
+    )

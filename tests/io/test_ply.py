@@ -355,7 +355,8 @@ def test_corrupt_list_count_is_a_format_error(tmp_path):
     path.write_bytes(head + bytes(12) + np.array([4_000_000_000], "<u4").tobytes() + bytes(8))
     with pytest.raises(
         FormatError,
-        match=r"element 'face' declares 2 records, the file ends after 0 \(byte 180 of 192\): record 0 has a list 'vertex_indices' of 4000000000 items$",
+        match=r"element 'face' declares 2 records, the file ends after 0 \(byte 180 of 192\): record 0 has a list "
+        r"'vertex_indices' of 4000000000 items$",
     ):
         mio.read(path)
 
@@ -525,7 +526,8 @@ def test_variable_element_before_another_is_split_exactly_or_refused(tmp_path, r
     src.write_bytes(cut)
     with pytest.raises(
         FormatError,
-        match=rf"element 'range_grid' declares 2100 records, the file ends after \d+ \(byte {len(cut)} of {len(cut)}\)$",
+        match=rf"element 'range_grid' declares 2100 records, the file ends after \d+ "
+        rf"\(byte {len(cut)} of {len(cut)}\)$",
     ):
         mio.read(src)
     assert h < len(cut)

@@ -79,7 +79,9 @@ def test_overflowing_coordinate_is_an_error_naming_the_point(tmp_path):
 def test_unknown_extension_and_missing_file(tmp_path):
     path = tmp_path / "mesh.vtk"
     path.write_bytes(b"# vtk DataFile\n")
-    with pytest.raises(FormatError, match=r"extension '\.vtk'; supported: \.npy, \.xyz, \.txt, \.pts, \.csv, \.ply, \.obj"):
+    with pytest.raises(
+        FormatError, match=r"extension '\.vtk'; supported: \.npy, \.xyz, \.txt, \.pts, \.csv, \.ply, \.obj"
+    ):
         mio.read(path)
     with pytest.raises(FormatError, match="supported: .npy"):
         mio.write(mio.Geometry(np.zeros((1, 3))), tmp_path / "out.vtk")
@@ -118,6 +120,7 @@ def test_fuzzed_files_raise_only_format_errors(tmp_path, rng):
 
 
 @pytest.mark.parametrize("sample", ["cow_obj", "bunny_obj", "face000_ply", "chameleon_pts"])
+@pytest.mark.meshlab
 def test_sample_meshes_round_trip(tmp_path, request, sample):
     path = request.getfixturevalue(sample)  # skips when pymeshlab or the file is missing
     pymeshlab = pytest.importorskip("pymeshlab")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import builtins
 import datetime
 import json
+import math
 import os
 import struct
 import uuid
@@ -14,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import IO, Any, NoReturn
 
 from ...errors import FormatError, InputError, require
+from ._laz import check_laz, is_panic
 
 _INSTALL = "pip install 'metadeform[scans]'"
 #: Public header sizes by minor version (LAS 1.0 has the 1.1 layout).
@@ -21,6 +23,9 @@ _HEADER_SIZE = {0: 227, 1: 227, 2: 227, 3: 235, 4: 375, 5: 393}
 _WAVEFORM_INTERNAL = 2  # global encoding bits
 _WAVEFORM_EXTERNAL = 4
 _WAVEFORM_FORMATS = (4, 5, 9, 10)
+#: The first LAS minor version of each point format, and each format's record size (bytes).
+_MIN_MINOR = {0: 0, 1: 0, 2: 2, 3: 2, 4: 3, 5: 3, 6: 4, 7: 4, 8: 4, 9: 4, 10: 4}
+_POINT_SIZE = {0: 20, 1: 28, 2: 26, 3: 34, 4: 57, 5: 63, 6: 30, 7: 36, 8: 38, 9: 59, 10: 67}
 #: (user id, record id) of the VLRs that describe the point layout (extra bytes, LAZ compression)
 #: and of the COPC records (the info VLR, the extents VLR, the hierarchy EVLR).
 _EXTRA_BYTES = ("LASF_Spec", 4)
@@ -47,6 +52,12 @@ def _laspy() -> Any:
 
 def _fail(path: str, msg: str) -> NoReturn:
     raise FormatError(f"{path}: {msg}")
+
+
+def _library_error(exc: BaseException) -> bool:
+    """Whether ``exc``, raised by laspy or lazrs on a file, is about the file (an Exception, or a
+    Rust panic, which pyo3 raises as a BaseException) rather than an interrupt."""
+    return isinstance(exc, Exception) or is_panic(exc)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -126,12 +137,39 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
     fmt = pf & 0x3F
     if fmt > 10:
         _fail(path, f"unsupported LAS point format {fmt} (supported: 0 to 10)")
+    if minor < _MIN_MINOR[fmt]:
+        _fail(
+            path,
+            f"corrupt LAS header: point format {fmt} does not exist in LAS {major}.{minor} "
+            f"(it needs LAS 1.{_MIN_MINOR[fmt]} or later)",
+        )
+    if point_size < _POINT_SIZE[fmt]:
+        _fail(
+            path,
+            f"corrupt LAS header: point size {point_size} is smaller than the {_POINT_SIZE[fmt]} bytes "
+            f"of point format {fmt}",
+        )
+    for what, values in (
+        ("scale", struct.unpack_from("<3d", head, 131)),
+        ("offset", struct.unpack_from("<3d", head, 155)),
+    ):
+        for axis, v in zip("xyz", values):
+            if not math.isfinite(v) or (what == "scale" and v == 0):
+                _fail(
+                    path,
+                    f"corrupt LAS header: {axis} {what} is {v!r} (a {what} must be finite"
+                    f"{' and non-zero' if what == 'scale' else ''})",
+                )
     n = legacy
     wdp_start = n_evlrs = evlr_start = 0
     if minor >= 3:
         (wdp_start,) = struct.unpack_from("<Q", head, 227)
     if minor >= 4:
         evlr_start, n_evlrs, n = struct.unpack_from("<QIQ", head, 235)
+        if legacy and legacy != n:
+            _fail(path, f"corrupt LAS header: the legacy point count {legacy} differs from the 64-bit one {n}")
+        # A legacy count of 0 beside a 64-bit one is what laspy writes for point formats 0-5: the
+        # 64-bit count is the file's (LAS 1.4 section 2.4).
     probe = _Probe(
         minor,
         header_size,
@@ -168,21 +206,32 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
             )
         )
         pos += 54 + length
-    # Point data.
+    # Point data: between the point offset and the first EVLR (or the end of the file).
+    end = evlr_start if n_evlrs and offset <= evlr_start <= size else size
     if not compressed:
-        have = (size - offset) // point_size if point_size else 0
-        if point_size and have < n:
+        if minor == 3 and probe.global_encoding & _WAVEFORM_INTERNAL and offset <= wdp_start <= end:
+            end = wdp_start  # LAS 1.3: the waveform packets follow the points
+        span = end - offset
+        have, rest = divmod(span, point_size)
+        where = (
+            "the first EVLR"
+            if end == evlr_start and n_evlrs
+            else "the waveform packets"
+            if end == wdp_start
+            else "the end of the file"
+        )
+        if have < n:
             _fail(path, f"truncated: the header declares {n} points, the file holds {have}")
-    elif n:
-        f.seek(offset)
-        raw = f.read(8)
-        if len(raw) < 8:
-            _fail(path, f"truncated: the file ends before the compressed points of its {n} declared points")
-        (table,) = struct.unpack("<q", raw)
-        if table != -1 and not offset < table <= size - 8:
+        if have > n or rest:
+            extra = f" and {rest} bytes" if rest else ""
             _fail(
-                path, f"truncated or corrupt LAZ: the chunk table should be at byte {table}, the file has {size} bytes"
+                path,
+                f"wrong point count: the header declares {n} points of {point_size} bytes, the {span} bytes "
+                f"from the point offset to {where} hold {have}{extra}",
             )
+    else:
+        laszip = next((v.raw[54:] for v in probe.vlrs if v.key == _LASZIP), None)
+        check_laz(path, f, laszip, offset, end, point_size, n, size)
     # EVLRs: 60-byte headers, each followed by its data.
     if n_evlrs:
         if evlr_start < offset or evlr_start + 60 * n_evlrs > size:
@@ -301,8 +350,10 @@ def _open_checked(path: str) -> tuple[IO[bytes], _Probe, Any]:
     except FormatError:
         f.close()
         raise
-    except Exception as exc:
+    except BaseException as exc:  # a Rust panic in lazrs is a BaseException
         f.close()
+        if not _library_error(exc):
+            raise
         raise FormatError(f"{path}: corrupt LAS header: {_one_line(exc)}") from None
     return f, probe, reader
 
@@ -310,7 +361,9 @@ def _open_checked(path: str) -> tuple[IO[bytes], _Probe, Any]:
 def _read_points(path: str, reader: Any, n: int, probe: _Probe) -> Any:
     try:
         return reader.read_points(n)
-    except Exception as exc:
+    except BaseException as exc:  # a Rust panic in lazrs is a BaseException
+        if not _library_error(exc):
+            raise
         what = "LAZ compressed points" if probe.compressed else "LAS points"
         raise FormatError(f"{path}: truncated or corrupt {what}: {_one_line(exc)}") from None
 

@@ -14,7 +14,16 @@ from ...errors import FormatError, InputError
 from .._atomic import atomic_path
 from .._format import DEFAULT_CHUNK, Chunk, CommittingWriter, LazyAttributes, Records, check_records
 from ._copc import CopcOutput
-from ._header import _WAVEFORM_FORMATS, _extras, _file_copier, _laspy, _one_line, _open_checked, wants_copc
+from ._header import (
+    _WAVEFORM_FORMATS,
+    _extras,
+    _file_copier,
+    _laspy,
+    _library_error,
+    _one_line,
+    _open_checked,
+    wants_copc,
+)
 from ._layout import _layout, _normals, _scaled, _values
 from ._rewrite import _copy_wdp, _Output, _Source
 
@@ -111,7 +120,9 @@ class _LasReader:
             try:
                 reader = laspy.open(f, closefd=False, read_evlrs=False)
                 it = reader.chunk_iterator(int(size))
-            except Exception as exc:
+            except BaseException as exc:  # a Rust panic in lazrs is a BaseException
+                if not _library_error(exc):
+                    raise
                 raise FormatError(f"{self.source}: corrupt LAS header: {_one_line(exc)}") from None
             start = 0
             scale = (float(h.scales[0]), float(h.scales[1]), float(h.scales[2]))
@@ -121,7 +132,9 @@ class _LasReader:
                     record = next(it)
                 except StopIteration:
                     break
-                except Exception as exc:
+                except BaseException as exc:  # a Rust panic in lazrs is a BaseException
+                    if not _library_error(exc):
+                        raise
                     what = "LAZ compressed points" if self._src.probe.compressed else "LAS points"
                     raise FormatError(
                         f"{self.source}: truncated or corrupt {what} after point {start}: {_one_line(exc)}"

@@ -116,11 +116,105 @@ def test_laz_cut_inside_the_points(tmp_path, rng):
     cut = bytearray(data[:keep] + data[table:])
     cut[offset : offset + 8] = struct.pack("<q", keep)
     path.write_bytes(bytes(cut))
-    _one_line_error(path, r"truncated or corrupt LAZ compressed points: IoError")
-    _one_line_error(path, r"truncated or corrupt LAZ compressed points after point 100000: IoError", stream=True)
+    half = table - keep
+    for stream in (False, True):  # refused from the chunk table, before lazrs decompresses
+        _one_line_error(
+            path,
+            rf"truncated or corrupt LAZ: its chunk table lists 4 chunks of {table - offset - 8} bytes in all, the "
+            rf"file holds {table - offset - 8 - half} bytes of chunks$",
+            stream,
+        )
 
 
 def test_las_is_in_the_format_table():
     fmt = mio.FORMATS["las"]
     assert fmt.extensions == (".las", ".laz") and fmt.open is not None
     assert mio.EXTENSIONS[".laz"] == "las" and mio.format_of("x.LAZ").name == "las"
+
+
+# ------------------------------------------------------------------ the header's counts against the bytes
+
+
+def _edited(tmp_path, data, name, edits):
+    """``data`` with ``(offset, struct format, value)`` edits, as ``tmp_path/name``."""
+    out = bytearray(data)
+    for at, fmt, value in edits:
+        struct.pack_into(fmt, out, at, value)
+    path = tmp_path / name
+    path.write_bytes(bytes(out))
+    return path
+
+
+@pytest.mark.parametrize("stream", [False, True])
+@pytest.mark.seed(41)
+def test_header_fields_checked_against_the_bytes(tmp_path, rng, stream):
+    """Counts that do not fit the bytes between the point offset and the EVLRs (or the end), scales
+    and offsets that are not finite, a point format the version does not have: one line each."""
+    n = 110_000
+    las14 = make_las(tmp_path / "big14.las", rng, n=n, extra=False, crs=False, evlr=True)
+    data = las14.read_bytes()
+    size = struct.unpack_from("<H", data, 105)[0]
+    offset = struct.unpack_from("<I", data, 96)[0]
+    (evlr_start,) = struct.unpack_from("<Q", data, 235)
+    assert evlr_start == offset + n * size
+    cases = [
+        # the 64-bit count says 1000 while 110,000 records follow (was: a 37 KB output, the rest gone)
+        (
+            [(247, "<Q", 1000)],
+            rf"wrong point count: the header declares 1000 points of {size} bytes, the {n * size} bytes from "
+            rf"the point offset to the first EVLR hold {n}$",
+        ),
+        ([(247, "<Q", n + 1)], rf"truncated: the header declares {n + 1} points, the file holds {n}$"),
+        ([(131, "<d", float("inf"))], r"corrupt LAS header: x scale is inf \(a scale must be finite and non-zero\)"),
+        ([(147, "<d", 0.0)], r"corrupt LAS header: z scale is 0.0 \(a scale must be finite and non-zero\)"),
+        ([(163, "<d", float("nan"))], r"corrupt LAS header: y offset is nan \(a offset must be finite\)"),
+        (
+            [(104, "<B", 8)],
+            rf"corrupt LAS header: point size {size} is smaller than the 38 bytes of point format 8",
+        ),
+        (
+            [(105, "<H", size - 1)],
+            rf"corrupt LAS header: point size {size - 1} is smaller than the {size} bytes of point format 7",
+        ),
+        ([(25, "<B", 2)], r"corrupt LAS header: point format 7 does not exist in LAS 1.2 \(it needs LAS 1.4"),
+    ]
+    for k, (edits, pattern) in enumerate(cases):
+        path = _edited(tmp_path, data, f"bad{k}.las", edits)
+        _one_line_error(path, pattern, stream)
+    # a legacy count (point formats 0-5) that contradicts the 64-bit one
+    las = make_las(tmp_path / "pf3.las", rng, point_format=3, n=500, extra=False, crs=False)
+    pf3 = las.read_bytes()
+    path = _edited(tmp_path, pf3, "legacy.las", [(107, "<I", 400)])  # a count that contradicts the other
+    _one_line_error(path, r"the legacy point count 400 differs from the 64-bit one 500", stream)
+    assert struct.unpack_from("<I", pf3, 107) == (0,)  # laspy's: the 64-bit count is the file's
+    # bytes past the last point of a file without EVLRs
+    path = tmp_path / "appended.las"
+    path.write_bytes(pf3 + bytes(17))
+    _one_line_error(
+        path, r"the 17017 bytes from the point offset to the end of the file hold 500 and 17 bytes$", stream
+    )
+
+
+@pytest.mark.seed(42)
+def test_the_64_bit_count_is_refused_by_deform(tmp_path, rng):
+    """The CLI: one line, exit 2, nothing written."""
+    import subprocess
+    import sys
+
+    src = make_las(tmp_path / "s.las", rng, n=20_000, extra=False, crs=False)
+    bad = _edited(tmp_path, src.read_bytes(), "bad.las", [(247, "<Q", 1000)])
+    spec = tmp_path / "spec.json"
+    spec.write_text(
+        json.dumps(
+            {"constraints": [{"kind": "point", "center": [500000, 5200000, 100], "offset": [0, 0, 1], "radius": 10}]}
+        )
+    )
+    out = tmp_path / "out.las"
+    r = subprocess.run(
+        [sys.executable, "-m", "metadeform", "deform", str(spec), str(bad), "-o", str(out)],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "wrong point count: the header declares 1000 points" in r.stderr and str(bad) in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.las", "s.las", "spec.json"]
