@@ -263,13 +263,14 @@ class Deformer:
         assert self._base is not None
         P = pts.astype(np.float64)  # a copy: res may be pts itself
         local = self._run(P, False, with_base=False)  # the sum term at the original P
-        new = P @ self._base[:3, :3].T
-        new += self._base[:3, 3]
-        new += local
-        if w is not None:  # P + w (Deform(P) - P)
-            new -= P
-            new *= w[:, None]
-            new += P
+        with np.errstate(invalid="ignore"):  # non-finite points: put back below
+            new = P @ self._base[:3, :3].T
+            new += self._base[:3, 3]
+            new += local
+            if w is not None:  # P + w (Deform(P) - P)
+                new -= P
+                new *= w[:, None]
+                new += P
         fin = np.isfinite(P)
         still = ~(fin[:, 0] & fin[:, 1] & fin[:, 2])
         if w is not None:
@@ -454,7 +455,8 @@ class Deformer:
         for c in self._external:
             out += c._outside_jacobian(pts, self._threads)
         if self._base is not None:  # J = A + sum_i dD_i grad f_i^T (the identity of the core's J replaced by A)
-            out += self._base[:3, :3] - np.eye(3)
+            out -= np.eye(3)
+            out += self._base[:3, :3]
             fin = np.isfinite(pts)
             bad = ~(fin[:, 0] & fin[:, 1] & fin[:, 2])
             if bad.any():  # non-finite points do not move: the identity

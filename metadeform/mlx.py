@@ -612,11 +612,14 @@ def mlx_matrix(spec: Any, *, selected_only: bool = False) -> Any:
 
 
 def _base_of(spec: Any) -> Any:
-    """The base's 4x4 matrix of a spec or a Deformer (None: none)."""
+    """The base's 4x4 matrix of a spec or a Deformer (None: none, or the identity)."""
+    import numpy as np
+
     from .deformer import Deformer
     from .spec import load_spec, spec_base
 
-    return spec.base if isinstance(spec, Deformer) else spec_base(load_spec(spec))
+    M = spec.base if isinstance(spec, Deformer) else spec_base(load_spec(spec))
+    return None if M is None or np.array_equal(M, np.eye(4)) else M
 
 
 def _program(spec: Any, selected_only: bool) -> tuple[list[tuple[str, str]], tuple[str, str, str], Any]:

@@ -584,3 +584,63 @@ def test_cli_meshlab_and_selected_only(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert err.startswith("metadeform: error: meshlab: MeshLab 2016.12 is older") and err.count("\n") == 1
     assert not bad.exists()
+
+
+# ------------------------------------------------------------------------------ the spec's base
+BASE = {"rotate": {"axis": [0.3, 1, 0.2], "degrees": 21}, "scale": [1.2, 0.9, 1.05], "translate": [0.4, -0.3, 0.25]}
+
+
+@pytest.mark.meshlab
+@pytest.mark.parametrize(
+    "base",
+    [
+        BASE,
+        {"translate": [123456.789012345, -0.1, 3e-7]},  # not a float32 value: the rest in double
+        {"matrix": [[0, -1, 0, 2.5], [1, 0, 0, 0], [0, 0, 1, -1], [0, 0, 0, 1]]},  # float32 exact
+    ],
+)
+def test_a_base_is_meshlabs_matrix_filter(cow_obj, tmp_path, base):
+    """A spec's base: the matrix filter (single-precision values) after the coordinate pass, whose
+    coordinate functions make up the rest in double; read back by pymeshlab it equals deform."""
+    spec = {"constraints": ALL_KINDS["constraints"][:6], "base": base}
+    text = mlx.mlx_text(spec)
+    root = ET.fromstring(text.split("\n", 1)[1])
+    assert [f.get("name") for f in root][-2:] == ["Per Vertex Geometric Function", mlx.MATRIX_FILTER]
+    M = mlx.mlx_matrix(spec)
+    assert np.array_equal(M, M.astype(np.float32)) and np.abs(M - md.spec.spec_base(spec)).max() < 1e-2
+    _check_against_native(spec, cow_obj, tmp_path, "base")
+    # alone: the affine map, to rounding
+    _check_against_native({"constraints": [], "base": base}, cow_obj, tmp_path, "base_alone")
+
+
+@pytest.mark.meshlab
+def test_a_base_with_a_mask_or_a_selection_is_in_the_coordinate_functions(cow_obj, tmp_path):
+    import pymeshlab
+
+    spec = {"constraints": ALL_KINDS["constraints"][:3], "base": BASE, "mask": {"attribute": "quality", "min": 0.5}}
+    assert mlx.mlx_matrix(spec) is None and mlx.MATRIX_FILTER not in mlx.mlx_text(spec)
+    plain = {"constraints": spec["constraints"], "base": BASE}
+    assert mlx.mlx_matrix(plain, selected_only=True) is None
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(str(cow_obj))
+    V = ms.current_mesh().vertex_matrix().copy()
+    q = (V[:, 2] > 0).astype(np.float64)
+    ms.add_mesh(pymeshlab.Mesh(V, ms.current_mesh().face_matrix(), v_scalar_array=q))
+    mlx.write_mlx(spec, tmp_path / "masked.mlx")
+    with _quiet_fd1():
+        ms.load_filter_script(str(tmp_path / "masked.mlx"))
+        ms.apply_filter_script()
+    got = ms.current_mesh().vertex_matrix()
+    want = md.Deformer.from_spec(spec)(V, weights=q)
+    assert got[q == 0].tobytes() == V[q == 0].tobytes()  # the others: exact coordinates
+    assert np.abs(got - want).max() < TOL and np.abs(want - V).max() > 0.1
+
+
+def test_a_base_from_a_deformer_or_a_spec_writes_the_same_script():
+    spec = {"constraints": ALL_KINDS["constraints"][:2], "base": BASE}
+    assert mlx.mlx_text(md.Deformer.from_spec(spec)) == mlx.mlx_text(spec)
+    assert mlx.mlx_text(spec, meshlab="2020.09").count(mlx.MATRIX_FILTER) == 1
+    # an identity base is no base
+    assert mlx.mlx_text({"constraints": spec["constraints"], "base": {"scale": 1}}) == mlx.mlx_text(
+        {"constraints": spec["constraints"]}
+    )

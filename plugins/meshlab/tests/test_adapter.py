@@ -688,3 +688,23 @@ def test_bench_child_answers_each_command_and_names_what_went_wrong(tmp_path):
     finally:
         child.close()
     assert child.proc.returncode not in (None, 0)
+
+
+@pytest.mark.parametrize("selected_only", [False, True])
+def test_a_spec_base_moves_the_mesh_as_the_deformer_does(cow_set, selected_only):
+    """A spec's global base (B(P) + the constraints' terms): positions and carried normals as
+    :meth:`metadeform.Deformer.deform_with_normals` gives them; unselected vertices stay put."""
+    ms = cow_set
+    m = ms.current_mesh()
+    V, N = m.vertex_matrix().copy(), m.vertex_normal_matrix().copy()
+    if selected_only:
+        ms.compute_selection_by_condition_per_vertex(condselect="(z > 0)")
+    spec = dict(SPEC, base={"rotate": {"axis": [0, 1, 0], "degrees": 30}, "translate": [0.5, 0, -0.25]})
+    d = md.Deformer.from_spec(spec)
+    out = deform_meshset(ms, spec, selected_only=selected_only)
+    chosen = V[:, 2] > 0 if selected_only else np.ones(len(V), bool)
+    moved, carried = d.deform_with_normals(V[chosen], N[chosen])
+    np.testing.assert_array_equal(out.vertex_matrix()[chosen], moved)
+    np.testing.assert_array_equal(out.vertex_matrix()[~chosen], V[~chosen])
+    carried /= np.linalg.norm(carried, axis=1, keepdims=True)
+    np.testing.assert_allclose(out.vertex_normal_matrix()[chosen], carried, atol=1e-6)
