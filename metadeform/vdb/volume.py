@@ -3,7 +3,8 @@ volumes) through the inverse of a deformation.
 
 The output value at X is the input's trilinear sample at P, where P + d(P) = X is solved by
 Newton's method from ``X - d(X)`` (the Jacobian J = I + sum_i dD_i grad f_i^T of paper eq. 3 is
-analytic). Tolerances are in voxels.
+analytic; with a spec's base, d(P) = B(P) - P + the sum and J = A + sum_i dD_i grad f_i^T,
+docs/paper.md section 11.8). Tolerances are in voxels.
 """
 
 from __future__ import annotations
