@@ -69,9 +69,12 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     from .deformer import Deformer
 
     kinds: dict[str, int] = {}
-    for c in Deformer.from_spec(args.spec).constraints:  # the core checks geometry (degeneracy)
+    d = Deformer.from_spec(args.spec)
+    for c in d.constraints:  # the core checks geometry (degeneracy)
         kinds[c.kind] = kinds.get(c.kind, 0) + 1
     summary = ", ".join(f"{n} {k}" for k, n in kinds.items()) or "no constraints"
+    if d.base is not None:
+        summary += ", a base"
     print(f"{args.spec}: valid ({summary})")
     return 0
 
@@ -220,14 +223,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_mlx(args: argparse.Namespace) -> int:
-    from .mlx import mlx_passes, release, write_mlx
+    from .mlx import mlx_matrix, mlx_passes, release, write_mlx
 
     row = release(args.meshlab)  # "auto" is resolved once, here
     version = row.version if args.meshlab in (None, "auto") else args.meshlab
     out = write_mlx(args.spec, args.output, meshlab=version, selected_only=args.selected_only)
     passes, _ = mlx_passes(args.spec)
+    filters = len(passes) + 1 + (mlx_matrix(args.spec, selected_only=args.selected_only) is not None)
     only = ", selected vertices only" if args.selected_only else ""
-    print(f"wrote {out} ({len(passes) + 1} filters, for MeshLab {version}{only})")
+    print(f"wrote {out} ({filters} filters, for MeshLab {version}{only})")
     return 0
 
 

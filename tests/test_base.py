@@ -358,3 +358,14 @@ def test_batch_carries_the_base(tmp_path):
         assert r["status"] == "ok" and r["moved"] == r["points"] > 0
         rep = deform_file(d, scans / r["output"], tmp_path / "expected" / r["output"].replace("/", "_"))
         assert (tmp_path / "out" / r["output"]).read_bytes() == Path(rep.output).read_bytes()
+
+
+def test_cli_validate_summary_and_mlx_filter_count(tmp_path, capsys):
+    spec = tmp_path / "spec.json"
+    spec.write_text(json.dumps(_spec()))
+    assert main(["validate", str(spec)]) == 0
+    assert capsys.readouterr().out.strip().endswith("(1 point, 1 segment, 1 sphere, a base)")
+    assert main(["mlx", str(spec), "-o", str(tmp_path / "s.mlx")]) == 0
+    out = capsys.readouterr().out
+    n = (tmp_path / "s.mlx").read_text().count("<filter ")
+    assert f"({n} filters," in out and "Matrix: Set/Copy Transformation" in (tmp_path / "s.mlx").read_text()
