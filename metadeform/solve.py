@@ -23,7 +23,14 @@ system is solved densely (LU, or least squares by SVD); above, by a sparse LU fa
 (SciPy; of A^T A for least squares). Condition numbers are in the 1-norm, exact for a dense square
 system and estimated (Hager-Higham) for a sparse one, or for least squares in the 2-norm: the
 ratio of A's extreme singular values, estimated as sqrt of the 1-norm condition of A^T A when
-sparse. A system whose condition number exceeds ``max_condition`` is an error.
+sparse. A system whose condition number exceeds ``max_condition`` is rank deficient: constraints
+that overlap and agree (two segments sharing a stretch with the same offset, two points on one
+centre asking the same move) are solved by the minimum-norm least-squares solution (the SVD with
+the singular values under sigma_max / max_condition dropped, or LSMR from zero when sparse), and
+only requests that contradict each other are errors, naming the constraints and the point: two
+constraints asking one point different moves, an exact (point) system that the minimum-norm
+solution does not meet, or requests along the directions the SVD dropped (what only offsets of
+unbounded size could give).
 
 Landmark fitting (:mod:`metadeform.fit`) and solved specs (:mod:`metadeform.solved`) are built
 on :func:`solve_exact`; this module depends on the constraints alone.
@@ -59,6 +66,8 @@ __all__ = [
 DENSE_MAX = 1000
 #: Default largest condition number accepted.
 MAX_CONDITION = 1e12
+#: Relative size (of the largest request) above which two requests contradict each other.
+CONTRADICTION = 1e-9
 #: Default samples per edge or axis of a sampled constraint.
 DEFAULT_SAMPLES = 16
 _SAMPLED = ("segment", "polyline", "bezier", "polygon", "triangle", "sphere", "box", "capsule", "mesh", "points")
@@ -264,7 +273,6 @@ def solve_exact(
     S_list = [constraint_samples(c, samples, f"constraints[{i}]") for i, c in enumerate(items)]
     owner = np.concatenate([np.full(len(s), i) for i, s in enumerate(S_list)])
     S = np.ascontiguousarray(np.vstack(S_list))
-    _coincident(S, owner)
     # right-hand side: what each sample asks (its constraint's translation and transform part)
     ask = np.array([_translation(c) for c in items])[owner]
     fixed = np.zeros_like(S)  # sum_j f_j(s) h_j(s)
@@ -294,15 +302,29 @@ def solve_exact(
     cc = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
     v = np.concatenate(vals) if vals else np.zeros(0)
     B = ask - fixed
+    _coincident(S, owner, ask)
     square = len(S) == K
     X, cond, norm, method = (_dense if K <= DENSE_MAX else _sparse)(r, cc, v, len(S), K, B, square)
-    if not cond <= max_condition:
-        raise SpecError(
-            f"solve: the system is singular or ill-conditioned (condition number {cond:.3g} ({norm}) > "
-            f"{max_condition:.3g}){_culprits(r, cc, v, len(S), K)}: constraints whose own points lie in "
-            "each other's plateau or are too close for their radii cannot all be satisfied; use smaller "
-            "radii or merge them"
+    if not cond <= max_condition:  # rank deficient: the minimum-norm least-squares solution
+        X, lost, method = (_dense_min_norm if K <= DENSE_MAX else _sparse_min_norm)(
+            r, cc, v, len(S), K, B, max_condition
         )
+        scale = max(float(np.abs(B).max()), np.finfo(np.float64).tiny)
+        moved = np.zeros_like(B)
+        np.add.at(moved, r, v[:, None] * X[cc])
+        miss = np.linalg.norm(moved - B, axis=1)
+        # contradicting requests: an exact (square) system not met, or requests lost with the
+        # directions that the constraints cannot tell apart
+        bad = miss if square else lost
+        if bad.size and float(bad.max()) > CONTRADICTION * scale:
+            row = int(np.argmax(bad))
+            raise SpecError(
+                f"solve: the system is singular or ill-conditioned (condition number {cond:.3g} ({norm}) > "
+                f"{max_condition:.3g}){_culprits(r, cc, v, len(S), K)}, and the requests contradict each other: "
+                f"the point {fmt(S[row])} of constraints[{int(owner[row])}] moves by {fmt(moved[row])} at best, "
+                f"asked {fmt(B[row])}; constraints whose own points lie in each other's plateau or are too close "
+                "for their radii cannot all be satisfied; use smaller radii or merge them"
+            )
     moved = np.zeros_like(B)
     np.add.at(moved, r, v[:, None] * X[cc])
     res = np.linalg.norm(moved - B, axis=1)
@@ -331,16 +353,22 @@ def _translation(c: Constraint) -> np.ndarray:
     return np.asarray(c.offset, dtype=np.float64) + _translate(c)
 
 
-def _coincident(S: np.ndarray, owner: np.ndarray) -> None:
-    """Two constraints that ask the same point to move: name them (the system is singular)."""
+def _coincident(S: np.ndarray, owner: np.ndarray, ask: np.ndarray) -> None:
+    """Two constraints that ask the same point to move differently: name them (no solution
+    satisfies both). Asking it the same move is fine (the system is then rank deficient)."""
     _, first, inverse = np.unique(S, axis=0, return_index=True, return_inverse=True)
     inverse = inverse.reshape(-1)
-    clash = np.flatnonzero(owner != owner[first][inverse])
+    lead = first[inverse]
+    scale = max(float(np.abs(ask).max()) if ask.size else 0.0, np.finfo(np.float64).tiny)
+    differ = np.linalg.norm(ask - ask[lead], axis=1) > CONTRADICTION * scale
+    clash = np.flatnonzero((owner != owner[lead]) & differ)
     if clash.size:
-        i, j = sorted((int(owner[first][inverse][clash[0]]), int(owner[clash[0]])))
+        k = int(clash[0])
+        i, j = sorted((int(owner[lead[k]]), int(owner[k])))
+        a, b = (ask[lead[k]], ask[k]) if owner[lead[k]] == i else (ask[k], ask[lead[k]])
         raise SpecError(
-            f"solve: constraints[{i}] and constraints[{j}] both constrain the point "
-            f"{fmt(S[clash[0]])}: the system is singular; remove or merge one of them"
+            f"solve: constraints[{i}] and constraints[{j}] both constrain the point {fmt(S[k])} and ask it to "
+            f"move differently ({fmt(a)} and {fmt(b)}): no offsets satisfy both; remove or merge one of them"
         )
 
 
@@ -391,3 +419,33 @@ def _sparse(r, c, v, m, K, B, square):
     if not np.isfinite(X).all():
         cond = math.inf
     return X, cond, "1-norm estimate", method
+
+
+def _dense_min_norm(r, c, v, m, K, B, max_condition):
+    """Minimum-norm least squares by the SVD, singular values under sigma_max / max_condition
+    dropped; ``lost``: per sample, the part of the request along the dropped directions (what
+    only offsets of unbounded size could give)."""
+    A = np.zeros((m, K))
+    np.add.at(A, (r, c), v)
+    U, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    keep = sv > sv[0] / max_condition if len(sv) and sv[0] > 0 else np.zeros(len(sv), dtype=bool)
+    X = Vt[keep].T @ ((U[:, keep].T @ B) / sv[keep, None])
+    # dropped directions with a singular value > 0 carry requests the constraints could only meet
+    # with huge offsets; those with none are no direction of A's range (their u is arbitrary)
+    tiny = sv > sv[0] * np.finfo(np.float64).eps * max(m, K) if len(sv) else keep
+    drop = ~keep & tiny
+    lost = np.linalg.norm(U[:, drop] @ (U[:, drop].T @ B), axis=1)
+    return X, lost, f"dense minimum-norm least squares (rank {int(keep.sum())} of {K})"
+
+
+def _sparse_min_norm(r, c, v, m, K, B, max_condition):
+    """Minimum-norm least squares by LSMR (Fong and Saunders 2011: from x0 = 0 it converges to the
+    minimum-norm solution), iterations stopped when A's condition estimate exceeds max_condition."""
+    sp = require(
+        "scipy.sparse", "metadeform's exact solve of more than 1000 constraints", "pip install 'metadeform[solve]'"
+    )
+    spla = require("scipy.sparse.linalg", "metadeform's exact solve", "pip install 'metadeform[solve]'")
+    A = sp.csc_matrix((v, (r, c)), shape=(m, K))
+    cols = [spla.lsmr(A, B[:, k], atol=1e-14, btol=1e-14, conlim=max_condition, maxiter=10 * K)[0] for k in range(3)]
+    X = np.stack(cols, axis=1)
+    return X, np.zeros(m), "sparse minimum-norm least squares (LSMR)"

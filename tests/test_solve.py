@@ -210,10 +210,49 @@ def test_vdb_kind_is_refused_naming_the_constraint(tmp_path):
 
 
 # -- errors -------------------------------------------------------------------------------------
-def test_coincident_constraints_are_named():
-    spec = points_spec(np.array([[0, 0, 0], [1, 1, 1], [0, 0, 0.0]]), 0.5, np.full((3, 3), 0.01))
-    with pytest.raises(SpecError, match=r"solve: constraints\[0\] and constraints\[2\] both constrain the point"):
+def test_coincident_constraints_are_named_when_they_ask_different_moves():
+    offsets = np.full((3, 3), 0.01)
+    offsets[2, 0] = 0.02
+    spec = points_spec(np.array([[0, 0, 0], [1, 1, 1], [0, 0, 0.0]]), 0.5, offsets)
+    with pytest.raises(
+        SpecError,
+        match=r"solve: constraints\[0\] and constraints\[2\] both constrain the point \[0\.0, 0\.0, 0\.0\] and ask "
+        r"it to move differently \(\[0\.01, 0\.01, 0\.01\] and \[0\.02, 0\.01, 0\.01\]\)",
+    ):
         solve.solve_exact(parse_constraints(spec))
+
+
+def test_coincident_constraints_that_agree_are_solved_by_minimum_norm():
+    # two point constraints on one centre asking the same move: each takes half (the minimum norm)
+    spec = points_spec(np.array([[0, 0, 0], [1, 1, 1], [0, 0, 0.0]]), 0.5, np.full((3, 3), 0.01))
+    rep = solve.solve_exact(parse_constraints(spec))
+    assert rep.method.startswith("dense minimum-norm least squares (rank 2 of 3)")
+    np.testing.assert_allclose(rep.offsets[0], rep.offsets[2], atol=1e-15)
+    d = quiet_deformer(rep.constraints)
+    np.testing.assert_allclose(d([[0, 0, 0], [1, 1, 1]]), [[0.01] * 3, [1.01] * 3], atol=1e-14)
+
+
+def test_segments_sharing_a_stretch_with_the_same_offset_solve(monkeypatch):
+    # the second segment covers [0.5, 1] of the first and goes on to 1.5: the shared stretch's
+    # samples coincide; a third is the first once more (a rank-deficient system); agreeing
+    # requests are solved, by the minimum-norm least-squares solution, dense (SVD) and sparse (LSMR)
+    pytest.importorskip("scipy")
+    a = {"kind": "segment", "start": [0, 0, 0], "end": [1, 0, 0], "radius": 0.5, "offset": [0, 0.1, 0]}
+    b = dict(a, start=[0.5, 0, 0], end=[1.5, 0, 0])
+    items = parse_constraints({"constraints": [a, b, dict(a)]})
+    dense = solve.solve_exact(items, samples=11)
+    assert dense.method == "dense minimum-norm least squares (rank 2 of 3)"
+    np.testing.assert_allclose(dense.offsets[0], dense.offsets[2], atol=1e-12)  # the minimum norm splits it
+    monkeypatch.setattr(solve, "DENSE_MAX", 1)
+    sparse = solve.solve_exact(items, samples=11)
+    assert sparse.method == "sparse minimum-norm least squares (LSMR)"
+    np.testing.assert_allclose(sparse.offsets, dense.offsets, atol=1e-7)
+    S = np.vstack([solve.constraint_samples(c, 11) for c in items])
+    plain = quiet_deformer(items)  # the paper's sum moves the shared stretch twice
+    assert dense.residual < 0.5 * np.linalg.norm(plain(S) - S - [0, 0.1, 0], axis=1).max()
+    md.Deformer.from_spec({"constraints": [a, b, dict(a)], "solve": "exact"})  # the spec path too
+    with pytest.raises(SpecError, match=r"constraints\[0\] and constraints\[1\] both constrain the point"):
+        solve.solve_exact(parse_constraints({"constraints": [a, dict(b, offset=[0, 0.2, 0])]}), samples=11)
 
 
 def test_ill_conditioned_system_names_its_condition_number():
@@ -284,7 +323,7 @@ def test_keyed_specs_are_solved_per_frame_not_written_back(tmp_path):
 
 
 def test_cli_solve_error_is_one_line_and_writes_nothing(tmp_path, capsys):
-    spec = points_spec(np.zeros((2, 3)), 0.5, np.full((2, 3), 0.01))
+    spec = points_spec(np.zeros((2, 3)), 0.5, np.array([[0.01, 0, 0], [0, 0.01, 0]]))
     src = tmp_path / "spec.json"
     src.write_text(json.dumps(spec))
     out = tmp_path / "solved.json"
