@@ -61,7 +61,8 @@ def _cmd_deform(args: argparse.Namespace) -> int:
         folds = f"; min det J {r.min_det:.3g}, {r.folded} folded" if r.min_det is not None else ""
         shy = r.displaced - r.moved  # displaced by less than the file's coordinate step (LAS scale)
         below = f" ({r.displaced} displaced, {shy} of them by less than the file's coordinate step)" if shy else ""
-        print(f"{args.output}: {r.points} points, {r.moved} moved by {len(deformer)} constraints{below}{extra}{folds}")
+        by = f"{len(deformer)} constraints" + (" and a base" if deformer.base is not None else "")
+        print(f"{args.output}: {r.points} points, {r.moved} moved by {by}{below}{extra}{folds}")
     return 0
 
 

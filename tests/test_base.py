@@ -249,7 +249,7 @@ def test_cli_validate_and_deform_check(tmp_path, capsys):
     np.save(tmp_path / "p.npy", _points(100))
     assert main(["deform", str(spec), str(tmp_path / "p.npy"), "-o", str(tmp_path / "o.npy"), "--check"]) == 0
     out = capsys.readouterr().out
-    assert "100 moved" in out and "0.125" in out  # min det J = det A = 0.5 ** 3
+    assert "100 moved by 0 constraints and a base" in out and "0.125" in out  # min det J = det A = 0.5 ** 3
     np.testing.assert_array_equal(np.load(tmp_path / "o.npy"), _points(100) * 0.5)
 
 
