@@ -369,3 +369,12 @@ def test_cli_validate_summary_and_mlx_filter_count(tmp_path, capsys):
     out = capsys.readouterr().out
     n = (tmp_path / "s.mlx").read_text().count("<filter ")
     assert f"({n} filters," in out and "Matrix: Set/Copy Transformation" in (tmp_path / "s.mlx").read_text()
+
+
+def test_a_mirror_base_warns_and_every_point_folds():
+    P = _points(50)
+    with pytest.warns(md.FoldWarning, match="mirror"):
+        d = md.Deformer([], base={"matrix": [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]})
+    np.testing.assert_array_equal(d(P), P * [-1, 1, 1])
+    rep = d.check(P)
+    assert rep.min_det == -1 and len(rep.folded) == len(P)
