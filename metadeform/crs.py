@@ -302,14 +302,9 @@ def _header(path: str) -> Any:
     """
     if not path.lower().endswith(LAS_EXTENSIONS):
         return None
-    laspy = require("laspy", "metadeform.crs", _INSTALL)
-    try:
-        with laspy.open(path) as reader:
-            return reader.header
-    except OSError as exc:
-        raise FormatError(f"{path}: {exc.strerror or _one_line(exc)}") from None
-    except Exception as exc:
-        raise FormatError(f"{path}: corrupt LAS header: {_one_line(exc)}") from None
+    from .io.las import read_header
+
+    return read_header(path)
 
 
 def _recorded(header: Any, path: str) -> FileCrs | None:

@@ -22,7 +22,7 @@ from reference import reference_displacement  # noqa: E402
 from metadeform import batch  # noqa: E402
 from metadeform.cli import main  # noqa: E402
 from metadeform.crs import coordinates, parse_crs, read_crs, transform  # noqa: E402
-from metadeform.errors import InputError, MetadeformWarning, SpecError  # noqa: E402
+from metadeform.errors import FormatError, InputError, MetadeformWarning, SpecError  # noqa: E402
 from metadeform.process import deform_file  # noqa: E402
 
 FT_US = 1200.0 / 3937.0  # metres per US survey foot
@@ -140,6 +140,17 @@ def test_read_crs_none(tmp_path, rng):
     xyz = tile(rng, (1000.0, 2000.0), 1.0)
     assert read_crs(make_las(tmp_path / "a.las", None, xyz)) is None
     assert read_crs(tmp_path / "a.ply") is None  # not a LAS file: no record to read
+
+
+def test_read_crs_checks_the_header_first(tmp_path, rng):
+    """A header whose counts do not fit the file is refused before laspy reads its VLRs (one byte
+    deleted from a LAS 1.2 header made laspy loop over 16 million records for minutes)."""
+    xyz = tile(rng, to_projected("EPSG:2277", -97.7, 30.3), FT_US)
+    data = make_las(tmp_path / "a.las", "EPSG:2277", xyz).read_bytes()
+    bad = tmp_path / "bad.las"
+    bad.write_bytes(data[:61] + data[62:])
+    with pytest.raises(FormatError, match=r"bad.las: truncated: the point data should start at byte \d+, the file"):
+        read_crs(bad)
 
 
 def test_geographic_units(tmp_path):

@@ -49,12 +49,12 @@ from .._format import Format
 from .._geometry import Geometry
 from ._copc import CopcOutput
 from ._fresh import _write_fresh, _write_fresh_copc, lost
-from ._header import _extras, _metadata, _open_checked, _read_points, _Record
+from ._header import _extras, _metadata, _open_checked, _read_points, _Record, read_header
 from ._layout import _layout, _scaled, _values
 from ._rewrite import _LasState, _Source, _write_same
 from ._stream import open
 
-__all__ = ["read", "write", "write_copc", "lost", "open", "FORMAT", "COPC", "FORMATS"]
+__all__ = ["read", "read_header", "write", "write_copc", "lost", "open", "FORMAT", "COPC", "FORMATS"]
 
 
 def read(path: str) -> Geometry:

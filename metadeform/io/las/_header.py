@@ -358,6 +358,30 @@ def _open_checked(path: str) -> tuple[IO[bytes], _Probe, Any]:
     return f, probe, reader
 
 
+def read_header(path: str) -> Any:
+    """The laspy header of a LAS/LAZ/COPC file, its VLRs and EVLRs read, after the same checks as
+    a read (:func:`_probe`: laspy trusts the header's counts and offsets, and a corrupt one can
+    make it loop over billions of records).
+
+    Raises
+    ------
+    FormatError
+        One line naming the file and what is wrong.
+    """
+    f, _, reader = _open_checked(path)
+    try:
+        f.seek(0)
+        with _laspy().open(f, closefd=False) as full:
+            return full.header
+    except BaseException as exc:  # a Rust panic in lazrs is a BaseException
+        if not _library_error(exc):
+            raise
+        raise FormatError(f"{path}: corrupt LAS header: {_one_line(exc)}") from None
+    finally:
+        reader.close()
+        f.close()
+
+
 def _read_points(path: str, reader: Any, n: int, probe: _Probe) -> Any:
     try:
         return reader.read_points(n)
