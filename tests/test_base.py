@@ -305,9 +305,9 @@ def test_base_applies_in_the_specs_crs(tmp_path):
     xyz = np.column_stack([rng.uniform(-1500, 1500, (400, 2)) + centre, rng.uniform(300, 500, 400)])
     src = write_ply(tmp_path / "scan.ply", xyz)
     spec = {"constraints": [], "crs": "EPSG:32139", "base": {"translate": [0, 0, 0.2]}}  # metres
-    rep = deform_file(spec, src, tmp_path / "out.ply", file_crs="EPSG:2277")
+    rep = deform_file(spec, src, tmp_path / "out.ply", file_crs="EPSG:2277", check=True)
     new = read_ply(tmp_path / "out.ply")
-    assert rep.moved == len(xyz)
+    assert rep.moved == len(xyz) and rep.min_det == 1.0 and rep.folded == 0
     np.testing.assert_allclose(new[:, 2] - xyz[:, 2], 0.2 / FT_US, atol=1e-9)  # 0.2 m up, in feet
     np.testing.assert_allclose(new[:, :2], xyz[:, :2], atol=1e-6)
 
@@ -358,6 +358,11 @@ def test_batch_carries_the_base(tmp_path):
         assert r["status"] == "ok" and r["moved"] == r["points"] > 0
         rep = deform_file(d, scans / r["output"], tmp_path / "expected" / r["output"].replace("/", "_"))
         assert (tmp_path / "out" / r["output"]).read_bytes() == Path(rep.output).read_bytes()
+    # files split across workers: the same bytes
+    pieces = batch.run(spec, [scans], tmp_path / "split", jobs=2, split=200, chunk=100, recursive=True, progress=False)
+    assert [r["moved"] for r in pieces] == [r["moved"] for r in rows]
+    for r in rows:
+        assert (tmp_path / "split" / r["output"]).read_bytes() == (tmp_path / "out" / r["output"]).read_bytes()
 
 
 def test_cli_validate_summary_and_mlx_filter_count(tmp_path, capsys):
