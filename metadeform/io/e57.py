@@ -445,6 +445,8 @@ def _check_xml(path: str, pages: _Pages, at: int, length: int) -> None:
                 inner = f"scan {i}" + (f" ({label.text!r})" if label is not None and label.text else "")
             walk(child, f"{where}/{name}" if where != "/" else f"/{name}", inner)
 
+    if root.find(_E57_NS + "data3D") is None:
+        _fail(path, "corrupt E57 XML: the root has no data3D (ASTM E2807 8.4.1: every E57 file has one, empty or not)")
     walk(root, "/", None)
 
 

@@ -648,3 +648,20 @@ def test_a_quaternion_of_seven_digits_is_normalized(tmp_path, rng):
     a, b = mio.read(src).points, mio.read(seven).points
     assert abs(np.linalg.norm(short) - 1) > 1e-9  # not a unit quaternion as written
     assert np.allclose(a, b, rtol=0, atol=1e-5)
+
+
+@pytest.mark.seed(33)
+def test_a_root_without_data3d_is_refused(tmp_path, rng):
+    """libE57 reads a root whose data3D is renamed as a file of no scans: refused in one line."""
+    from fuzz.mutants import e57_with_xml
+    from fuzz.strict import e57_xml
+
+    src = tmp_path / "hand.e57"
+    hand_built(src, rng)
+    data = src.read_bytes()
+    _, xml = e57_xml(data)
+    bad = tmp_path / "bad.e57"
+    bad.write_bytes(e57_with_xml(data, xml.replace(b"data3D", b"dataXD")))
+    with pytest.raises(FormatError, match=r"bad.e57: corrupt E57 XML: the root has no data3D") as info:
+        mio.read(bad)
+    assert "\n" not in str(info.value)
