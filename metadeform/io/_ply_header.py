@@ -751,8 +751,12 @@ def _check_lines(
     missing = np.zeros(m, dtype=bool)  # a list's length is not on the line
     index = _index_prop(el, n_vertices)
     spans = None
+    ints: list = []  # (property, first token of each record's value(s), list lengths or None)
     for j, prop in enumerate(el.props):
+        whole = np.issubdtype(np.dtype(prop.type), np.integer)
         if not prop.is_list:
+            if whole:
+                ints.append((prop, cur.copy(), None))
             cur += 1
             continue
         ok = ~bad & (cur < stop)
@@ -779,6 +783,8 @@ def _check_lines(
             )
         if j == index:
             spans = (cur + 1, k)
+        elif whole:
+            ints.append((prop, cur + 1, k))
         cur = np.where(ok, cur + 1 + k, cur)
     bad |= cur != stop
     if bad.any():
@@ -802,11 +808,31 @@ def _check_lines(
             f"line {line + r}: element '{el.name}' record {first + r} has a value that is not a number: "
             f"{tok.text(block, t)!r}",
         )
+    for prop, at0, k in ints:  # integer properties: whole numbers in their type's range
+        at = at0 if k is None else _list_items(at0, k)
+        try:
+            values = _text.parse_numbers(block, tok.starts[at], tok.ends[at], dtype=np.int64)
+        except _text.BadToken as exc:
+            r = int(tok.line[at[exc.index]]) - li
+            _fail(
+                path,
+                f"line {line + r}: element '{el.name}' record {first + r}: property '{prop.name}' "
+                f"({np.dtype(prop.type).name}) is {tok.text(block, int(at[exc.index]))!r}, not a whole number",
+            )
+        info = np.iinfo(prop.type)
+        out = (values < info.min) | (values > info.max)
+        if out.any():
+            t = int(np.argmax(out))
+            r = int(tok.line[at[t]]) - li
+            _fail(
+                path,
+                f"line {line + r}: element '{el.name}' record {first + r}: property '{prop.name}' is "
+                f"{int(values[t])}, outside its type {np.dtype(prop.type).name} [{info.min}, {info.max}]",
+            )
     if spans is not None and n_vertices is not None:
         at0, k = spans
-        total = int(k.sum())
         offsets = np.cumsum(k) - k
-        at = np.repeat(at0 - offsets, k) + np.arange(total, dtype=np.int64)
+        at = _list_items(at0, k)
         try:
             values = _text.parse_numbers(block, tok.starts[at], tok.ends[at], dtype=np.int64)
         except _text.BadToken as exc:
@@ -817,6 +843,12 @@ def _check_lines(
                 f"{tok.text(block, int(at[exc.index]))!r} is not a whole number",
             )
         _check_indices(path, el, values, offsets, first, n_vertices)
+
+
+def _list_items(first: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Token positions of list items: record r's ``k[r]`` items from ``first[r]`` on."""
+    offsets = np.cumsum(k) - k
+    return np.repeat(first - offsets, k) + np.arange(int(k.sum()), dtype=np.int64)
 
 
 def check_final_newline(path: str, read: Reader, start: int, size: int) -> None:

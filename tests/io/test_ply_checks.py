@@ -370,6 +370,43 @@ def test_ascii_lists_are_read_and_checked(tmp_path):
             refused(path, pattern)
 
 
+def test_ascii_integer_values_are_whole_and_in_their_type(tmp_path):
+    """An integer property of an element after the vertices (kept byte for byte in the output)
+    holds a whole number in its type's range: '-inf' or '1.5' as an edge's vertex is refused."""
+    head = (
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+        "element edge 2\nproperty int vertex1\nproperty int vertex2\nproperty uchar red\n"
+        "property list uchar short ids\nproperty float w\nend_header\n0 0 0\n1 0 0\n0 1 0\n"
+    )
+    path = tmp_path / "edges.ply"
+    cases = [
+        ("0 1 255 2 -7 9 0.5\n1 2 0 0 inf\n", None),  # a float may be inf
+        (
+            "0 1 255 2 -7 9 0.5\n1 -inf 0 0 1\n",
+            r"^line 18: element 'edge' record 1: property 'vertex2' \(int32\) "
+            r"is '-inf', not a whole number$",
+        ),
+        ("0 1.5 255 0 0\n1 2 0 0 1\n", r"^line 17: element 'edge' record 0: property 'vertex2' \(int32\) is '1\.5'"),
+        (
+            "0 1 256 0 0\n1 2 0 0 1\n",
+            r"^line 17: element 'edge' record 0: property 'red' is 256, outside its type "
+            r"uint8 \[0, 255\]$",
+        ),
+        (
+            "0 1 255 2 -7 40000 0.5\n1 2 0 0 1\n",
+            r"^line 17: element 'edge' record 0: property 'ids' is 40000, "
+            r"outside its type int16",
+        ),
+        ("0 1 255 2 -7 nan 0.5\n1 2 0 0 1\n", r"property 'ids' \(int16\) is 'nan', not a whole number$"),
+    ]
+    for body, pattern in cases:
+        path.write_text(head + body)
+        if pattern is None:
+            accepted(path)
+        else:
+            refused(path, pattern)
+
+
 # ---------------------------------------------------------------------- the command line, batch
 @pytest.mark.seed(52)
 def test_deform_prints_one_line_and_writes_nothing(tmp_path, rng, capsys):
