@@ -461,7 +461,11 @@ def _off_faces(
             path,
             f"line {flines[i] + 1}: face {i} does not start with its vertex count: {tok.text(clean, int(first[i]))!r}",
         )
-    bad = np.flatnonzero((count < 1) | (per < count + 1))
+    few = np.flatnonzero(count < 3)
+    if few.size:
+        i = int(few[0])
+        _fail(path, f"line {flines[i] + 1}: face {i} declares {count[i]} vertices (a polygon has 3 or more)")
+    bad = np.flatnonzero(per < count + 1)
     if bad.size:
         i = int(bad[0])
         _fail(path, f"line {flines[i] + 1}: face {i} declares {count[i]} vertices, the line has {per[i] - 1} values")

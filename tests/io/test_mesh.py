@@ -461,6 +461,13 @@ def test_truncated_and_corrupt_files_give_one_line(tmp_path, rng):
             r"line 10: vertex 4 value 2 is not a number: 'x'",
         )
     )
+    cases.append(
+        (
+            "twogon.off",
+            COFF.replace("3  1 3 5", "2  1 3").encode(),
+            r"face 3 declares 2 vertices \(a polygon has 3 or more\)$",
+        )
+    )
     cases.append(("extra.off", (COFF + "3 0 1 2\n").encode(), r"unexpected data after the 4 faces"))
     cases.append(("ply.off", b"ply\nformat ascii 1.0\n", r"not an OFF file \(the first word is 'ply'"))
     cases.append(("bin.off", b"OFF BINARY\n\0\0\0\3", "binary OFF files are not supported"))
