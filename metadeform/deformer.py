@@ -56,6 +56,10 @@ class CheckReport:
         return self.folded.size == 0
 
 
+#: Points per block of the base's affine part (:meth:`Deformer._run_base`).
+_BLOCK = 1 << 15
+
+
 def _report(det: np.ndarray) -> CheckReport:
     """The fold check of det J at each point, an ``(N,) float64 ndarray``."""
     return CheckReport(float(det.min()) if det.size else 1.0, np.flatnonzero(det <= 0))
@@ -258,28 +262,36 @@ class Deformer:
         return res
 
     def _run_base(self, pts: np.ndarray, deformed: bool, w: np.ndarray | None, res: np.ndarray) -> np.ndarray:
-        """:meth:`_run` with the base: B(P) + the constraints' displacement at P, in float64 over
-        whole arrays, into ``res``; non-finite points and points of weight 0 stay as they were."""
+        """:meth:`_run` with the base: B(P) + the constraints' displacement at P, in float64, into
+        ``res``; non-finite points and points of weight 0 stay as they were.
+
+        The sum term comes from the core (at the original P) into the float64 result; the affine
+        part is added block by block (:data:`_BLOCK` points, so that its temporaries stay in
+        cache), each coordinate as ``(a_k0 x + a_k1 y) + a_k2 z + t_k``: the same bits whatever
+        the blocks or the chunks of a file."""
         assert self._base is not None
-        P = pts.astype(np.float64)  # a copy: res may be pts itself
-        local = self._run(P, False, with_base=False)  # the sum term at the original P
-        with np.errstate(invalid="ignore"):  # non-finite points: put back below
-            new = P @ self._base[:3, :3].T
-            new += self._base[:3, 3]
-            new += local
-            if w is not None:  # P + w (Deform(P) - P)
-                new -= P
-                new *= w[:, None]
-                new += P
-        fin = np.isfinite(P)
-        still = ~(fin[:, 0] & fin[:, 1] & fin[:, 2])
-        if w is not None:
-            still |= w == 0
-        if still.any():
-            new[still] = P[still]
-        if not deformed:
-            new -= P
-        res[...] = new
+        A, t = self._base[:3, :3], self._base[:3, 3]
+        P = pts if pts.dtype == np.float64 and not np.shares_memory(res, pts) else pts.astype(np.float64)
+        out = res if res.dtype == np.float64 else np.empty(pts.shape, dtype=np.float64)
+        self._run(P, False, out=out, with_base=False)  # the sum term at the original P
+        with np.errstate(invalid="ignore", over="ignore"):  # non-finite points: put back below
+            for s in range(0, len(P), _BLOCK):  # a loop over blocks of points, whole arrays each
+                p, o = P[s : s + _BLOCK], out[s : s + _BLOCK]
+                x, y, z = p[:, 0], p[:, 1], p[:, 2]
+                for k in range(3):  # the three coordinates of B(P)
+                    o[:, k] += A[k, 0] * x + A[k, 1] * y + A[k, 2] * z + t[k]
+                if w is not None:  # P + w (Deform(P) - P)
+                    o -= p
+                    o *= w[s : s + _BLOCK, None]
+                    o += p
+                fin = np.isfinite(x) & np.isfinite(y) & np.isfinite(z)
+                still = ~fin if w is None else ~fin | (w[s : s + _BLOCK] == 0)
+                if still.any():
+                    o[still] = p[still]
+                if not deformed:
+                    o -= p
+        if out is not res:
+            res[...] = out
         return res
 
     def __call__(self, points: Any, *, weights: Any = None, out: Any = None) -> np.ndarray:

@@ -77,6 +77,8 @@ def test_deform_is_the_base_plus_the_local_terms_at_the_original_points():
     np.testing.assert_allclose(d(P), want, rtol=0, atol=1e-12)
     np.testing.assert_allclose(d.displacement(P), want - P, rtol=0, atol=1e-12)
     assert np.abs(reference_displacement({"constraints": LOCAL}, P)).max() > 0.05  # the local terms act
+    # the same bits whatever the chunks (a file is deformed chunk by chunk)
+    np.testing.assert_array_equal(np.vstack([d(P[:777]), d(P[777:])]), d(P))
     # float32 points: the same, rounded once
     got32 = d(P.astype(np.float32))
     assert got32.dtype == np.float32
@@ -171,7 +173,12 @@ def test_a_base_alone_is_the_affine_map_everywhere(base, seed):
     d = md.Deformer.from_spec({"constraints": [], "base": base})
     M = spec_base({"constraints": [], "base": base})
     np.testing.assert_allclose(d(P), _reference_base(base, P), rtol=1e-13, atol=1e-11)
-    np.testing.assert_array_equal(d(P), P @ M[:3, :3].T + M[:3, 3])
+    A, t = M[:3, :3], M[:3, 3]
+    expect = np.stack([A[k, 0] * P[:, 0] + A[k, 1] * P[:, 1] + A[k, 2] * P[:, 2] + t[k] for k in range(3)], axis=1)
+    np.testing.assert_array_equal(d(P), expect)  # each coordinate as (a_k0 x + a_k1 y) + a_k2 z + t_k
+    np.testing.assert_array_equal(
+        md.Deformer([], base=np.array([[1.0, 0, 0, 5], [0, 1, 0, 0], [0, 0, 1, -2], [0, 0, 0, 1]]))(P), P + [5, 0, -2]
+    )
     np.testing.assert_array_equal(d.jacobian(P), np.broadcast_to(M[:3, :3], (len(P), 3, 3)))
     assert d.check(P).min_det == pytest.approx(float(np.linalg.det(M[:3, :3])), rel=1e-12)
     # the spec round trip: base_spec gives the matrix back bit for bit
