@@ -142,9 +142,71 @@ def _ascii_layout(path: str, buf: np.ndarray) -> tuple[_text.Tokens, np.ndarray,
         _fail(path, f"not a valid ASCII STL: {len(vertex)} 'vertex' lines for {n_facet} facets")
     if len(normal) not in (0, n_facet) or (len(normal) and normal[-1] + 3 >= total):
         _fail(path, f"not a valid ASCII STL: {len(normal)} facet normals for {n_facet} facets")
+    _check_facets(path, buf, tok, kw, with_normal=len(normal) > 0)
     vtok = vertex[:, None] + np.arange(1, 4)
     ntok = normal[:, None] + np.arange(1, 4) if len(normal) else None
     return tok, vtok, ntok
+
+
+#: The tokens of an ASCII STL facet (None: a number), with and without its ``normal``.
+_FACET = (b"facet", b"normal", None, None, None, b"outer", b"loop") + (b"vertex", None, None, None) * 3
+_FACET += (b"endloop", b"endfacet")
+_BARE_FACET = (b"facet",) + _FACET[5:]
+
+
+def _check_facets(path: str, buf: np.ndarray, tok: _text.Tokens, kw: dict, with_normal: bool) -> None:
+    """Every token of an ASCII STL in its place: each facet is exactly ``facet normal n n n outer
+    loop`` (``normal`` and its numbers where the file has them), three ``vertex x y z``, ``endloop
+    endfacet``, every number a number; every other token on a ``solid`` or ``endsolid`` line (their
+    names), and the last line an ``endsolid`` line. Anything else (a byte flipped into a keyword or
+    a number, a line appended after ``endsolid``) is refused: the bytes of an unchanged facet are
+    written back as they are."""
+    layout = _FACET if with_normal else _BARE_FACET
+    total, facets = len(tok.starts), kw[b"facet"]
+    if facets.size and facets[-1] + len(layout) > total:
+        _fail(path, f"truncated: the ASCII STL ends inside facet {len(facets) - 1}")
+    at = facets[:, None] + np.arange(len(layout))
+    words = {w: np.zeros(total, dtype=bool) for w in set(layout) - {None}}
+    for w in words:
+        words[w][kw[w] if w in kw else _keyword(buf, tok, w)] = True
+    for j, word in enumerate(layout):
+        if word is None:
+            continue
+        wrong = np.flatnonzero(~words[word][at[:, j]])
+        if wrong.size:
+            i = int(wrong[0])
+            t = int(at[i, j])
+            _fail(
+                path,
+                f"line {tok.line[t] + 1}: facet {i}: expected '{word.decode()}', found {tok.text(buf, t)!r}",
+            )
+    numbers = at[:, [j for j, w in enumerate(layout) if w is None]].ravel()
+    try:
+        _text.parse_numbers(buf, tok.starts[numbers], tok.ends[numbers])
+    except _text.BadToken as exc:
+        t = int(numbers[exc.index])
+        _fail(
+            path,
+            f"line {tok.line[t] + 1}: facet {exc.index // 12 if with_normal else exc.index // 9}: "
+            f"{tok.text(buf, t)!r} is not a number",
+        )
+    covered = np.zeros(total, dtype=bool)
+    covered[at.ravel()] = True
+    head = np.zeros(total, dtype=bool)
+    head[kw[b"solid"]] = True
+    head[kw[b"endsolid"]] = True
+    rest = np.flatnonzero(~covered)
+    stray = rest[~head[tok.first[tok.line[rest]]]]
+    if stray.size:
+        t = int(stray[0])
+        _fail(
+            path,
+            f"line {tok.line[t] + 1}: unexpected {tok.text(buf, t)!r} (not part of a facet, a 'solid' or an "
+            f"'endsolid' line)",
+        )
+    last = int(tok.first[tok.line[total - 1]]) if total else -1
+    if last < 0 or not np.isin(last, kw[b"endsolid"]):
+        _fail(path, f"truncated: the ASCII STL has no 'endsolid' after its last facet ({len(facets)} facets)")
 
 
 def _looks_ascii(data: bytes) -> bool:

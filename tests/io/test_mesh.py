@@ -481,6 +481,36 @@ def test_truncated_and_corrupt_files_give_one_line(tmp_path, rng):
         one_line(exc_info, path)
 
 
+@pytest.mark.seed(43)
+def test_every_ascii_stl_token_is_in_its_place(tmp_path, rng):
+    """A byte flipped into a keyword or a number, a line after 'endsolid', a stray word between
+    facets: one line (the bytes of unchanged facets are written back as they are); a solid name
+    in UTF-8 is a name."""
+    v, f = icosphere(rng)
+    text = ascii_stl(v, f).decode()
+    lines = text.split("\n")
+    k = next(i for i, line in enumerate(lines) if line.strip().startswith("vertex"))
+    number = lines[k].split()[2]
+    cases = [
+        (text.replace("outer loop", "outer lopp", 1), r"line \d+: facet 0: expected 'loop', found 'lopp'$"),
+        (
+            "\n".join(lines[:k] + [lines[k].replace(number, number + "\u0398", 1)] + lines[k + 1 :]),
+            rf"line {k + 1}: facet 0: '.*' is not a number$",
+        ),
+        (text + "junk\n", r"line \d+: unexpected 'junk' \(not part of a facet, a 'solid' or an 'endsolid' line\)$"),
+        (text.replace("endfacet\n", "endfacet\nhello\n", 1), r"unexpected 'hello'"),
+        (text.replace("endloop", "endloop 7", 1), r"facet 0: expected 'endfacet', found '7'$"),
+    ]
+    path = tmp_path / "bad.stl"
+    for data, pattern in cases:
+        path.write_bytes(data.encode())
+        with pytest.raises(FormatError, match=pattern) as exc_info:
+            mio.read(path)
+        one_line(exc_info, path)
+    path.write_bytes(ascii_stl(v, f, name="pi\u00e8ce").replace(b"\n", b"\r\n"))
+    assert len(mio.read(path).points) == 3 * len(f)
+
+
 @pytest.mark.seed(42)
 def test_points_changed_in_place_are_written(tmp_path, rng):
     v, f = icosphere(rng)
