@@ -107,29 +107,61 @@ def _cmd_solve(args: argparse.Namespace) -> int:
 
 
 def _cmd_fit(args: argparse.Namespace) -> int:
-    from .fit import fit_landmarks, landmarks_crs
+    import numpy as np
+
+    from .fit import check_bounds, fit_landmarks, landmarks_crs
     from .io import read
     from .io.landmarks import load_landmarks
+    from .io.residuals import write_residuals
+    from .io.stored import coordinate_step, stored_coordinates
     from .specfile import write_spec
 
     lm = load_landmarks(args.landmarks, args.target)
     radius = args.radius if args.radius == "auto" else _positive(args.radius, "--radius")
     lm, spec_crs = landmarks_crs(lm, args.crs, args.check_on)
-    check_on = read(args.check_on).points if args.check_on else None
+    scan = read(args.check_on) if args.check_on else None
     fit = fit_landmarks(
         lm.source,
         lm.target,
         radius=radius,
         potential=args.potential,
-        check_on=check_on,
+        base=args.base,
+        axes=args.axes,
+        check_on=None if scan is None else scan.points,
         max_condition=args.max_condition,
     )
+    stages: dict[str, Any] = {"before": np.asarray(fit.before), "after": np.asarray(fit.after)}
+    if scan is not None:
+        check_bounds(lm.source, scan.points, fit.radius, args.check_on)
+        stages["stored"] = stored_coordinates(fit.after + lm.target, scan) - lm.target
+    if fit.leave_one_out is not None:
+        stages["leave_one_out"] = fit.leave_one_out
     spec = dict(fit.spec, crs=spec_crs) if spec_crs is not None else fit.spec
+    if args.report:
+        write_residuals(args.report, lm.names, stages)
     write_spec(spec, args.output)
+    chosen = ""
+    if fit.base_errors:
+        chosen = (
+            " (auto; leave-one-out RMS of the base: "
+            + ", ".join(f"{k} {v:.3g}" for k, v in fit.base_errors.items())
+            + ")"
+        )
+    heights = ", heights only" if args.axes == "z" else ""
     print(
-        f"{args.output}: {len(lm)} landmarks, radius {fit.radius:.6g}, {fit.solve.method}, condition number "
-        f"{fit.solve.condition:.3g}, worst residual {fit.solve.residual:.3g}, min det J {fit.min_det:.3g}"
+        f"{args.output}: {len(lm)} landmarks, base {fit.base}{chosen}{heights}, radius {fit.radius:.6g}, "
+        f"{fit.solve.method}, condition number {fit.solve.condition:.3g}, worst residual {fit.solve.residual:.3g}, "
+        f"min det J {fit.min_det:.3g}"
     )
+    for stage, err in stages.items():  # heights only: the vertical error (the horizontal is left as it is)
+        d = np.abs(err[:, 2]) if args.axes == "z" else np.linalg.norm(err, axis=1)
+        if stage == "before" or not np.isfinite(d).any():
+            continue
+        k = int(np.nanargmax(d))
+        step = f" ({coordinate_step(scan)})" if stage == "stored" else ""
+        rms = float(np.sqrt(np.nanmean(d**2)))
+        what = "|dz|" if args.axes == "z" else "|d|"
+        print(f"  {stage.replace('_', '-')}{step}: {what} RMS {rms:.3g}, max {d[k]:.3g} at {lm.names[k]}")
     return 0
 
 
@@ -472,7 +504,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--potential", default="wyvill", help="potential of the landmarks (default wyvill)")
     p.add_argument(
-        "--check-on", default=None, metavar="FILE", help="also check for folds at the points of FILE (e.g. the scan)"
+        "--base",
+        default="auto",
+        choices=("auto", "none", "translate", "rigid", "similarity", "affine"),
+        help="the global part, fitted first by least squares (rigid, similarity: Umeyama); auto (default): the "
+        "simplest that the landmarks determine well (the smallest leave-one-out error), reported",
+    )
+    p.add_argument(
+        "--axes",
+        default="xyz",
+        choices=("xyz", "z"),
+        help="z: correct heights only (the horizontal never moves; base none, translate or affine: a tilted plane)",
+    )
+    p.add_argument(
+        "--check-on",
+        default=None,
+        metavar="FILE",
+        help="the scan: folds checked at its points, its CRS for --crs, the residuals after writing to its "
+        "coordinates (LAS scales, float32); an error when no landmark lies within its bounds",
+    )
+    p.add_argument(
+        "--report",
+        default=None,
+        metavar="CSV",
+        help="per landmark: name, error before, after, after writing to --check-on's coordinates and left out "
+        "(dx, dy, dz, d each; where it lands minus where it belongs)",
     )
     p.add_argument(
         "--max-condition", type=float, default=1e12, help="refuse a system worse conditioned than this (1e12)"

@@ -1,4 +1,4 @@
-"""Exact satisfaction and landmark fitting (metadeform.solve, metadeform solve / fit)."""
+"""Exact satisfaction (metadeform.solve, metadeform solve); landmark fitting: test_fit.py."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from reference import constraint_field, reference_displacement, transform_delta
 
 import metadeform as md
-from metadeform import fit as mdfit
 from metadeform import solve, solved
 from metadeform.cli import main
 from metadeform.errors import InputError, MetadeformWarning, SpecError
@@ -331,145 +330,3 @@ def test_cli_solve_error_is_one_line_and_writes_nothing(tmp_path, capsys):
     assert code == 2 and stdout == ""
     assert err.startswith("metadeform: error: solve: constraints[0] and constraints[1]") and err.count("\n") == 1
     assert not out.exists()
-
-
-# -- landmark fitting ----------------------------------------------------------------------------
-def landmarks(rng, k):
-    src = rng.uniform(0, 1, (k, 3))
-    return src, src + 0.01 * np.sin(3 * src[:, [1, 2, 0]])
-
-
-@settings(max_examples=15, deadline=None, derandomize=True, database=None)
-@given(k=st.integers(1, 60), seed=st.integers(0, 2**16))
-def test_fit_moves_every_source_onto_its_target(k, seed):
-    src, dst = landmarks(np.random.default_rng(seed), k)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", MetadeformWarning)  # folds are tested below
-        fit = mdfit.fit_landmarks(src, dst)
-        d = md.Deformer.from_spec(fit.spec)  # the spec as written: plain point constraints
-    assert np.abs(d(src) - dst).max() < 1e-9
-    assert all(e["kind"] == "point" and e["radius"] == fit.radius for e in fit.spec["constraints"])
-
-
-def test_auto_radius_rule(rng):
-    src, dst = landmarks(rng, 50)
-    from scipy.spatial import cKDTree
-
-    nn = cKDTree(src).query(src, k=2)[0][:, 1]
-    slope = md.Point(center=[0, 0, 0], radius=1.0, offset=[0, 0, 0]).potential.max_slope()
-    want = max(2.0 * np.median(nn), 2.0 * slope * np.linalg.norm(dst - src, axis=1).max())
-    assert mdfit.auto_radius(src, dst) == pytest.approx(want)
-    one = mdfit.auto_radius(src[:1], src[:1] + [0.1, 0, 0])
-    assert one == pytest.approx(2.0 * slope * 0.1)
-    with pytest.raises(InputError, match=r"radius: 'auto' needs two distinct landmarks or one that moves"):
-        mdfit.auto_radius(src[:1], src[:1])
-
-
-def test_fit_warns_when_the_warp_folds(rng):
-    src = np.array([[0, 0, 0], [0.05, 0, 0.0]])
-    dst = src + [[0.2, 0, 0], [-0.2, 0, 0]]  # crossing landmarks: the warp must fold
-    with pytest.warns(mdfit.FoldedFitWarning, match=r"the fitted warp folds space \(det J <= 0, min -?[0-9.e+-]+\) at"):
-        fit = mdfit.fit_landmarks(src, dst, radius=0.5)
-    assert fit.folded_landmarks.size > 0 and fit.min_det <= 0
-
-
-def test_fit_check_on_points(rng):
-    src = np.array([[0, 0, 0.0]])
-    dst = np.array([[0.3, 0, 0.0]])
-    with pytest.warns(mdfit.FoldedFitWarning, match=r"check points"):
-        fit = mdfit.fit_landmarks(src, dst, radius=0.25, check_on=rng.uniform(-0.3, 0.3, (2000, 3)))
-    assert fit.folded_points > 0
-
-
-def test_fit_errors(rng):
-    src, dst = landmarks(rng, 5)
-    with pytest.raises(SpecError, match=r"source\[3\]: the same point as source\[1\]"):
-        mdfit.fit_landmarks(np.vstack([src[:3], src[1:2]]), np.vstack([dst[:3], dst[1:2]]))
-    with pytest.raises(InputError, match=r"target: expected shape \(5, 3\) \(one per source\), got \(4, 3\)"):
-        mdfit.fit_landmarks(src, dst[:4])
-    with pytest.raises(InputError, match=r"radius: must be > 0, got -1"):
-        mdfit.fit_landmarks(src, dst, radius=-1)
-    with pytest.raises(InputError, match=r"radius: expected a number > 0 or 'auto', got 'big'"):
-        mdfit.fit_landmarks(src, dst, radius="big")
-    bad = src.copy()
-    bad[2, 1] = np.nan
-    with pytest.raises(InputError, match=r"source\[2\]: not finite"):
-        mdfit.fit_landmarks(bad, dst)
-
-
-def test_cli_fit_csv_then_deform(tmp_path, capsys, rng):
-    src, dst = landmarks(rng, 12)
-    csv = tmp_path / "lm.csv"
-    rows = ["sx,sy,sz,tx,ty,tz"] + [",".join(repr(float(v)) for v in np.concatenate([s, t])) for s, t in zip(src, dst)]
-    csv.write_text("\n".join(rows) + "\n")
-    spec = tmp_path / "fit.json"
-    code, stdout, err = run(["fit", csv, "-o", spec, "--radius", "0.4"], capsys)
-    assert code == 0 and err == "", err
-    assert "12 landmarks, radius 0.4, dense solve, condition number" in stdout
-    cloud = tmp_path / "lm.npy"
-    np.save(cloud, src)
-    out = tmp_path / "moved.npy"
-    assert run(["deform", spec, cloud, "-o", out], capsys)[0] == 0
-    assert np.abs(np.load(out) - dst).max() < 1e-9
-
-
-def test_cli_fit_json_and_check_on(tmp_path, capsys):
-    lm = tmp_path / "lm.json"
-    lm.write_text(json.dumps({"source": [[0, 0, 0]], "target": [[0.3, 0, 0]]}))
-    scan = tmp_path / "scan.xyz"
-    scan.write_text("".join(f"{x} 0 0\n" for x in np.linspace(-0.3, 0.3, 61)))
-    code, _, err = run(["fit", lm, "-o", tmp_path / "s.json", "--radius", "0.25", "--check-on", scan], capsys)
-    assert code == 0
-    assert err.startswith("metadeform: warning: the fitted warp folds space") and err.count("\n") == 1
-
-
-@pytest.mark.parametrize(
-    ("name", "text", "message"),
-    [
-        (
-            "a.csv",
-            "sx,sy,sz,tx,ty\n",
-            r"a\.csv: row 1: expected the header name,sx,sy,sz,tx,ty,tz \(or x,y,z with tx,ty,tz\), got",
-        ),
-        ("b.csv", "sx,sy,sz,tx,ty,tz\n0,0,0,1,1,1\n0,0,0,1,x,1\n", r"b\.csv: row 3 column ty: expected a number"),
-        ("c.csv", "sx,sy,sz,tx,ty,tz\n0,0,0,1,1\n", r"c\.csv: row 2: expected 6 values, got 5"),
-        ("d.json", '{"source": [[0, 0, 0]], "target": [[0, 0]]}', r"d\.json: target\[0\]: expected \[x, y, z\]"),
-        ("e.json", '{"source": [[0, 0, 0]]}', r"e\.json: expected \{\"source\""),
-        ("f.txt", "", r"f\.txt: landmark files are \.csv"),
-    ],
-)
-def test_cli_fit_bad_landmarks_one_line(tmp_path, capsys, name, text, message):
-    path = tmp_path / name
-    path.write_text(text)
-    out = tmp_path / "out.json"
-    code, _, err = run(["fit", path, "-o", out], capsys)
-    assert code == 2 and err.count("\n") == 1
-    import re
-
-    assert re.search(message, err), err
-    assert not out.exists()
-
-
-def test_cli_fit_bad_radius(tmp_path, capsys):
-    lm = tmp_path / "lm.json"
-    lm.write_text(json.dumps({"source": [[0, 0, 0]], "target": [[0.1, 0, 0]]}))
-    code, _, err = run(["fit", lm, "-o", tmp_path / "o.json", "--radius", "wide"], capsys)
-    assert code == 2 and "--radius: expected a number > 0 or 'auto', got 'wide'" in err
-
-
-def test_fit_on_a_real_scan(face000_ply, tmp_path, capsys, rng):
-    """pymeshlab's range scan: landmarks picked on it, moved by a smooth field, fitted, applied."""
-    V = md.io.read(face000_ply).points.astype(np.float64)
-    idx = rng.choice(len(V), 15, replace=False)
-    src = V[idx]
-    ext = float(np.ptp(V, axis=0).max())
-    dst = src + 0.01 * ext * np.sin(3 * src[:, [1, 2, 0]] / ext)
-    lm = tmp_path / "lm.json"
-    lm.write_text(json.dumps({"source": src.tolist(), "target": dst.tolist()}))
-    spec = tmp_path / "fit.json"
-    code, _, err = run(["fit", lm, "-o", spec, "--check-on", face000_ply], capsys)
-    assert code == 0, err
-    out = tmp_path / "warped.ply"
-    assert run(["deform", spec, face000_ply, "-o", out], capsys)[0] == 0
-    W = md.io.read(out).points.astype(np.float64)
-    assert np.abs(W[idx] - dst).max() < 1e-4 * ext  # the file keeps its float32 coordinates

@@ -57,8 +57,12 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
         warnings.simplefilter("ignore", MetadeformWarning)
         for k in COUNTS:
             src, dst = landmarks(k)
-            fit = fit_landmarks(src, dst)
-            seconds = time_median(functools.partial(fit_landmarks, src, dst), repeat=repeat, budget_s=20.0)
+            fit = fit_landmarks(src, dst, base="none", leave_one_out=False)  # the local solve alone
+            seconds = time_median(
+                functools.partial(fit_landmarks, src, dst, base="none", leave_one_out=False),
+                repeat=repeat,
+                budget_s=20.0,
+            )
             d = Deformer(fit.solve.constraints)
             asked = Deformer([Point(center=a, radius=fit.radius, offset=b - a) for a, b in zip(src, dst, strict=True)])
             err = float(np.abs(d(src) - dst).max())
