@@ -249,6 +249,12 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
                 probe.wdp_evlr = i
             probe.evlrs.append(_Record(_c_string(user), rid, _c_string(rec[28:60]), pos, 60 + length))
             pos += 60 + length
+        if pos != size:  # the EVLRs end the file (LAS 1.4 section 2.1)
+            _fail(
+                path,
+                f"wrong length: {size - pos} bytes after the last EVLR (EVLR {n_evlrs - 1} ends at byte {pos}, the "
+                f"file has {size} bytes)",
+            )
     if probe.global_encoding & _WAVEFORM_INTERNAL and wdp_start:
         if probe.wdp_evlr is not None:
             probe.wdp = probe.evlrs[probe.wdp_evlr]

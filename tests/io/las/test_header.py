@@ -181,6 +181,12 @@ def test_header_fields_checked_against_the_bytes(tmp_path, rng, stream):
     for k, (edits, pattern) in enumerate(cases):
         path = _edited(tmp_path, data, f"bad{k}.las", edits)
         _one_line_error(path, pattern, stream)
+    # the EVLRs end the file
+    path = tmp_path / "after_evlr.las"
+    path.write_bytes(data + b"notes\n")
+    _one_line_error(
+        path, rf"wrong length: 6 bytes after the last EVLR \(EVLR 0 ends at byte {len(data)}, the file", stream
+    )
     # a legacy count (point formats 0-5) that contradicts the 64-bit one
     las = make_las(tmp_path / "pf3.las", rng, point_format=3, n=500, extra=False, crs=False)
     pf3 = las.read_bytes()
