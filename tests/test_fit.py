@@ -98,8 +98,8 @@ def test_fit_moves_every_source_onto_its_target(k, seed):
     src, dst = landmarks(np.random.default_rng(seed), k)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MetadeformWarning)  # folds are tested below
-        fit = mdfit.fit_landmarks(src, dst)
-        d = md.Deformer.from_spec(fit.spec)  # the spec as written: plain point constraints
+        fit = mdfit.fit_landmarks(src, dst, leave_one_out=False)  # its cost: tested below
+        d = md.Deformer.from_spec(fit.spec)  # the spec as written: its base and point constraints
     assert np.abs(d(src) - dst).max() < 1e-9
     assert all(e["kind"] == "point" and e["radius"] == fit.radius for e in fit.spec["constraints"])
 
@@ -347,3 +347,16 @@ def test_cli_fit_landmarks_outside_the_scan_name_both_bounds(tmp_path, capsys, r
     assert code == 2 and out == "" and err.count("\n") == 1
     assert "landmarks: all 10 lie outside" in err and "tile.las's bounds" in err and "500" in err
     assert not (tmp_path / "f.json").exists()
+
+
+def test_leave_one_out_is_the_fit_of_the_others_at_the_one_left_out(rng):
+    gcp, _ = survey(rng, 8)
+    dst = gcp + [0, 0, 0.2] + rng.normal(0, 0.02, gcp.shape)
+    fit = mdfit.fit_landmarks(gcp, dst, base="similarity")
+    for i in (0, 5):
+        keep = np.arange(8) != i
+        other = mdfit.fit_landmarks(gcp[keep], dst[keep], base="similarity", radius=fit.radius, leave_one_out=False)
+        np.testing.assert_allclose(fit.leave_one_out[i], other.deformer()(gcp[i : i + 1])[0] - dst[i], atol=1e-12)
+    P = rng.uniform(gcp.min(axis=0), gcp.max(axis=0), (500, 3))
+    assert np.array_equal(md.Deformer.from_spec(fit.spec)(P), fit.deformer()(P))  # the spec is the warp
+    np.testing.assert_array_equal(fit.before, gcp - dst)
