@@ -255,6 +255,32 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _point_count(text: str) -> int:
+    try:
+        n = float(text)
+    except ValueError:
+        n = float("nan")
+    if not (n >= 1 and n == int(n)):
+        raise argparse.ArgumentTypeError(f"expected a point count >= 1 (e.g. 1e6), got {text!r}")
+    return int(n)
+
+
+def _cmd_edit(args: argparse.Namespace) -> int:
+    from .edit import serve
+
+    serve(
+        args.input,
+        spec=args.spec,
+        output=args.output,
+        host=args.host,
+        port=args.port,
+        open_browser=not args.no_browser,
+        max_points=args.max_points,
+        up=args.up,
+    )
+    return 0
+
+
 def _cmd_mlx(args: argparse.Namespace) -> int:
     from .mlx import mlx_matrix, mlx_passes, release, write_mlx
 
@@ -589,6 +615,43 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _command(
         sub,
+        "edit",
+        _cmd_edit,
+        "edit constraints on a scan or mesh in the browser (viser)",
+        "A local editor in the browser: INPUT (any format deform reads; at most --max-points shown, a uniform "
+        "random sample beyond) deformed live by the constraints, colored by f, folds (det J <= 0) in their own "
+        "color; constraints added, moved with gizmos and typed into the panel, checked as validate checks them. "
+        "Save spec writes OUT (or SPEC), atomically, and only there. Stop it with Ctrl-C.",
+    )
+    p.add_argument("input", metavar="INPUT", help="the scan or mesh shown (never modified)")
+    p.add_argument("--spec", metavar="SPEC", default=None, help="the spec to start from (.json or .toml)")
+    p.add_argument(
+        "-o",
+        "--output",
+        metavar="OUT",
+        default=None,
+        help="what Save spec writes (default: SPEC, else INPUT's name with .spec.json); Save landmarks writes "
+        "OUT's name with .landmarks.csv",
+    )
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default 127.0.0.1: this machine only; another is a warning, since anyone "
+        "who reaches the port can edit)",
+    )
+    p.add_argument("--port", type=int, default=8080, help="port (default 8080; the next free one if taken)")
+    p.add_argument("--no-browser", action="store_true", help="do not open the page in the browser")
+    p.add_argument(
+        "--max-points",
+        type=_point_count,
+        default=2_000_000,
+        metavar="N",
+        help="the most preview points (default 2e6; a uniform random sample of the file beyond)",
+    )
+    p.add_argument("--up", default="+z", choices=("+z", "+y", "+x", "-z", "-y", "-x"), help="up direction (+z)")
+
+    p = _command(
+        sub,
         "bench",
         _cmd_bench,
         "run the benchmark table",
@@ -608,7 +671,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=None,
         metavar="SECTION",
-        help="run only this section (core, vdb, meshlab, open3d, io, batch, solve, blender); repeatable",
+        help="run only this section (core, vdb, meshlab, open3d, io, batch, solve, blender, edit); repeatable",
     )
     p.add_argument(
         "--work-dir",

@@ -34,6 +34,7 @@ DISTRIBUTION = {
     "scipy": "scipy",
     "tomli_w": "tomli-w",
     "trimesh": "trimesh",
+    "viser": "viser",
 }
 #: The MeshLab adapter is a distribution of its own, on no index: installed from its folder.
 PLUGIN_INSTALL = "pip install ./plugins/meshlab"
@@ -192,6 +193,7 @@ MISSING = [
     ("PIL", "from metadeform.gallery import fields; fields.label(__import__('numpy').zeros((4, 4, 3)), 'x')", "render"),
     ("laspy", "import metadeform.io as io; open('x.las', 'wb').write(b'LASF' + bytes(400)); io.read('x.las')", "scans"),
     ("pyproj", "import metadeform.crs as c; c._pyproj()", "scans"),
+    ("viser", "from metadeform.edit import Editor; Editor('scan.npy')", "edit"),
 ]
 
 _PROBE = """

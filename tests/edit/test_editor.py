@@ -1,0 +1,120 @@
+"""The editor without a browser: a viser server on port 0 driven through its actions (what the
+panel's controls and the gizmos call), the scene's pick of a click ray, landmarks and the fit."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser")
+
+from metadeform import io
+from metadeform.deformer import Deformer
+from metadeform.edit import Editor
+from metadeform.errors import MetadeformWarning
+from metadeform.process import deform_file
+
+
+def terrain(n: int = 120) -> np.ndarray:
+    g = np.linspace(0.0, 1.0, n)
+    x, y = np.meshgrid(g, g)
+    return np.stack([x.ravel(), y.ravel(), 0.03 * np.sin(6 * x).ravel() * np.cos(5 * y).ravel()], axis=1)
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("edit")
+    np.save(d / "scan.npy", terrain())
+    (d / "spec.json").write_text(
+        json.dumps(
+            {"constraints": [{"kind": "point", "center": [0.5, 0.5, 0.0], "radius": 0.25, "offset": [0, 0, 0.1]}]}
+        )
+    )
+    return d
+
+
+@pytest.fixture
+def editor(files):
+    e = Editor(files / "scan.npy", spec=files / "spec.json", output=files / "out.json", port=0, max_points=5000)
+    yield e
+    e.close()
+
+
+def test_fields_gizmos_undo_and_save(editor, files):
+    assert editor.frame.moved > 0 and len(editor.sample.points) == 5000
+    editor.field("radius", "0.3")
+    assert editor.wait_idle() and editor.state.entry(0)["radius"] == 0.3
+    editor.field("radius", "-1")
+    assert "constraints[0].radius: must be &gt; 0, got -1" in editor.panel.message.content
+    assert editor.state.entry(0)["radius"] == 0.3
+    tip = np.array([0.5, 0.5, 0.0]) + [0.05, 0, 0.12]
+    for phase in ("start", "update", "end"):  # the offset arrow's tip gizmo
+        editor._on_gizmo("offset", None, tip, phase)
+    assert editor.wait_idle() and np.allclose(editor.state.entry(0)["offset"], [0.05, 0, 0.12])
+    editor.undo()
+    assert editor.wait_idle() and editor.state.entry(0)["offset"] == [0.0, 0.0, 0.1]
+    editor.redo()
+    assert editor.save() == str(files / "out.json")
+    deform_file(Deformer.from_spec(files / "out.json"), files / "scan.npy", files / "out.npy")
+    out = np.load(files / "out.npy")
+    assert editor.wait_idle()
+    assert np.array_equal(out[editor.sample.index], editor.preview.deformed)
+    assert np.array_equal(
+        editor.scene.cloud.points, (out[editor.sample.index] - editor.preview.origin).astype(np.float32)
+    )
+
+
+def test_a_click_places_the_next_constraint(editor):
+    target = np.array([0.25, 0.75, 0.0])
+    k = int(np.argmin(np.linalg.norm(editor.sample.points[:, :2] - target[:2], axis=1)))
+    seen = editor.frame.positions[k].astype(np.float64)
+    origin = seen + [0.0, 0.0, 2.0]
+
+    class Click:
+        ray_origin = tuple(origin)
+        ray_direction = (0.0, 0.0, -1.0)
+
+    editor._on_click(Click())
+    editor.add("triangle")
+    assert editor.wait_idle() and len(editor.state) == 2 and editor.selected == 1
+    assert np.allclose(np.mean(editor.state.entry(1)["vertices"], axis=0)[:2], editor.sample.points[k, :2], atol=0.1)
+    editor.add("sphere")  # no click since: at the view centre
+    assert editor.wait_idle() and np.allclose(editor.state.entry(2)["center"][:2], [0.5, 0.5])
+
+
+def test_landmarks_fit_live_and_save(editor, files):
+    editor.landmark_mode(True)
+    pts = editor.frame.positions.astype(np.float64)
+    for x, y in [(0.3, 0.3), (0.7, 0.3), (0.5, 0.7)]:
+        k = int(np.argmin(np.linalg.norm(editor.sample.points[:, :2] - [x, y], axis=1)))
+
+        class Click:
+            ray_origin = tuple(pts[k] + [0, 0, 2.0])
+            ray_direction = (0.0, 0.0, -1.0)
+
+        editor._on_click(Click())
+    assert editor.wait_idle() and len(editor.landmarks) == 3
+    source = editor.landmarks.sources[0]
+    editor.select_landmark(0)
+    editor.landmark_target(json.dumps((source + [0, 0, 0.05]).tolist()))
+    assert editor.wait_idle()
+    k = int(np.flatnonzero(np.all(editor.sample.points == source, axis=1))[0])
+    assert np.allclose(editor.preview.deformed[k], source + [0, 0, 0.05], atol=1e-9)  # landed exactly
+    editor.landmark_target("[1, 2]")
+    assert "landmarks[0].target" in editor.panel.message.content
+    path = editor.save_landmarks()
+    assert path == str(files / "out.landmarks.csv")
+    pairs = io.landmarks.load_landmarks(path)
+    assert pairs.names == ("L1", "L2", "L3") and np.array_equal(pairs.target[0], source + [0, 0, 0.05])
+
+
+def test_another_host_is_a_warning(files):
+    with pytest.warns(MetadeformWarning, match="anyone who can reach this port can edit"):
+        e = Editor(files / "scan.npy", host="0.0.0.0", port=0)
+    e.close()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        Editor(files / "scan.npy", port=0).close()
