@@ -231,6 +231,19 @@ def test_coincident_constraints_that_agree_are_solved_by_minimum_norm():
     np.testing.assert_allclose(d([[0, 0, 0], [1, 1, 1]]), [[0.01] * 3, [1.01] * 3], atol=1e-14)
 
 
+def test_agreeing_coincident_points_sparse(monkeypatch):
+    pytest.importorskip("scipy")
+    monkeypatch.setattr(solve, "DENSE_MAX", 1)
+    spec = points_spec(np.array([[0, 0, 0], [1, 1, 1], [0, 0, 0.0]]), 0.5, np.full((3, 3), 0.01))
+    rep = solve.solve_exact(parse_constraints(spec))
+    assert rep.method == "sparse minimum-norm least squares (LSMR)"
+    d = quiet_deformer(rep.constraints)
+    np.testing.assert_allclose(d([[0, 0, 0], [1, 1, 1]]), [[0.01] * 3, [1.01] * 3], atol=1e-12)
+    bad = points_spec(np.array([[0, 0, 0], [1e-9, 0, 0]]), 0.5, np.array([[0.01, 0, 0], [0, 0.01, 0]]))
+    with pytest.raises(SpecError, match=r"the requests contradict each other: the point"):
+        solve.solve_exact(parse_constraints(bad))
+
+
 def test_segments_sharing_a_stretch_with_the_same_offset_solve(monkeypatch):
     # the second segment covers [0.5, 1] of the first and goes on to 1.5: the shared stretch's
     # samples coincide; a third is the first once more (a rank-deficient system); agreeing

@@ -362,22 +362,6 @@ def _quoted(name: str) -> str:
     return name
 
 
-def _check(names: Any, *arrays: Any) -> tuple[list[str], list[np.ndarray]]:
-    from .._arrays import as_points64
-
-    labels = [str(n) for n in names]
-    pts = [as_points64(a, w) for a, w in zip(arrays, ("source", "target"), strict=False)]
-    for a, w in zip(pts, ("source", "target"), strict=False):
-        if len(a) != len(labels):
-            raise InputError(f"{w}: expected one point per name ({len(labels)}), got {len(a)}")
-        if not np.isfinite(a).all():
-            raise InputError(f"{w}[{int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])}]: not finite")
-    if len(set(labels)) != len(labels) or "" in labels:
-        bad = next(n for n in labels if labels.count(n) > 1 or n == "")
-        raise InputError(f"names: {bad!r} is {'empty' if bad == '' else 'given twice'}")
-    return labels, pts
-
-
 def write_landmarks(path: str | os.PathLike, landmarks: Landmarks) -> str:
     """Write landmark pairs atomically: ``.csv`` (``name,sx,sy,sz,tx,ty,tz``) or ``.json``.
 
@@ -397,9 +381,10 @@ def write_landmarks(path: str | os.PathLike, landmarks: Landmarks) -> str:
         Another extension, repeated names, non-finite points.
     """
     from ._atomic import atomic_output
+    from .pickpoints import named_points
 
     p = os.fspath(path)
-    labels, (src, dst) = _check(landmarks.names, landmarks.source, landmarks.target)
+    labels, (src, dst) = named_points(landmarks.names, (landmarks.source, "source"), (landmarks.target, "target"))
     ext = _ext(p)
     if ext == ".csv":
         text = "\n".join(["name," + ",".join(COLUMNS), *_rows(labels, src, dst)]) + "\n"
@@ -439,10 +424,10 @@ def write_points(path: str | os.PathLike, names: Any, points: Any, *, data_file:
         Another extension, repeated names, non-finite points.
     """
     from ._atomic import atomic_output
-    from .pickpoints import write_pp
+    from .pickpoints import named_points, write_pp
 
     p = os.fspath(path)
-    labels, (pts,) = _check(names, points)
+    labels, (pts,) = named_points(names, (points, "points"))
     ext = _ext(p)
     if ext == ".pp":
         return write_pp(p, labels, pts, data_file=data_file)

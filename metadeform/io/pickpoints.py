@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import FormatError
 
-__all__ = ["PickedPoints", "read_pp", "write_pp", "MAX_SIZE"]
+__all__ = ["PickedPoints", "read_pp", "write_pp", "named_points", "MAX_SIZE"]
 
 #: Largest ``.pp`` file read, bytes (a file of a million points is about 80 MB).
 MAX_SIZE = 256 * 1024 * 1024
@@ -176,6 +176,44 @@ def read_pp(path: str | os.PathLike) -> PickedPoints:
     return PickedPoints(tuple(names), pts, np.array(active, dtype=bool))
 
 
+def named_points(names: Any, *arrays: tuple[Any, str]) -> tuple[list[str], list[np.ndarray]]:
+    """Check named points before they are written: names unique and not empty, one finite point
+    per name in each array.
+
+    Parameters
+    ----------
+    names : sequence of str
+    *arrays : ((K, 3) array_like, str)
+        The points and their name in errors.
+
+    Returns
+    -------
+    names : list of str
+    arrays : list of (K, 3) float64 ndarray
+
+    Raises
+    ------
+    InputError
+        Naming the array or the name.
+    """
+    from .._arrays import as_points64
+    from ..errors import InputError
+
+    labels = [str(n) for n in names]
+    out = []
+    for a, what in arrays:
+        pts = as_points64(a, what)
+        if len(pts) != len(labels):
+            raise InputError(f"{what}: expected one point per name ({len(labels)}), got {len(pts)}")
+        if not np.isfinite(pts).all():
+            raise InputError(f"{what}[{int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])}]: not finite")
+        out.append(pts)
+    if len(set(labels)) != len(labels) or "" in labels:
+        bad = next(n for n in labels if labels.count(n) > 1 or n == "")
+        raise InputError(f"names: {bad!r} is {'empty' if bad == '' else 'given twice'}")
+    return labels, out
+
+
 def write_pp(
     path: str | os.PathLike,
     names: Any,
@@ -208,21 +246,13 @@ def write_pp(
     InputError
         Mismatched lengths, non-finite points, repeated names.
     """
-    from .._arrays import as_points64
     from ..errors import InputError
     from ._atomic import atomic_output
 
-    pts = as_points64(points, "points")
-    labels = [str(n) for n in names]
+    labels, (pts,) = named_points(names, (points, "points"))
     flags = np.ones(len(pts), dtype=bool) if active is None else np.asarray(active, dtype=bool).reshape(-1)
-    if len(labels) != len(pts) or len(flags) != len(pts):
-        raise InputError(f"names, active: expected one per point ({len(pts)}), got {len(labels)} and {len(flags)}")
-    if not np.isfinite(pts).all():
-        bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
-        raise InputError(f"points[{bad}]: not finite")
-    if len(set(labels)) != len(labels):
-        dup = next(n for n in labels if labels.count(n) > 1)
-        raise InputError(f"names: {dup!r} is given twice")
+    if len(flags) != len(pts):
+        raise InputError(f"active: expected one per point ({len(pts)}), got {len(flags)}")
     rows = [
         f" <point x={quoteattr(repr(float(x)))} y={quoteattr(repr(float(y)))} z={quoteattr(repr(float(z)))}"
         f' name={quoteattr(n)} active="{int(a)}"/>\n'
