@@ -434,19 +434,17 @@ def spec_base(spec: dict) -> Any:
 
 
 def write_spec(spec: dict, path: str | os.PathLike) -> str:
-    """Write a spec as JSON (indented), atomically (a temporary file renamed onto ``path``).
+    """Write a spec as JSON (indented) or TOML by the extension of ``path``, atomically (see
+    :func:`metadeform.specfile.write_spec`).
 
     Returns
     -------
     str
         ``path``.
     """
-    from .io._atomic import atomic_output
+    from .specfile import write_spec as write
 
-    with atomic_output(path, "w") as fh:
-        json.dump(spec, fh, indent=2)
-        fh.write("\n")
-    return os.fspath(path)
+    return write(spec, path)
 
 
 def _parse_one(item: Any, i: int) -> Constraint:
