@@ -229,7 +229,8 @@ def _parse_header(path: str, data: bytes) -> _Header:
             if not seen:
                 _fail(path, "not a PCD file (no VERSION/FIELDS header)")
             _fail(path, "truncated: the header ends before its DATA line")
-        text = data[pos:end].decode("latin-1").strip()
+        raw = data[pos:end]
+        text = raw.decode("latin-1").strip()
         pos = end + 1
         line_no += 1
         if not text or text.startswith("#"):
@@ -240,8 +241,19 @@ def _parse_header(path: str, data: bytes) -> _Header:
             if not seen:
                 _fail(path, "not a PCD file (no VERSION/FIELDS header)")
             _fail(path, f"header line {line_no}: unknown keyword {words[0]!r}")
+        if not raw.isascii():
+            _fail(path, f"header line {line_no}: a byte that is not ASCII in {text[:60]!r}")
         if kw in seen:
             _fail(path, f"header line {line_no}: second {kw} line")
+        # PCD 0.7: the entries in this order, VIEWPOINT optional (it defaults to the identity)
+        at = _KEYWORDS.index(kw)
+        missing = [k for k in _KEYWORDS[:at] if k not in seen and k != "VIEWPOINT"]
+        later = [k for k in seen if _KEYWORDS.index(k) > at]
+        if missing or later:
+            where = f"where {missing[0]} belongs" if missing else f"after {later[0]}"
+            _fail(path, f"header line {line_no}: {kw} {where} (PCD 0.7: {' '.join(_KEYWORDS)}, in this order)")
+        if kw == "VERSION" and words[1:] not in (["0.7"], [".7"]):
+            _fail(path, f"header line {line_no}: VERSION {' '.join(words[1:])!r}, expected 0.7 (or .7)")
         seen[kw] = (line_no, words[1:])
         if kw == "DATA":
             break
@@ -288,9 +300,10 @@ def _parse_header(path: str, data: bytes) -> _Header:
             viewpoint = tuple(float(v) for v in vp)
         except ValueError:
             viewpoint = ()
-        if len(viewpoint) != 7:
+        if len(viewpoint) != 7 or not all(np.isfinite(viewpoint)):
             _fail(
-                path, f"header line {vp_line}: VIEWPOINT needs 7 numbers (tx ty tz qw qx qy qz), got {' '.join(vp)!r}"
+                path,
+                f"header line {vp_line}: VIEWPOINT needs 7 finite numbers (tx ty tz qw qx qy qz), got {' '.join(vp)!r}",
             )
     if "DATA" not in seen or not seen["DATA"][1]:
         _fail(path, "PCD header has no DATA line")
@@ -527,29 +540,29 @@ def _ascii_columns(path: str, data: bytes, header: _Header, moved: tuple) -> tup
     for f in header.fields:
         c0 = col_of[f.key]
         dt = f.dtype
-        if dt.kind != "f" and dt.itemsize == 8:  # beyond float64's exact integers: parse as integers
+        if dt.kind != "f":  # integer fields: plain integers of the field's type (no '1.0', no '-0' unsigned)
             idx = (np.arange(n)[:, None] * ncol + c0 + np.arange(f.count)).ravel()
+            wide = np.uint64 if dt == np.uint64 else np.int64
             try:
-                v = _text.parse_numbers(body, tok.starts[idx], tok.ends[idx], dtype=dt).reshape(n, f.count)
+                v = _text.parse_numbers(body, tok.starts[idx], tok.ends[idx], dtype=wide).reshape(n, f.count)
+                wrong = np.zeros(n, dtype=bool)
+                if dt.kind == "u":
+                    wrong |= (body[tok.starts[idx]] == ord("-")).reshape(n, f.count).any(axis=1)
+                if dt.itemsize < 8:
+                    info = np.iinfo(dt)
+                    wrong |= ((v < info.min) | (v > info.max)).any(axis=1)
             except _text.BadToken as exc:
-                k = exc.index // f.count
+                wrong = np.zeros(n, dtype=bool)
+                wrong[exc.index // f.count] = True
+            if wrong.any():
+                k = int(np.flatnonzero(wrong)[0])
+                text = " ".join(tok.text(body, int(t)) for t in idx[k * f.count : (k + 1) * f.count])
                 _fail(
-                    path,
-                    f"line {first + int(rows[k])}: point {k} field {f.name!r} is not a valid {dt.name}: "
-                    f"{tok.text(body, int(idx[exc.index]))!r}",
+                    path, f"line {first + int(rows[k])}: point {k} field {f.name!r} = {text!r} is not a valid {dt.name}"
                 )
+            v = v.astype(dt)
         else:
             v = values[:, c0 : c0 + f.count]
-            if dt.kind != "f":
-                info = np.iinfo(dt)
-                wrong = ((v != np.round(v)) | (v < info.min) | (v > info.max)).any(axis=1)
-                if wrong.any():
-                    k = int(np.flatnonzero(wrong)[0])
-                    _fail(
-                        path,
-                        f"line {first + int(rows[k])}: point {k} field {f.name!r} = "
-                        f"{v[k].tolist() if f.count > 1 else float(v[k, 0])!r} is not a valid {dt.name}",
-                    )
             with np.errstate(over="ignore", invalid="ignore"):
                 v = v.astype(dt)
         columns[f.key] = v if f.count > 1 else np.ascontiguousarray(v[:, 0])

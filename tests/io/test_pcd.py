@@ -682,3 +682,55 @@ def test_bytes_past_the_declared_points_are_refused(tmp_path, rng):
         r"wrong length: the compressed block declares \d+ bytes, the file has \d+ after its size "
         r"words \(5 bytes past the block\)$",
     )
+
+
+@pytest.mark.seed(12)
+@pytest.mark.parametrize("encoding", ["ascii", "binary"])
+def test_the_header_is_pcd_0_7_in_order(tmp_path, rng, encoding):
+    """VERSION 0.7, the entries in the order PCD 0.7 gives (VIEWPOINT may be left out), ASCII,
+    a finite VIEWPOINT: the header is written back as it is, so a header pypcd4 cannot read is
+    refused rather than passed on."""
+    _src, data, _ = pcd_file(tmp_path, rng, encoding, n=100, width=100, height=1)
+    head = header_of(data).decode()
+    lines = head.split("\n")
+    line = {w.split()[0]: i + 1 for i, w in enumerate(lines) if w and not w.startswith("#")}
+    bad = tmp_path / "bad.pcd"
+
+    def without(kw):
+        return "\n".join(w for w in lines if not w.startswith(kw + " ")).encode() + data[len(head) :]
+
+    cases = [
+        (data.replace(b"VERSION 0.7", b"VERSION .5"), rf"header line {line['VERSION']}: VERSION '\.5', expected 0\.7"),
+        (without("COUNT"), r"WIDTH where COUNT belongs \(PCD 0\.7: VERSION FIELDS SIZE TYPE COUNT WIDTH HEIGHT"),
+        (without("WIDTH"), r"HEIGHT where WIDTH belongs"),
+        (without("VERSION"), r"header line \d+: FIELDS where VERSION belongs"),
+        (data.replace(b"VIEWPOINT 1.5", b"VIEWPOINT nan"), r"VIEWPOINT needs 7 finite numbers"),
+        (data.replace(b"FIELDS x", "FIELDS \u00e9 x".encode()), r"a byte that is not ASCII in 'FIELDS"),
+    ]
+    for content, pattern in cases:
+        bad.write_bytes(content)
+        one_line_error(bad, pattern)
+    bad.write_bytes(without("VIEWPOINT"))  # the identity
+    assert len(mio.read(bad).points) == 100
+
+
+@pytest.mark.seed(13)
+def test_ascii_integer_fields_are_plain_integers(tmp_path):
+    """An integer field's value is a plain integer of its type: '1.0', '-0' (unsigned), '300'
+    (uint8) are refused, as numpy's and pypcd4's readers refuse them."""
+    head = (
+        b"VERSION 0.7\nFIELDS x y z label k\nSIZE 4 4 4 4 1\nTYPE F F F U U\nCOUNT 1 1 1 1 1\nWIDTH 2\nHEIGHT 1\n"
+        b"VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\nDATA ascii\n"
+    )
+    bad = tmp_path / "ints.pcd"
+    for body, pattern in [
+        (b"0 0 0 7 1\n1 1 1 8 255\n", None),
+        (b"0 0 0 7 1\n1 1 1 -0 2\n", r"line 12: point 1 field 'label' = '-0' is not a valid uint32$"),
+        (b"0 0 0 7.0 1\n1 1 1 8 2\n", r"line 11: point 0 field 'label' = '7\.0' is not a valid uint32$"),
+        (b"0 0 0 7 1\n1 1 1 8 300\n", r"line 12: point 1 field 'k' = '300' is not a valid uint8$"),
+    ]:
+        bad.write_bytes(head + body)
+        if pattern is None:
+            assert mio.read(bad).attributes["label"].tolist() == [7, 8]
+        else:
+            one_line_error(bad, pattern)
