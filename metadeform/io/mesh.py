@@ -149,9 +149,9 @@ def _ascii_layout(path: str, buf: np.ndarray) -> tuple[_text.Tokens, np.ndarray,
 
 
 #: The tokens of an ASCII STL facet (None: a number), with and without its ``normal``.
-_FACET = (b"facet", b"normal", None, None, None, b"outer", b"loop") + (b"vertex", None, None, None) * 3
-_FACET += (b"endloop", b"endfacet")
-_BARE_FACET = (b"facet",) + _FACET[5:]
+_FACET: tuple[bytes | None, ...] = (b"facet", b"normal", None, None, None, b"outer", b"loop")
+_FACET += (b"vertex", None, None, None) * 3 + (b"endloop", b"endfacet")
+_BARE_FACET: tuple[bytes | None, ...] = (b"facet",) + _FACET[5:]
 
 
 def _check_facets(path: str, buf: np.ndarray, tok: _text.Tokens, kw: dict, with_normal: bool) -> None:
@@ -166,7 +166,7 @@ def _check_facets(path: str, buf: np.ndarray, tok: _text.Tokens, kw: dict, with_
     if facets.size and facets[-1] + len(layout) > total:
         _fail(path, f"truncated: the ASCII STL ends inside facet {len(facets) - 1}")
     at = facets[:, None] + np.arange(len(layout))
-    words = {w: np.zeros(total, dtype=bool) for w in set(layout) - {None}}
+    words = {w: np.zeros(total, dtype=bool) for w in layout if w is not None}
     for w in words:
         words[w][kw[w] if w in kw else _keyword(buf, tok, w)] = True
     for j, word in enumerate(layout):
