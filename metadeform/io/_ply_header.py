@@ -147,7 +147,8 @@ def parse_header(path: str, data: bytes) -> Header:
         end = data.find(b"\n", pos)
         if end < 0:
             _fail(path, "PLY header has no 'end_header' line (truncated or not a PLY file)")
-        words = data[pos:end].decode("latin-1").split()
+        raw = data[pos:end]
+        words = raw.decode("latin-1").split()
         pos = end + 1
         line_no += 1
         if line_no == 1 or not words:
@@ -157,7 +158,9 @@ def parse_header(path: str, data: bytes) -> Header:
         if kw == "end_header":
             break
         if kw in ("comment", "obj_info"):
-            continue
+            continue  # free text (UTF-8 names of scanners and people)
+        if not raw.isascii():
+            _fail(path, f"{where}: a byte that is not ASCII in {' '.join(words)[:60]!r}")
         if kw == "format":
             if len(words) != 3 or words[1] not in ENCODINGS:
                 _fail(

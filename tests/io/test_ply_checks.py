@@ -407,6 +407,16 @@ def test_ascii_integer_values_are_whole_and_in_their_type(tmp_path):
             refused(path, pattern)
 
 
+def test_a_header_line_that_is_not_ascii_is_refused_comments_may_be_utf8(tmp_path):
+    head = "ply\nformat binary_little_endian 1.0\ncomment scanned by Andr\u00e9\nelement vertex 1\nproperty float x\n"
+    tail = "property float y\nproperty float z\nend_header\n"
+    path = tmp_path / "h.ply"
+    path.write_bytes((head + tail).encode() + bytes(12))
+    accepted(path)
+    path.write_bytes((head + tail.replace("property float y", "property float \u00fd")).encode() + bytes(12))
+    refused(path, r"^PLY header line 6: a byte that is not ASCII in 'property float ")
+
+
 # ---------------------------------------------------------------------- the command line, batch
 @pytest.mark.seed(52)
 def test_deform_prints_one_line_and_writes_nothing(tmp_path, rng, capsys):
