@@ -47,12 +47,29 @@ class _ObjState:
     original_loose: np.ndarray | None = None
 
 
+#: How many numbers a line of each keyword holds: ``v x y z [w]``, or with a colour
+#: ``v x y z r g b [a]`` (the vertex-colour extension MeshLab, Meshroom and others write), ``vn x y z``.
+_VALUES = {"v": (3, 4, 6, 7), "vn": (3,)}
+
+
 def _coords(path, buf, tok, lines, keyword):
-    """Parse tokens 1..3 of each of ``lines`` (an ``(L,)`` array of line indices)."""
-    short = np.flatnonzero(tok.per_line[lines] < 4)
+    """Parse tokens 1..3 of each of ``lines`` (an ``(L,)`` array of line indices); the line holds
+    one of the counts of :data:`_VALUES`, all numbers."""
+    count = tok.per_line[lines] - 1
+    short = np.flatnonzero(~np.isin(count, _VALUES[keyword]))
     if short.size:
         k = int(lines[short[0]])
-        _fail(path, f"line {k + 1}: '{keyword}' needs 3 coordinates, got {tok.per_line[k] - 1}")
+        also = " (x y z, with w: 4 numbers, with r g b [a]: 6 or 7)" if keyword == "v" else ""
+        _fail(path, f"line {k + 1}: '{keyword}' needs 3 coordinates{also}, got {tok.per_line[k] - 1}")
+    more = count > 3
+    if more.any():  # the w or colour values: numbers too
+        rest = count[more] - 3
+        at = np.repeat(tok.first[lines[more]] + 4 - (np.cumsum(rest) - rest), rest) + np.arange(int(rest.sum()))
+        try:
+            _text.parse_numbers(buf, tok.starts[at], tok.ends[at])
+        except _text.BadToken as bad:
+            t = int(at[bad.index])
+            _fail(path, f"line {tok.line[t] + 1}: '{keyword}' value {tok.text(buf, t)!r} is not a number")
     idx = tok.first[lines][:, None] + 1 + np.arange(3)
     starts, ends = tok.starts[idx], tok.ends[idx]
     try:

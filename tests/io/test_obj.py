@@ -62,7 +62,13 @@ def test_obj_quads_and_vertex_colors(tmp_path):
 
 def test_broken_obj(tmp_path):
     cases = [
-        ("v 0 0 0\nv 1 0\n", r"line 2: 'v' needs 3 coordinates, got 2"),
+        (
+            "v 0 0 0\nv 1 0\n",
+            r"line 2: 'v' needs 3 coordinates \(x y z, with w: 4 numbers, with r g b \[a\]: 6 or 7\), got 2",
+        ),
+        ("v 0 0 0\nv 1 2 3 4 5\n", r"line 2: 'v' needs 3 coordinates .*, got 5$"),
+        ("v 0 0 0\nv 1 2 3 0.5 0.5 x\n", r"line 2: 'v' value 'x' is not a number$"),
+        ("v 0 0 0\nvn 1 2 3 4\n", r"line 2: 'vn' needs 3 coordinates, got 4$"),
         ("v 0 0 0\nv 1 x 0\n", r"line 2: 'v' coordinate 2 is not a number: 'x'"),
         ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", r"line 4: face refers to vertex 4, but the file has 3"),
         ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n", r"line 4: invalid vertex index '0'"),
@@ -151,7 +157,7 @@ def test_a_cut_face_and_the_last_line(tmp_path):
             head + "usem",
             r"^line 4: the file ends inside a line \('usem' is no OBJ statement, and no newline follows\)$",
         ),
-        (head + "v 1 2", r"^line 4: 'v' needs 3 coordinates, got 2$"),
+        (head + "v 1 2", r"^line 4: 'v' needs 3 coordinates .*, got 2$"),
         (head + "vt", r"^line 4: 'vt' needs 1 to 3 coordinates, got 0$"),
         (head + "vt 0.5 x\n", r"^line 4: 'vt' coordinate is not a number: 'x'$"),
     ]
