@@ -81,6 +81,33 @@ def _native(arr: np.ndarray) -> np.ndarray:
     return arr.astype(arr.dtype.newbyteorder("="), copy=False)
 
 
+def _check_member(path: str, zf: zipfile.ZipFile, info: zipfile.ZipInfo, key: str) -> None:
+    """A member's ``.npy`` header against its size: the data after the header are exactly the
+    declared shape's bytes (numpy reads what the header declares and ignores the rest: a dtype
+    edited from ``<f8`` to ``<f4`` would read half of the values)."""
+    try:
+        with zf.open(info) as f:
+            version = np.lib.format.read_magic(f)
+            if version == (1, 0):
+                shape, _, dtype = np.lib.format.read_array_header_1_0(f)
+            else:
+                shape, _, dtype = np.lib.format.read_array_header_2_0(f)
+            offset = f.tell()
+    except Exception as exc:  # ValueError, SyntaxError from a broken header
+        _fail(path, f"array {key!r}: not a valid .npy member ({_message(exc)})")
+    if dtype.hasobject:
+        return  # refused when loaded (allow_pickle=False)
+    need = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    have = info.file_size - offset
+    if have != need:
+        what = "truncated" if have < need else "wrong length"
+        _fail(
+            path,
+            f"array {key!r}: {what}: its header declares shape {tuple(shape)} of {dtype} ({need} bytes), the "
+            f"member holds {have} bytes of data",
+        )
+
+
 def read(path: str, data: bytes) -> Geometry:
     """Parse the bytes of a ``.npz`` archive (see :func:`metadeform.io.read`)."""
     try:
@@ -98,6 +125,10 @@ def read(path: str, data: bytes) -> Geometry:
     if "points" not in keys:
         _fail(path, f"no 'points' array (the archive holds: {', '.join(names) or 'nothing'})")
     arrays: dict[str, np.ndarray] = {}
+    with zipfile.ZipFile(io.BytesIO(data)) as zf:
+        for key, info in zip(keys, infos):
+            if key is not None and _managed(key):
+                _check_member(path, zf, info, key)
     with np.load(io.BytesIO(data), allow_pickle=False) as npz:
         for key in keys:
             if key is None or not _managed(key):

@@ -250,6 +250,28 @@ def test_broken_archives_give_one_line(tmp_path, rng):
     obj = tmp_path / "obj.npz"
     np.savez(obj, points=np.array([[None] * 3], dtype=object))
     cases.append((obj, r"array 'points' holds Python objects"))
+    for label, old, new, pattern in [  # a member's header edited (its CRC stays right: stored, header re-zipped)
+        (
+            "dtype",
+            b"'descr': '<f8'",
+            b"'descr': '<f4'",
+            r"array 'points': wrong length: its header declares shape "
+            r"\(20, 3\) of float32 \(240 bytes\), the member holds 480 bytes of data",
+        ),
+        (
+            "rows",
+            b"'shape': (20, 3)",
+            b"'shape': (30, 3)",
+            r"array 'points': truncated: its header declares shape "
+            r"\(30, 3\) of float64 \(720 bytes\), the member holds 480 bytes",
+        ),
+    ]:
+        edited = tmp_path / f"edited_{label}.npz"
+        with zipfile.ZipFile(good) as src, zipfile.ZipFile(edited, "w") as dst:
+            for info in src.infolist():
+                body = src.read(info)
+                dst.writestr(info.filename, body.replace(old, new) if info.filename == "points.npy" else body)
+        cases.append((edited, pattern))
     for path, pattern in cases:
         with pytest.raises(FormatError, match=pattern) as exc_info:
             mio.read(path)
