@@ -142,6 +142,28 @@ def _tokens(buf: np.ndarray, sep: str | None) -> tuple[_text.Tokens, np.ndarray,
     return tok, nonblank, comment
 
 
+def _check_empty_fields(
+    path: str, buf: np.ndarray, tok: _text.Tokens, sep: str, comment_lines: np.ndarray, first_line: int
+) -> None:
+    """Every line but comments has one separator fewer than values: a separator with nothing
+    before it, after it or between it and the next (``1,,3``, ``,,,``, ``1,2,3,``) is an empty
+    field, which the tokens alone would not show."""
+    at = np.flatnonzero(buf == ord(sep))
+    if not at.size:
+        return
+    line_of = np.searchsorted(_text.line_starts(buf), at, side="right") - 1
+    seps = np.bincount(line_of, minlength=tok.n_lines)[: tok.n_lines]
+    expect = np.maximum(tok.per_line - 1, 0)
+    wrong = seps != expect
+    wrong[comment_lines] = False
+    if wrong.any():
+        k = int(np.flatnonzero(wrong)[0])
+        raise FormatError(
+            f"{path}: line {first_line + k + 1}: an empty field ({seps[k]} {sep!r} separators for "
+            f"{tok.per_line[k]} values)"
+        )
+
+
 def _numeric_columns(data: bytes, sep: str | None, first: bool) -> int | None:
     """The column count shared by every data line of ``data`` when each has at least 3 columns
     and all of them are numbers (a header line allowed at the start of the file: ``first``);
@@ -267,6 +289,8 @@ def read(
         raise InputError(f"delimiter: expected ',', ';' or None (whitespace), got {sep!r}")
     tok, nonblank, comment = _tokens(buf, sep)
     lines = nonblank[~comment]
+    if sep is not None:
+        _check_empty_fields(path, buf, tok, sep, comment_lines=nonblank[comment], first_line=first_line)
     names = _check_columns(path, columns) if columns is not None else None
     if names is None:
         declared = _declared(buf, tok, nonblank[comment])

@@ -83,6 +83,9 @@ def test_broken_xyz(tmp_path):
         ("1 2 3\n4 five 6\n", r"line 2: column 2 \(y\) is not a number: 'five'"),
         ("1 2 3\n4 5 6-7\n", r"line 2: column 3 \(z\)"),
         ("1 2 3\r4 5 6\r", r"CR only"),
+        ("X,Y,Z\n1,2,3\n,,\n4,5,6\n", r"line 3: an empty field \(2 ',' separators for 0 values\)$"),
+        ("1,2,3,4\n4,,5,6\n", r"line 2: an empty field \(3 ',' separators for 3 values\)$"),
+        ("1;2;3;\n", r"line 1: an empty field \(3 ';' separators for 3 values\)$"),
     ]
     for i, (text, pattern) in enumerate(cases):
         path = tmp_path / f"bad{i}.xyz"
