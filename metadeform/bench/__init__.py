@@ -11,6 +11,7 @@ One module per section, each with ``rows(sizes, repeat) -> list of dict``:
 ``batch``    metadeform batch: jobs=1, jobs=2, a local Dask cluster, and the bake shared by a batch
 ``solve``    the exact solve against K (10 to 10,000 landmarks) and the deformation with solved offsets
 ``blender``  Blender's Hook and Warp modifiers (bpy, SMOOTH falloff) against the equal point constraints
+``edit``     ``metadeform edit``: an edit to the new positions sent (1e6 preview points) against the deformer call
 ==========  ==================================================================================
 
 ``sizes`` (``--sizes``) and ``repeat`` (``--repeat``) reach every section; ``sizes=None`` lets each
@@ -34,7 +35,7 @@ from .core import numpy_point_deform
 __all__ = ["run_bench", "numpy_point_deform", "time_median", "SECTIONS"]
 
 #: Section names, in the order they run.
-SECTIONS = ("core", "vdb", "meshlab", "open3d", "io", "batch", "solve", "blender")
+SECTIONS = ("core", "vdb", "meshlab", "open3d", "io", "batch", "solve", "blender", "edit")
 #: The sections that write their files in ``work_dir``.
 _FILE_SECTIONS = ("io", "batch")
 

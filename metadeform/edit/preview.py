@@ -20,6 +20,8 @@ from .._arrays import as_points
 from ..deformer import Deformer
 
 __all__ = [
+    "spatial_order",
+    "BLOCK",
     "Sample",
     "Frame",
     "Preview",
@@ -145,8 +147,9 @@ class Frame:
     Attributes
     ----------
     positions : (n, 3) float32 ndarray
-        Deformed positions relative to :attr:`Preview.origin`, world units (the preview's own
-        buffer: rewritten by the next :meth:`Preview.deform`).
+        Deformed positions relative to :attr:`Preview.origin`, world units, in the order of
+        :attr:`Preview.sample` (the preview's own buffer: rewritten by the next
+        :meth:`Preview.deform`).
     colors : (n, 3) uint8 ndarray
         RGB per point (the preview's own buffer too).
     moved : int
@@ -156,6 +159,9 @@ class Frame:
         wherever no constraint reaches).
     folded : int
         Points where det J <= 0.
+    blocks : (m,) int64 ndarray
+        The blocks (:meth:`Preview.block`) whose positions or colors differ from the previous
+        frame's: the only ones to send.
     """
 
     positions: np.ndarray
@@ -163,6 +169,14 @@ class Frame:
     moved: int
     min_det: float
     folded: int
+    blocks: np.ndarray
+
+
+#: One color, one float32 position as single items (row assignments: one copy per row).
+_RGB = np.dtype((np.void, 3))
+_XYZ = np.dtype((np.void, 12))
+#: Points per block of the preview (a power of two), see :class:`Preview`.
+BLOCK = 1 << 16
 
 
 def _heat_lut() -> np.ndarray:
@@ -171,32 +185,108 @@ def _heat_lut() -> np.ndarray:
     return np.round(colormap(np.linspace(0.0, 1.0, 256)) * 255).astype(np.uint8)
 
 
+def _spread(v: np.ndarray) -> np.ndarray:
+    """The 10 low bits of ``v`` spread to every third bit (a Morton code's part)."""
+    v = v.astype(np.uint64) & np.uint64(0x3FF)
+    for shift, mask in ((16, 0x030000FF), (8, 0x0300F00F), (4, 0x030C30C3), (2, 0x09249249)):
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
+
+
+def deformer_has_base(deformer: Deformer) -> bool:
+    """Whether a deformer has a global base (every point moves)."""
+    return getattr(deformer, "base", None) is not None
+
+
+def _runs(blocks: np.ndarray) -> list[tuple[int, int]]:
+    """Runs ``[a, z)`` of consecutive block numbers in a sorted array."""
+    if len(blocks) == 0:
+        return []
+    cut = np.flatnonzero(np.diff(blocks) != 1) + 1
+    return [(int(r[0]), int(r[-1]) + 1) for r in np.split(blocks, cut)]
+
+
+def spatial_order(points: np.ndarray) -> np.ndarray:
+    """A permutation that puts nearby points next to each other: the Z order (Morton code) of
+    the points on a grid of 1024 cubic cells across the longest side of their bounding box,
+    ``(n,) int64``."""
+    if len(points) == 0:
+        return np.zeros(0, np.int64)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    cell = float((hi - lo).max()) / 1023.0 or 1.0  # one cell size: a flat scan's blocks are patches, not slabs
+    q = ((points - lo) / cell).astype(np.int64)
+    code = _spread(q[:, 0]) | (_spread(q[:, 1]) << np.uint64(1)) | (_spread(q[:, 2]) << np.uint64(2))
+    return np.argsort(code, kind="stable").astype(np.int64)
+
+
 class Preview:
     """The sample, deformed by one deformer after another, into preallocated buffers.
+
+    The points are kept in Z order (:func:`spatial_order`) and cut into blocks of :data:`BLOCK`
+    points, each a compact piece of space: an edit that moves a region changes a few blocks, and
+    only those are sent.
 
     Parameters
     ----------
     sample : Sample
-        The points (rest positions).
+        The points (rest positions); :attr:`sample` holds them in Z order.
     origin : (3,) array_like, optional
         What is subtracted from every position sent (default: the sample's bounding-box centre).
     """
 
     def __init__(self, sample: Sample, origin: np.ndarray | None = None):
+        order = spatial_order(sample.points)
+        sample = Sample(np.ascontiguousarray(sample.points[order]), sample.index[order], sample.total, sample.method)
         self.sample = sample
         pts = sample.points
         if origin is None:
             origin = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(3)
         self.origin = np.asarray(origin, dtype=np.float64).reshape(3)
         self.deformed = np.empty_like(pts)
+        self.n_blocks = -(-len(pts) // BLOCK)
         self._ne = np.empty(pts.shape, dtype=bool)
         self._positions = np.empty(pts.shape, dtype=np.float32)
         self._colors = np.empty(pts.shape, dtype=np.uint8)
+        self._colors_rows = self._colors.view(_RGB).reshape(-1)
+        self._positions_rows = self._positions.view(_XYZ).reshape(-1)
         self._rest_colors = np.empty(pts.shape, dtype=np.uint8)
         self._rest_colors[:] = REST_COLOR
         self._lut = _heat_lut()
         #: The rest positions relative to the origin, ``(n, 3) float32``.
         self.rest_positions = (pts - self.origin).astype(np.float32)
+        np.copyto(self._positions, self.rest_positions)
+        np.copyto(self._colors, self._rest_colors)
+        self._changed = np.arange(self.n_blocks, dtype=np.int64)  # the first frame: every block
+        ends = np.minimum(np.arange(1, self.n_blocks + 1) * BLOCK, len(pts))
+        starts = np.arange(self.n_blocks) * BLOCK
+        self._block_lo = np.array([pts[a:z].min(axis=0) for a, z in zip(starts, ends)]).reshape(-1, 3)
+        self._block_hi = np.array([pts[a:z].max(axis=0) for a, z in zip(starts, ends)]).reshape(-1, 3)
+        np.copyto(self.deformed, pts)
+        self._origin_rows = np.zeros(0)
+
+    def _origins(self, m: int) -> np.ndarray:
+        """The origin repeated m times, flat ``(3 m,) float64`` (grown as needed)."""
+        if len(self._origin_rows) < 3 * m:
+            self._origin_rows = np.tile(self.origin, max(m, 2 * len(self._origin_rows) // 3))
+        return self._origin_rows[: 3 * m]
+
+    def _reach(self, deformer: Deformer) -> np.ndarray:
+        """The blocks whose bounding boxes meet a constraint's influence bounds (all of them
+        under a global base, which moves every point)."""
+        if deformer_has_base(deformer):
+            return np.arange(self.n_blocks)
+        if self.n_blocks == 0 or len(deformer) == 0:
+            return np.zeros(0, np.int64)
+        boxes = deformer.bounds()  # (K, 2, 3): outside every box nothing moves, bit for bit
+        meets = np.all(
+            (self._block_lo[:, None, :] <= boxes[None, :, 1, :]) & (self._block_hi[:, None, :] >= boxes[None, :, 0, :]),
+            axis=2,
+        ).any(axis=1)
+        return np.flatnonzero(meets)
+
+    def block(self, b: int) -> slice:
+        """The points of block ``b``."""
+        return slice(b * BLOCK, min((b + 1) * BLOCK, len(self.sample.points)))
 
     def deform(self, deformer: Deformer) -> Frame:
         """Deform the sample and color it.
@@ -208,32 +298,48 @@ class Preview:
         Returns
         -------
         Frame
-            Positions and colors (the preview's buffers), moved points, min det J, folded points.
+            Positions and colors (the preview's buffers), moved points, min det J, folded points,
+            the blocks changed since the previous frame.
         """
         pts = self.sample.points
         out = self.deformed
-        deformer(pts, out=out)
-        ne = np.not_equal(out, pts, out=self._ne)
-        moved = np.flatnonzero(ne[:, 0] | ne[:, 1] | ne[:, 2])
-        # contiguous copies of the rest state, then the moved points (a strided (N, 3) - (3,) is slow)
-        np.copyto(self._positions, self.rest_positions)
-        np.copyto(self._colors, self._rest_colors)
+        reach = self._reach(deformer)
+        for b in np.setdiff1d(self._changed, reach):  # moved before, out of reach now: back to rest
+            sl = self.block(int(b))
+            out[sl] = pts[sl]
+        parts = []
+        for a, z in _runs(reach):  # the core on each run of blocks in reach, into the preview's buffer
+            sl = slice(self.block(a).start, self.block(z - 1).stop)
+            deformer(pts[sl], out=out[sl])
+            ne = np.not_equal(out[sl], pts[sl], out=self._ne[sl])
+            parts.append(sl.start + np.flatnonzero(ne[:, 0] | ne[:, 1] | ne[:, 2]))
+        moved = np.concatenate(parts) if parts else np.zeros(0, np.int64)  # sorted
+        blocks = moved // BLOCK
+        touched = blocks[np.r_[True, blocks[1:] != blocks[:-1]]] if len(blocks) else blocks
+        for b in self._changed:  # what the previous frame moved goes back to rest
+            sl = self.block(int(b))
+            self._positions[sl] = self.rest_positions[sl]
+            self._colors[sl] = self._rest_colors[sl]
         min_det, folded = 1.0, 0
         if len(moved):
-            mp = pts[moved]
-            md = out[moved]
-            self._positions[moved] = md - self.origin
+            mp = np.take(pts, moved, axis=0)  # (np.take: a row gather several times faster than pts[moved])
+            md = np.take(out, moved, axis=0)
+            rows = np.empty(md.shape, np.float32)  # md - origin, flat (an (m, 3) - (3,) loop is slow)
+            np.subtract(md.reshape(-1), self._origins(len(md)), out=rows.reshape(-1), casting="unsafe")
+            self._positions_rows[moved] = rows.view(_XYZ).reshape(-1)
             disp = md - mp
             largest = max(
                 (float(np.linalg.norm(c.offset)) for c in deformer.constraints if c.offset is not None), default=0
             )
-            dist = np.sqrt(np.einsum("ij,ij->i", disp, disp, dtype=np.float64))
+            dist = np.sqrt(disp[:, 0] ** 2 + disp[:, 1] ** 2 + disp[:, 2] ** 2)
             largest = largest or float(dist.max()) or 1.0
             q = np.clip(dist * (255.0 / largest), 0, 255).astype(np.intp)
-            rgb = self._lut[q]
+            rgb = np.take(self._lut, q, axis=0)
             report = deformer.check(mp)
             min_det, folded = float(report.min_det), int(report.folded.size)
             if folded:
                 rgb[report.folded] = FOLD_COLOR
-            self._colors[moved] = rgb
-        return Frame(self._positions, self._colors, int(len(moved)), min_det, folded)
+            self._colors_rows[moved] = rgb.view(_RGB).reshape(-1)  # 3-byte rows: one copy each
+        changed = np.union1d(self._changed, touched).astype(np.int64)
+        self._changed = touched
+        return Frame(self._positions, self._colors, int(len(moved)), min_det, folded, changed)

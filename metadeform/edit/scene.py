@@ -10,6 +10,7 @@ world coordinates.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from typing import Any
 
@@ -112,17 +113,25 @@ class SceneView:
         n = max(len(pts), 1)
         self.point_size = float(np.clip(0.8 * self.diag / np.sqrt(n), 1e-4 * self.diag, 0.01 * self.diag))
         self.set_up(up)
-        self.cloud = server.scene.add_point_cloud(
-            "/scan",
-            points=preview.rest_positions,
-            colors=np.broadcast_to(np.asarray((178, 178, 178), np.uint8), preview.rest_positions.shape),
-            point_size=self.point_size,
-            point_shape="circle",
-            precision="float32",
-        )
+        self.preview = preview
+        self.clouds = [
+            server.scene.add_point_cloud(
+                f"/scan/{b}",
+                points=preview.rest_positions[preview.block(b)],
+                colors=np.broadcast_to(
+                    np.asarray((178, 178, 178), np.uint8), preview.rest_positions[preview.block(b)].shape
+                ),
+                point_size=self.point_size,
+                point_shape="circle",
+                precision="float32",
+            )
+            for b in range(preview.n_blocks)
+        ]
         self._gizmos: dict[tuple[str, int | None], Any] = {}
         self._gizmo_sig: tuple | None = None
         self._drawn = 0
+        self._drawn_geometry: dict[int, str] = {}  # what each constraint's drawing was made from
+        self._drawn_arrow: dict[int, str] = {}
         self._marks = 0
         self.dragging: tuple[str, int | None] | None = None
 
@@ -157,10 +166,19 @@ class SceneView:
 
     # -- the preview -----------------------------------------------------------------------------
     def show(self, frame: Frame) -> None:
-        """Send a deformed preview: the new positions and colors only."""
+        """Send a deformed preview: the new positions and colors of the blocks that changed, at
+        once (not at the end of viser's message window)."""
         with self.server.atomic():
-            self.cloud.points = frame.positions
-            self.cloud.colors = frame.colors
+            for b in frame.blocks:
+                sl = self.preview.block(int(b))
+                cloud = self.clouds[int(b)]
+                cloud.points = frame.positions[sl]
+                cloud.colors = frame.colors[sl]
+        self.server.flush()
+
+    def shown(self) -> np.ndarray:
+        """The positions the page holds (the last ones sent), scene coordinates, ``(n, 3) float32``."""
+        return np.concatenate([np.asarray(c.points) for c in self.clouds]) if self.clouds else np.zeros((0, 3))
 
     def pick(self, positions: np.ndarray, ray_origin: Any, ray_direction: Any) -> int | None:
         """The index of the preview point a click ray hits (the nearest along the ray of those
@@ -203,26 +221,45 @@ class SceneView:
                 name = f"/constraints/{i}"
                 color = _SELECTED if i == selected else _rgb("constraint")
                 width = 4.0 if i == selected else 2.5
-                if c["kind"] in ANALYTIC_KINDS:
-                    shape = constraint_wire(c)
-                    wire = influence_wire(c)
-                    anchor = offset_anchor(c)
-                else:
-                    lo, hi = bounds[i]
-                    shape, wire, anchor = _box_lines(lo, hi), None, 0.5 * (lo + hi)
-                assert shape is not None and anchor is not None
-                scene.add_line_segments(
-                    f"{name}/shape", _segments(*shape, self.origin), color, thickness=width, thickness_units="screen"
+                box = None if c["kind"] in ANALYTIC_KINDS else np.asarray(bounds[i], np.float64)
+                geometry = json.dumps(
+                    [
+                        {k: v for k, v in c.items() if k != "offset"},
+                        i == selected,
+                        None if box is None else box.tolist(),
+                    ]
                 )
-                if wire is not None:
+                if self._drawn_geometry.get(i) != geometry:  # the shape and its region: only when they change
+                    if box is None:
+                        shape, wire = constraint_wire(c), influence_wire(c)
+                    else:
+                        shape, wire = _box_lines(box[0], box[1]), None
+                    assert shape is not None
                     scene.add_line_segments(
-                        f"{name}/influence",
-                        _segments(*wire, self.origin),
-                        _rgb("influence"),
-                        thickness=1.2,
+                        f"{name}/shape",
+                        _segments(*shape, self.origin),
+                        color,
+                        thickness=width,
                         thickness_units="screen",
                     )
+                    if wire is not None:
+                        scene.add_line_segments(
+                            f"{name}/influence",
+                            _segments(*wire, self.origin),
+                            _rgb("influence"),
+                            thickness=1.2,
+                            thickness_units="screen",
+                        )
+                    else:
+                        scene.remove_by_name(f"{name}/influence")
+                    self._drawn_geometry[i] = geometry
+                anchor = offset_anchor(c) if box is None else 0.5 * (box[0] + box[1])
+                assert anchor is not None
                 offset = np.asarray(c["offset"], np.float64)
+                arrow = json.dumps([anchor.tolist(), offset.tolist()])
+                if self._drawn_arrow.get(i) == arrow:
+                    continue
+                self._drawn_arrow[i] = arrow
                 length = float(np.linalg.norm(offset))
                 if length > 0:
                     shaft = 0.02 * min(influence_radius(c), self.diag)
@@ -239,6 +276,8 @@ class SceneView:
                     scene.remove_by_name(f"{name}/offset")
             for i in range(len(entries), self._drawn):
                 scene.remove_by_name(f"/constraints/{i}")
+                self._drawn_geometry.pop(i, None)
+                self._drawn_arrow.pop(i, None)
         self._drawn = len(entries)
 
     def gizmos(

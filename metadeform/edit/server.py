@@ -111,6 +111,7 @@ class Editor:
         if len(self.sample.points) == 0:
             raise InputError(f"{self.input}: no finite points to show")
         self.preview = Preview(self.sample)
+        self.sample = self.preview.sample  # in the preview's (Z) order
         self.landmarks = LandmarkSet()
         self.landmarking = False
         self.selected: int | None = 0 if len(self.state) else None

@@ -179,7 +179,7 @@ def test_drag_a_gizmo_then_save(app):
     deform_file(Deformer.from_spec(d / "out.json"), d / "scan.npy", d / "out.npy")
     out = np.load(d / "out.npy")
     assert np.array_equal(out[editor.sample.index], editor.preview.deformed)  # bit for bit
-    assert np.array_equal(editor.scene.cloud.points, (out - editor.preview.origin).astype(np.float32))
+    assert np.array_equal(editor.scene.shown(), (out[editor.sample.index] - editor.preview.origin).astype(np.float32))
 
 
 def test_landmark_click(app):

@@ -62,9 +62,7 @@ def test_fields_gizmos_undo_and_save(editor, files):
     out = np.load(files / "out.npy")
     assert editor.wait_idle()
     assert np.array_equal(out[editor.sample.index], editor.preview.deformed)
-    assert np.array_equal(
-        editor.scene.cloud.points, (out[editor.sample.index] - editor.preview.origin).astype(np.float32)
-    )
+    assert np.array_equal(editor.scene.shown(), (out[editor.sample.index] - editor.preview.origin).astype(np.float32))
 
 
 def test_a_click_places_the_next_constraint(editor):

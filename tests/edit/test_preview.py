@@ -69,9 +69,27 @@ def test_the_preview_is_the_files_deformation_bit_for_bit(tmp_path):
     assert np.all(frame.colors[~moved] == REST_COLOR) and not np.any(np.all(frame.colors[moved] == REST_COLOR, axis=1))
 
 
+def test_only_the_blocks_that_change_are_sent():
+    from metadeform.edit.preview import BLOCK
+
+    pts = np.random.default_rng(4).random((5 * BLOCK, 3))
+    preview = Preview(sample_points(pts))
+    assert np.array_equal(preview.sample.points, pts[preview.sample.index])
+    first = preview.deform(md.Deformer([md.Point(center=[0.1, 0.1, 0.1], radius=0.1, offset=[0, 0, 0.02])]))
+    assert np.array_equal(first.blocks, np.arange(5))  # the first frame: all
+    moved = lambda: np.flatnonzero(np.any(preview.deformed != preview.sample.points, axis=1)) // BLOCK  # noqa: E731
+    near = set(moved())
+    frame = preview.deform(md.Deformer([md.Point(center=[0.9, 0.9, 0.9], radius=0.1, offset=[0, 0, 0.02])]))
+    far = set(moved())
+    assert set(frame.blocks) == near | far and len(near | far) < 5
+    assert np.array_equal(frame.positions, (preview.deformed - preview.origin).astype(np.float32))
+    assert np.all(frame.colors[np.all(preview.deformed == preview.sample.points, axis=1)] == REST_COLOR)
+
+
 def test_colors_follow_f_and_folds_have_their_own():
     pts = np.stack([np.linspace(-1, 1, 2001), np.zeros(2001), np.zeros(2001)], axis=1)
     preview = Preview(sample_points(pts))
+    pts = preview.sample.points  # in the preview's order
     gentle = md.Deformer([md.Point(center=[0, 0, 0], radius=0.5, offset=[0, 0, 0.1])])
     frame = preview.deform(gentle)
     assert frame.folded == 0 and 0 < frame.min_det <= 1

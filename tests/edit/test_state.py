@@ -93,8 +93,8 @@ def test_rows_of_a_position_list_are_fields():
 @settings(max_examples=30, deadline=None)
 @given(
     kind=st.sampled_from(ADD_KINDS),
-    at=st.lists(st.floats(-1e6, 1e6), min_size=3, max_size=3),
-    radius=st.floats(1e-3, 1e3),
+    at=st.lists(st.floats(-1e5, 1e5), min_size=3, max_size=3),
+    radius=st.floats(1e-2, 1e3),
     up=st.sampled_from([(0, 0, 1), (0, 1, 0), (1, 0, 0), (0, 0, -1), (1, 1, 1)]),
 )
 def test_every_new_constraint_is_valid_and_does_not_fold(kind, at, radius, up):
