@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import IO, Any, NoReturn
 
 from ...errors import FormatError, InputError, require
+from ._copc_check import check_copc
 from ._laz import check_laz, is_panic
 
 _INSTALL = "pip install 'metadeform[scans]'"
@@ -32,6 +33,7 @@ _EXTRA_BYTES = ("LASF_Spec", 4)
 _LASZIP = ("laszip encoded", 22204)
 _COPC_USER = "copc"
 _COPC_INFO = (_COPC_USER, 1)
+_COPC_HIERARCHY = (_COPC_USER, 1000)
 
 
 #: The extension of COPC files (a double one: ``os.path.splitext`` gives ``.laz``).
@@ -149,10 +151,8 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
             f"corrupt LAS header: point size {point_size} is smaller than the {_POINT_SIZE[fmt]} bytes "
             f"of point format {fmt}",
         )
-    for what, values in (
-        ("scale", struct.unpack_from("<3d", head, 131)),
-        ("offset", struct.unpack_from("<3d", head, 155)),
-    ):
+    scales, offsets = struct.unpack_from("<3d", head, 131), struct.unpack_from("<3d", head, 155)
+    for what, values in (("scale", scales), ("offset", offsets)):
         for axis, v in zip("xyz", values):
             if not math.isfinite(v) or (what == "scale" and v == 0):
                 _fail(
@@ -160,6 +160,13 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
                     f"corrupt LAS header: {axis} {what} is {v!r} (a {what} must be finite"
                     f"{' and non-zero' if what == 'scale' else ''})",
                 )
+    for axis, scale, off in zip("xyz", scales, offsets):
+        if abs(off) * 2.0**-52 >= abs(scale):  # float64 has 52 fraction bits
+            _fail(
+                path,
+                f"corrupt LAS header: {axis} offset {off!r} is too large for its scale {scale!r}: one step of the "
+                f"scale is below float64's resolution at the offset ({abs(off) * 2.0**-52:.3g})",
+            )
     n = legacy
     wdp_start = n_evlrs = evlr_start = 0
     if minor >= 3:
@@ -208,6 +215,7 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
         pos += 54 + length
     # Point data: between the point offset and the first EVLR (or the end of the file).
     end = evlr_start if n_evlrs and offset <= evlr_start <= size else size
+    chunks = None
     if not compressed:
         if minor == 3 and probe.global_encoding & _WAVEFORM_INTERNAL and offset <= wdp_start <= end:
             end = wdp_start  # LAS 1.3: the waveform packets follow the points
@@ -231,7 +239,7 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
             )
     else:
         laszip = next((v.raw[54:] for v in probe.vlrs if v.key == _LASZIP), None)
-        check_laz(path, f, laszip, offset, end, point_size, n, size)
+        chunks = check_laz(path, f, laszip, offset, end, point_size, n, size)
     # EVLRs: 60-byte headers, each followed by its data.
     if n_evlrs:
         if evlr_start < offset or evlr_start + 60 * n_evlrs > size:
@@ -255,6 +263,18 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
                 f"wrong length: {size - pos} bytes after the last EVLR (EVLR {n_evlrs - 1} ends at byte {pos}, the "
                 f"file has {size} bytes)",
             )
+    if probe.copc:
+        check_copc(
+            path,
+            f,
+            info=next(v.raw[54:] for v in probe.vlrs if v.key == _COPC_INFO),
+            first=probe.vlrs[0].key == _COPC_INFO,
+            version=f"{major}.{minor}",
+            point_format=fmt,
+            chunks=chunks,
+            n=n,
+            hierarchy=[(r.start + 60, r.start + r.size) for r in probe.evlrs if r.key == _COPC_HIERARCHY],
+        )
     if probe.global_encoding & _WAVEFORM_INTERNAL and wdp_start:
         if probe.wdp_evlr is not None:
             probe.wdp = probe.evlrs[probe.wdp_evlr]

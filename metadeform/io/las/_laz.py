@@ -22,7 +22,9 @@ layers: its byte count is exactly the sum of those.
 from __future__ import annotations
 
 import struct
-from typing import IO, NoReturn
+from typing import IO, NamedTuple, NoReturn
+
+import numpy as np
 
 from ...errors import FormatError
 
@@ -37,6 +39,33 @@ def _fail(path: str, msg: str) -> NoReturn:
     raise FormatError(f"{path}: {msg}")
 
 
+class Chunks(NamedTuple):
+    """The chunks of a LAZ file's compressed points, as its chunk table gives them (checked).
+
+    Attributes
+    ----------
+    offsets : (K,) int64 ndarray
+        The byte offset of each chunk in the file.
+    byte_counts : (K,) int64 ndarray
+        The byte count of each chunk.
+    point_counts : (K,) int64 ndarray
+        The points of each chunk.
+    """
+
+    offsets: np.ndarray
+    byte_counts: np.ndarray
+    point_counts: np.ndarray
+
+
+def _chunks(first: int, byte_counts: list[int], point_counts: list[int]) -> Chunks:
+    nbytes = np.asarray(byte_counts, dtype=np.int64)
+    starts = first + np.concatenate([[0], np.cumsum(nbytes)[:-1]]).astype(np.int64) if len(nbytes) else nbytes
+    return Chunks(starts, nbytes, np.asarray(point_counts, dtype=np.int64))
+
+
+_NO_CHUNKS = _chunks(0, [], [])
+
+
 def is_panic(exc: BaseException) -> bool:
     """Whether ``exc`` is a Rust panic raised through pyo3 (``PanicException`` derives from
     BaseException, not Exception)."""
@@ -45,8 +74,8 @@ def is_panic(exc: BaseException) -> bool:
 
 def check_laz(
     path: str, f: IO[bytes], vlr: bytes | None, offset: int, end: int, point_size: int, n: int, size: int
-) -> None:
-    """Check the compressed points of a LAZ file (see the module docstring).
+) -> Chunks:
+    """Check the compressed points of a LAZ file (see the module docstring) and give its chunks.
 
     Parameters
     ----------
@@ -64,6 +93,11 @@ def check_laz(
         The header's point record length and point count.
     size : int
         The file size.
+
+    Returns
+    -------
+    Chunks
+        The chunks, in the order of the file (none where the file has no points).
 
     Raises
     ------
@@ -90,7 +124,7 @@ def check_laz(
         _fail(path, "corrupt LAZ: its laszip VLR gives a chunk size of 0 points")
     variable = chunk_size == _VARIABLE
     if n == 0 and end - offset < 8:
-        return  # no points, no chunk table: lazrs reads nothing
+        return _NO_CHUNKS  # no points, no chunk table: lazrs reads nothing
     f.seek(offset)
     raw = f.read(8)
     if len(raw) < 8:
@@ -125,7 +159,7 @@ def check_laz(
             f"{-(-n // chunk_size)} in {data} bytes",
         )
     if not count:
-        return
+        return _NO_CHUNKS
     import lazrs
 
     f.seek(table)
@@ -152,8 +186,9 @@ def check_laz(
             path,
             f"corrupt LAZ: its chunk table lists {sum(point_counts)} points in {count} chunks, the header declares {n}",
         )
+    chunks = _chunks(offset + 8, byte_counts, point_counts)
     if not layered:
-        return
+        return chunks
     layers = (head - point_size - 4) // 4
     pos = offset + 8
     for k, (nbytes, npoints) in enumerate(zip(byte_counts, point_counts)):
@@ -170,3 +205,4 @@ def check_laz(
                 f"the chunk table {nbytes}",
             )
         pos += nbytes
+    return chunks
