@@ -23,7 +23,7 @@ import numpy as np
 from ..constraints import KINDS, spec_base_dir
 from ..deformer import Deformer
 from ..errors import MetadeformError, SpecError
-from ..spec import keyed_values, load_spec, parse_constraints, write_spec
+from ..spec import keyed_values, load_spec, parse_constraints, spec_base, write_spec
 
 __all__ = ["EditorState", "Built", "build", "new_entry", "ADD_KINDS", "parse_value"]
 
@@ -70,7 +70,7 @@ def build(doc: dict, base_dir: str | None) -> Built:
     constraints = parse_constraints(doc, base_dir=base_dir)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        deformer = Deformer(constraints, mask=doc.get("mask"), **_base(doc))
+        deformer = Deformer(constraints, mask=doc.get("mask"), base=spec_base(doc))
     items = doc["constraints"]
     if doc.get("solve") == "exact":  # the effective offsets are the solver's; the panel shows the spec's
         with warnings.catch_warnings(), spec_base_dir(base_dir):
@@ -82,16 +82,6 @@ def build(doc: dict, base_dir: str | None) -> Built:
         if "path" in item:
             entry["path"] = item["path"]
     return Built(deformer, entries, [str(w.message) for w in caught])
-
-
-def _base(doc: dict) -> dict:
-    """The spec's global part for the Deformer (a spec ``"base"``, where this version has it)."""
-    from .. import spec
-
-    spec_base = getattr(spec, "spec_base", None)
-    if spec_base is None or doc.get("base") is None:
-        return {}
-    return {"base": spec_base(doc)}
 
 
 def parse_value(text: str) -> Any:
