@@ -108,12 +108,10 @@ def test_a_copc_file_shows_its_octree(tmp_path, rng):
 
 
 def test_copc_is_named(tmp_path, rng):
-    h = laspy.LasHeader(version="1.4", point_format=6)
-    h.vlrs.append(laspy.VLR("copc", 1, "copc info", bytes(160)))
-    las = laspy.LasData(h)
-    las.x, las.y, las.z = rng.random((3, 10))
-    las.write(str(tmp_path / "c.copc.laz"))
-    d = info.describe(tmp_path / "c.copc.laz")
+    from las_files import make_copc
+
+    path = make_copc(tmp_path / "c.copc.laz", rng)
+    d = info.describe(path)
     assert d["las"]["copc"] and d["las"]["compressed"] and ", COPC" in info.text(d).splitlines()[0]
 
 
