@@ -151,6 +151,11 @@ def _probe(path: str, f: IO[bytes]) -> _Probe:
             f"corrupt LAS header: point size {point_size} is smaller than the {_POINT_SIZE[fmt]} bytes "
             f"of point format {fmt}",
         )
+    for what, at in (("system identifier", 26), ("generating software", 58)):  # char[32], ASCII
+        text = head[at : at + 32]
+        if not text.isascii():
+            shown = text.split(b"\0", 1)[0].decode("latin-1")
+            _fail(path, f"corrupt LAS header: the {what} {shown!r} holds bytes that are not ASCII")
     scales, offsets = struct.unpack_from("<3d", head, 131), struct.unpack_from("<3d", head, 155)
     for what, values in (("scale", scales), ("offset", offsets)):
         for axis, v in zip("xyz", values):

@@ -176,6 +176,7 @@ def test_header_fields_checked_against_the_bytes(tmp_path, rng, stream):
             [(105, "<H", size - 1)],
             rf"corrupt LAS header: point size {size - 1} is smaller than the {size} bytes of point format 7",
         ),
+        ([(72, "<B", 0x99)], r"corrupt LAS header: the generating software 'test_las.py ge\\x99erator' holds bytes"),
         ([(25, "<B", 2)], r"corrupt LAS header: point format 7 does not exist in LAS 1.2 \(it needs LAS 1.4"),
     ]
     for k, (edits, pattern) in enumerate(cases):
