@@ -233,6 +233,11 @@ def _parse_header(path: str, data: bytes) -> _Header:
         text = raw.decode("latin-1").strip()
         pos = end + 1
         line_no += 1
+        if text.startswith("#"):  # a comment: free text, in UTF-8 (as pypcd4 reads the header)
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError:
+                _fail(path, f"header line {line_no}: a comment that is not UTF-8 text: {text[:60]!a}")
         if not text or text.startswith("#"):
             continue
         words = text.split()

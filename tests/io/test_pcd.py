@@ -706,11 +706,12 @@ def test_the_header_is_pcd_0_7_in_order(tmp_path, rng, encoding):
         (without("VERSION"), r"header line \d+: FIELDS where VERSION belongs"),
         (data.replace(b"VIEWPOINT 1.5", b"VIEWPOINT nan"), r"VIEWPOINT needs 7 finite numbers"),
         (data.replace(b"FIELDS x", "FIELDS \u00e9 x".encode()), r"a byte that is not ASCII in 'FIELDS"),
+        (b"# made by \xff\xfe\n" + data, r"header line 1: a comment that is not UTF-8 text"),
     ]
     for content, pattern in cases:
         bad.write_bytes(content)
         one_line_error(bad, pattern)
-    bad.write_bytes(without("VIEWPOINT"))  # the identity
+    bad.write_bytes("# made by Andr\u00e9\n".encode() + without("VIEWPOINT"))  # the identity; a UTF-8 comment
     assert len(mio.read(bad).points) == 100
 
 
