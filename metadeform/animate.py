@@ -160,7 +160,7 @@ def animate(
     """
     from .deformer import Deformer
     from .process import deform_file
-    from .spec import load_animation, parse_constraints
+    from .spec import load_animation, parse_constraints, spec_base
 
     t_start = time.perf_counter()
     src = os.fspath(input)
@@ -181,7 +181,8 @@ def animate(
     deformers = []
     for k, (t, s) in enumerate(zip(times, specs)):  # every frame checked before any is written
         try:
-            deformers.append(Deformer(parse_constraints(s, base_dir=base), threads=threads))
+            constraints = parse_constraints(s, base_dir=base)
+            deformers.append(Deformer(constraints, threads=threads, mask=s.get("mask"), base=spec_base(s)))
         except SpecError as exc:
             raise SpecError(f"{exc} (in frame {k}, at t = {t:g})") from None
     os.makedirs(out, exist_ok=True)

@@ -51,6 +51,17 @@ def test_frames_equal_the_spec_at_their_times(tmp_path, ply_file):
     assert ply_file.read_bytes() == before  # the input is never modified
 
 
+def test_frames_carry_the_spec_base(tmp_path, ply_file):
+    """A spec's global base moves every frame (B(P) plus the keyed constraints at P)."""
+    spec = dict(KEYED, base={"translate": [0.0, 0.0, 0.25]})
+    r = animate(spec, ply_file, tmp_path / "out", frames=3, progress=False)
+    src = mdio.read(ply_file)
+    for t, path in zip(r.times, r.frames):
+        expected = md.Deformer.from_spec(spec_at(spec, t))(src.points)
+        np.testing.assert_array_equal(mdio.read(path).points, expected)
+    assert r.moved[0] == len(src.points)  # the base moves every point, from the first frame on
+
+
 def test_default_frames_are_the_key_times_and_legacy_files_still_work(tmp_path):
     times, specs, _ = frame_specs(KEYED)
     assert times == [1.0, 2.0, 3.0] and specs[1]["constraints"][0]["radius"] == 12.0
