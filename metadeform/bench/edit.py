@@ -1,8 +1,9 @@
 """Editor section of ``metadeform bench``: the latency of one edit in ``metadeform edit``, from the
 change of a field to the new positions sent, against the bare deformer call on the same points.
 
-The case: a terrain of N points (x, y uniform in the unit square, z a gentle wave), one point
-constraint of radius 0.2 in its middle; the edit sets its offset (alternating between two values,
+The cases: a terrain of N points (x, y uniform in the unit square, z a gentle wave), one point
+constraint in its middle, of radius 0.2 (an eighth of the points move) or 0.8 (nearly all of
+them); the edit sets its offset (alternating between two values,
 so that every edit moves the points). The methods:
 
 * ``deformer call``: ``Deformer.__call__`` on the N preview points into a caller's array (what the
@@ -10,7 +11,7 @@ so that every edit moves the points). The methods:
 * ``edit -> positions queued``: the field set and checked (the validator, a new deformer), the
   preview recomputed (positions, colors by f, det J at the moved points) and the new positions and
   colors of the blocks of 65,536 points that changed (``blocks sent``) handed to viser's outgoing
-  queue (:meth:`metadeform.edit.Editor.update` up to
+  queue; det J (min det J, the fold color) follows (:meth:`metadeform.edit.Editor.update` up to
   :meth:`~metadeform.edit.scene.SceneView.show`);
 * ``edit -> positions received``: the same, until a websocket client on this machine, in a process
   of its own as a browser is (the page's protocol, no rendering), has received the frame that holds
@@ -34,6 +35,8 @@ from ..errors import require
 __all__ = ["rows", "DEFAULT_SIZES", "terrain"]
 
 DEFAULT_SIZES = (10**6,)
+#: (label, radius): a local edit (an eighth of the points move) and one that moves nearly all of them.
+CASES = (("R=0.2", 0.2), ("R=0.8", 0.8))
 
 
 def terrain(n: int, seed: int = 0) -> np.ndarray:
@@ -103,14 +106,15 @@ def rows(sizes: Sequence[int] | None = None, repeat: int = 5) -> list[dict]:
         with tempfile.TemporaryDirectory(prefix="metadeform-bench-edit-") as tmp:
             np.save(os.path.join(tmp, "scan.npy"), pts)
             spec = os.path.join(tmp, "spec.json")
-            c = {"kind": "point", "center": [0.5, 0.5, 0.0], "radius": 0.2, "offset": [0.0, 0.0, 0.05]}
-            with open(spec, "w", encoding="utf-8") as fh:
-                json.dump({"constraints": [c]}, fh)
-            editor = Editor(os.path.join(tmp, "scan.npy"), spec=spec, port=0, max_points=int(n))
-            try:
-                out += _case(editor, int(n), repeat, viser.__version__)
-            finally:
-                editor.close()
+            for case, radius in CASES:
+                c = {"kind": "point", "center": [0.5, 0.5, 0.0], "radius": radius, "offset": [0.0, 0.0, 0.05]}
+                with open(spec, "w", encoding="utf-8") as fh:
+                    json.dump({"constraints": [c]}, fh)
+                editor = Editor(os.path.join(tmp, "scan.npy"), spec=spec, port=0, max_points=int(n))
+                try:
+                    out += [{"case": case, **r} for r in _case(editor, int(n), repeat, viser.__version__)]
+                finally:
+                    editor.close()
     return out
 
 
@@ -188,9 +192,10 @@ def _update_until_sent(editor) -> float:
     stamp = [0.0]
     show = scene.show
 
-    def timed(frame):
-        show(frame)
-        stamp[0] = time.perf_counter()
+    def timed(frame, positions=True):
+        show(frame, positions)
+        if positions and not stamp[0]:
+            stamp[0] = time.perf_counter()
 
     scene.show = timed
     try:

@@ -11,6 +11,7 @@ coordinates.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from dataclasses import dataclass
 
@@ -156,7 +157,7 @@ class Frame:
         Points whose position changed.
     min_det : float
         Smallest det J over the moved points (1.0 where none moved: the map is the identity
-        wherever no constraint reaches).
+        wherever no constraint reaches; see :meth:`Preview.check_folds`).
     folded : int
         Points where det J <= 0.
     blocks : (m,) int64 ndarray
@@ -263,6 +264,7 @@ class Preview:
         self._block_hi = np.array([pts[a:z].max(axis=0) for a, z in zip(starts, ends)]).reshape(-1, 3)
         np.copyto(self.deformed, pts)
         self._origin_rows = np.zeros(0)
+        self._pieces: list[tuple[slice, np.ndarray | None]] = []
 
     def _origins(self, m: int) -> np.ndarray:
         """The origin repeated m times, flat ``(3 m,) float64`` (grown as needed)."""
@@ -288,12 +290,22 @@ class Preview:
         """The points of block ``b``."""
         return slice(b * BLOCK, min((b + 1) * BLOCK, len(self.sample.points)))
 
-    def deform(self, deformer: Deformer) -> Frame:
+    def _heat(self, disp: np.ndarray, largest: float) -> np.ndarray:
+        """Heat colors of displacements, ``(m, 3) uint8``: f = |d| / ``largest`` on the LUT."""
+        dist = np.sqrt(disp[:, 0] ** 2 + disp[:, 1] ** 2 + disp[:, 2] ** 2)
+        q = np.clip(dist * (255.0 / largest), 0, 255).astype(np.intp)
+        return np.take(self._lut, q, axis=0)
+
+    def deform(self, deformer: Deformer, check: bool = True) -> Frame:
         """Deform the sample and color it.
 
         Parameters
         ----------
         deformer : Deformer
+        check : bool
+            Also compute det J and give the folded points their color (:meth:`check_folds`);
+            False leaves that to a call of :meth:`check_folds` once the positions are sent (the
+            frame's ``min_det`` is then 1 and ``folded`` 0).
 
         Returns
         -------
@@ -307,39 +319,74 @@ class Preview:
         for b in np.setdiff1d(self._changed, reach):  # moved before, out of reach now: back to rest
             sl = self.block(int(b))
             out[sl] = pts[sl]
-        parts = []
-        for a, z in _runs(reach):  # the core on each run of blocks in reach, into the preview's buffer
-            sl = slice(self.block(a).start, self.block(z - 1).stop)
-            deformer(pts[sl], out=out[sl])
-            ne = np.not_equal(out[sl], pts[sl], out=self._ne[sl])
-            parts.append(sl.start + np.flatnonzero(ne[:, 0] | ne[:, 1] | ne[:, 2]))
-        moved = np.concatenate(parts) if parts else np.zeros(0, np.int64)  # sorted
-        blocks = moved // BLOCK
-        touched = blocks[np.r_[True, blocks[1:] != blocks[:-1]]] if len(blocks) else blocks
         for b in self._changed:  # what the previous frame moved goes back to rest
             sl = self.block(int(b))
             self._positions[sl] = self.rest_positions[sl]
             self._colors[sl] = self._rest_colors[sl]
-        min_det, folded = 1.0, 0
-        if len(moved):
-            mp = np.take(pts, moved, axis=0)  # (np.take: a row gather several times faster than pts[moved])
-            md = np.take(out, moved, axis=0)
+        largest = max(
+            (float(np.linalg.norm(c.offset)) for c in deformer.constraints if c.offset is not None), default=0.0
+        )
+        pieces: list[tuple[slice, np.ndarray | None]] = []
+        touched = []
+        moved = 0
+        for a, z in _runs(reach):  # the core on each run of blocks in reach, into the preview's buffer
+            sl = slice(self.block(a).start, self.block(z - 1).stop)
+            P, Q = pts[sl], out[sl]
+            deformer(P, out=Q)
+            ne = np.not_equal(Q, P, out=self._ne[sl])
+            mask = ne[:, 0] | ne[:, 1] | ne[:, 2]
+            idx = np.flatnonzero(mask)
+            if not len(idx):
+                continue
+            blocks = idx // BLOCK
+            touched.append(a + blocks[np.r_[True, blocks[1:] != blocks[:-1]]])
+            moved += len(idx)
+            if 3 * len(idx) > len(mask):  # dense: whole rows of the run, no gathers
+                np.subtract(Q.reshape(-1), self._origins(len(Q)), out=self._positions[sl].reshape(-1), casting="unsafe")
+                rgb = self._heat(Q - P, largest or 1.0)
+                rgb[~mask] = REST_COLOR
+                self._colors[sl] = rgb
+                pieces.append((sl, None))
+                continue
+            mp = np.take(P, idx, axis=0)  # (np.take: a row gather several times faster than P[idx])
+            md = np.take(Q, idx, axis=0)
             rows = np.empty(md.shape, np.float32)  # md - origin, flat (an (m, 3) - (3,) loop is slow)
             np.subtract(md.reshape(-1), self._origins(len(md)), out=rows.reshape(-1), casting="unsafe")
-            self._positions_rows[moved] = rows.view(_XYZ).reshape(-1)
-            disp = md - mp
-            largest = max(
-                (float(np.linalg.norm(c.offset)) for c in deformer.constraints if c.offset is not None), default=0
-            )
-            dist = np.sqrt(disp[:, 0] ** 2 + disp[:, 1] ** 2 + disp[:, 2] ** 2)
-            largest = largest or float(dist.max()) or 1.0
-            q = np.clip(dist * (255.0 / largest), 0, 255).astype(np.intp)
-            rgb = np.take(self._lut, q, axis=0)
-            report = deformer.check(mp)
-            min_det, folded = float(report.min_det), int(report.folded.size)
-            if folded:
-                rgb[report.folded] = FOLD_COLOR
-            self._colors_rows[moved] = rgb.view(_RGB).reshape(-1)  # 3-byte rows: one copy each
-        changed = np.union1d(self._changed, touched).astype(np.int64)
-        self._changed = touched
-        return Frame(self._positions, self._colors, int(len(moved)), min_det, folded, changed)
+            self._positions_rows[sl.start + idx] = rows.view(_XYZ).reshape(-1)  # 12-byte rows: one copy each
+            self._colors_rows[sl.start + idx] = self._heat(md - mp, largest or 1.0).view(_RGB).reshape(-1)
+            pieces.append((sl, idx))
+        self._pieces = pieces
+        now = np.concatenate(touched) if touched else np.zeros(0, np.int64)
+        changed = np.union1d(self._changed, now).astype(np.int64)
+        self._changed = now
+        frame = Frame(self._positions, self._colors, moved, 1.0, 0, changed)
+        if check:
+            min_det, folded, _ = self.check_folds(deformer)
+            frame = dataclasses.replace(frame, min_det=min_det, folded=folded)
+        return frame
+
+    def check_folds(self, deformer: Deformer) -> tuple[float, int, np.ndarray]:
+        """det J at the points the last :meth:`deform` moved (with the points of the stretches
+        where most moved: det J = 1 where nothing reaches); the folded ones get
+        :data:`FOLD_COLOR`.
+
+        Returns
+        -------
+        min_det : float
+            Smallest det J (1.0 when nothing moved).
+        folded : int
+            Points where det J <= 0.
+        blocks : (m,) int64 ndarray
+            The blocks whose colors changed (those holding a folded point).
+        """
+        pts = self.sample.points
+        min_det, folded, where = 1.0, 0, []
+        for sl, idx in self._pieces:
+            report = deformer.check(pts[sl] if idx is None else np.take(pts[sl], idx, axis=0))
+            min_det = min(min_det, float(report.min_det))
+            if report.folded.size:
+                at = sl.start + (report.folded if idx is None else idx[report.folded])
+                self._colors[at] = FOLD_COLOR
+                folded += int(at.size)
+                where.append(np.unique(at // BLOCK))
+        return min_det, folded, (np.unique(np.concatenate(where)) if where else np.zeros(0, np.int64))

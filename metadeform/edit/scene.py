@@ -165,14 +165,15 @@ class SceneView:
                 client.camera.position = tuple(self.local(position))
 
     # -- the preview -----------------------------------------------------------------------------
-    def show(self, frame: Frame) -> None:
-        """Send a deformed preview: the new positions and colors of the blocks that changed, at
-        once (not at the end of viser's message window)."""
+    def show(self, frame: Frame, positions: bool = True) -> None:
+        """Send a deformed preview: the new positions (unless ``positions`` is False) and colors of
+        the blocks that changed, at once (not at the end of viser's message window)."""
         with self.server.atomic():
             for b in frame.blocks:
                 sl = self.preview.block(int(b))
                 cloud = self.clouds[int(b)]
-                cloud.points = frame.positions[sl]
+                if positions:
+                    cloud.points = frame.positions[sl]
                 cloud.colors = frame.colors[sl]
         self.server.flush()
 

@@ -14,6 +14,7 @@ there.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import os
 import threading
@@ -168,8 +169,12 @@ class Editor:
         with self._lock:
             built = self.state.built
             deformer = self.deformer()
-            frame = self.preview.deform(deformer)
-            self.scene.show(frame)
+            frame = self.preview.deform(deformer, check=False)
+            self.scene.show(frame)  # the positions first; det J after (the fold color, the figures)
+            min_det, folded, recolored = self.preview.check_folds(deformer)
+            frame = dataclasses.replace(frame, min_det=min_det, folded=folded)
+            if len(recolored):
+                self.scene.show(dataclasses.replace(frame, blocks=recolored), positions=False)
             self.frame = frame
             self.updates += 1
             n = len(built.entries)

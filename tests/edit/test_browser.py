@@ -26,7 +26,8 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"]
-#: Where the README's screenshot is written (docs/editor.png), when METADEFORM_DOCS_SHOT is set.
+#: Where the README's screenshot is written (docs/editor.png), when METADEFORM_DOCS_SHOT is set:
+#: METADEFORM_DOCS_SHOT=1 pytest tests/edit/test_browser.py
 DOCS_SHOT = os.path.join(os.path.dirname(__file__), "..", "..", "docs", "editor.png")
 
 
@@ -124,6 +125,8 @@ def test_framed_typed_and_refused(app):
     assert until(lambda: editor.state.entry(0)["radius"] == 0.3125)
     assert editor.wait_idle()
     assert changed(before, shot(page)) > 500  # a wider bump, a wider wireframe
+    if os.environ.get("METADEFORM_DOCS_SHOT"):  # the README's picture
+        page.screenshot(path=DOCS_SHOT)
     radius.fill("-1")
     radius.press("Enter")
     bad = {"constraints": [dict(editor.state.doc["constraints"][0], radius=-1)]}
@@ -172,8 +175,6 @@ def test_drag_a_gizmo_then_save(app):
     assert editor.wait_idle()
     after = shot(page)
     assert changed(before, after) > 500
-    if os.environ.get("METADEFORM_DOCS_SHOT"):
-        page.screenshot(path=DOCS_SHOT)
     page.get_by_role("button", name="Save spec", exact=True).click()
     assert until(lambda: (d / "out.json").exists())
     deform_file(Deformer.from_spec(d / "out.json"), d / "scan.npy", d / "out.npy")
