@@ -159,6 +159,9 @@ def run_cli(argv: list[str], workdir: str, timeout: float = TIMEOUT) -> Raw:
                 h = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
                 os.dup2(h, fd)
                 os.close(h)
+            # sys.stdout/stderr on the new descriptors (under pytest they write to its capture files)
+            sys.stdout = open(1, "w", closefd=False)  # noqa: SIM115
+            sys.stderr = open(2, "w", closefd=False)  # noqa: SIM115
             import metadeform.cli
 
             code = metadeform.cli.main(argv)

@@ -593,6 +593,8 @@ def _floats(words, k, where):
 
 
 def check_obj(data: bytes, path: str) -> dict:
+    bad = re.search(rb"[\x00-\x08\x0e-\x1f\x7f]", data)
+    _need(bad is None, f"OBJ: a control byte at {bad.start() if bad else 0}: not text")
     lines = data.split(b"\n")  # a last line without its newline is judged as the others: whole or not
     nv = nvn = nvt = 0
     refs = []

@@ -45,7 +45,10 @@ def test_the_judges_pass_every_seed_and_fail_its_broken_cuts(seeds, tmp_path):
         ok = _verdict(KIND[s.fmt], s.data, tmp_path, s.ext)
         assert ok.ok and ok.counts["points"] > 0, (s.name, ok.why)
         cut = _verdict(KIND[s.fmt], s.data[: len(s.data) // 2 + 3], tmp_path, s.ext)
-        assert not cut.ok, (s.name, "a cut in the middle passed")
+        if KIND[s.fmt] == "obj":  # no counts in the file: a cut inside a number can leave whole lines
+            assert not cut.ok or cut.counts != ok.counts, (s.name, "a cut in the middle passed")
+        else:
+            assert not cut.ok, (s.name, "a cut in the middle passed")
         if KIND[s.fmt] not in ("xyz", "npz", "laz", "copc"):  # laz: the chunk table's end is not known
             more = _verdict(KIND[s.fmt], s.data + b"\x01" * 16, tmp_path, s.ext)
             assert not more.ok, (s.name, "16 bytes appended passed")
