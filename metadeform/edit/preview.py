@@ -38,7 +38,7 @@ DEFAULT_MAX_POINTS = 2_000_000
 #: Color (RGB, 0-255) of the points that do not move.
 REST_COLOR = (178, 178, 178)
 #: Color (RGB, 0-255) of the points where det J <= 0.
-FOLD_COLOR = (0, 200, 255)
+FOLD_COLOR = (0, 255, 255)
 
 
 @dataclass(frozen=True)
