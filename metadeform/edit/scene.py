@@ -134,6 +134,9 @@ class SceneView:
         self._drawn_arrow: dict[int, str] = {}
         self._marks = 0
         self.dragging: tuple[str, int | None] | None = None
+        self._target_gizmo: Any = None
+        self._target_index: int | None = None
+        self._target_dragging = False
 
     # -- coordinates -----------------------------------------------------------------------------
     def local(self, world: Any) -> np.ndarray:
@@ -362,3 +365,30 @@ class SceneView:
             for k in range(len(sources), self._marks):
                 scene.remove_by_name(f"/landmarks/{k}")
         self._marks = len(sources)
+
+    def target_gizmo(self, index: int | None, target: Any, on_move: Callable[[np.ndarray, str], None]) -> None:
+        """A gizmo on the selected landmark's target (none for ``index`` None); ``on_move(world,
+        phase)`` while it is dragged."""
+        if index != self._target_index:
+            if self._target_gizmo is not None:
+                self._target_gizmo.remove()
+                self._target_gizmo = None
+            self._target_index = index
+            if index is None:
+                return
+            g = self.server.scene.add_transform_controls(
+                "/gizmos/landmark_target",
+                scale=0.05 * self.diag,
+                disable_rotations=True,
+                depth_test=False,
+                position=tuple(self.local(target)),
+            )
+
+            def cb(event: Any) -> None:
+                self._target_dragging = event.phase != "end"
+                on_move(self.world(event.target.position), event.phase)
+
+            g.on_update(cb)
+            self._target_gizmo = g
+        elif self._target_gizmo is not None and not self._target_dragging:
+            self._target_gizmo.position = tuple(self.local(target))

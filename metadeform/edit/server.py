@@ -405,7 +405,16 @@ class Editor:
         lm = self.landmarks
         k = self.selected_landmark
         self.scene.landmarks(lm.sources, lm.targets, k)
+        self.scene.target_gizmo(k, lm.targets[k] if k is not None else None, self._on_target_gizmo)
         self.panel.show_landmarks(lm.names, lm.sources, lm.targets, k, lm.status)
+
+    def _on_target_gizmo(self, world: np.ndarray, phase: str) -> None:
+        with self._lock:
+            k = self.selected_landmark
+            if k is None:
+                return
+            error = self.landmarks.set_target(k, world.tolist())
+        self._result(error)
 
 
 def _xyz(p: np.ndarray) -> str:

@@ -101,6 +101,11 @@ def test_landmarks_fit_live_and_save(editor, files):
     assert editor.wait_idle()
     k = int(np.flatnonzero(np.all(editor.sample.points == source, axis=1))[0])
     assert np.allclose(editor.preview.deformed[k], source + [0, 0, 0.05], atol=1e-9)  # landed exactly
+    editor._on_target_gizmo(source + [0.0, 0.01, 0.04], "update")  # its target's gizmo dragged
+    assert editor.wait_idle() and np.array_equal(editor.landmarks.targets[0], source + [0.0, 0.01, 0.04])
+    assert editor.scene._target_index == 0
+    editor.landmark_target(json.dumps((source + [0, 0, 0.05]).tolist()))
+    assert editor.wait_idle()
     editor.landmark_target("[1, 2]")
     assert "landmarks[0].target" in editor.panel.message.content
     path = editor.save_landmarks()
@@ -116,3 +121,37 @@ def test_another_host_is_a_warning(files):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         Editor(files / "scan.npy", port=0).close()
+
+
+def test_grid_constraints_are_shown_and_kept(files):
+    np.save(files / "fragment.npy", terrain(20)[:, :] * [0.2, 0.2, 1.0] + [0.1, 0.1, 0.0])
+    spec = files / "grid.json"
+    points = {"kind": "points", "path": "fragment.npy", "radius": 0.05, "offset": [0, 0, 0.02]}
+    spec.write_text(json.dumps({"constraints": [points]}))
+    e = Editor(files / "scan.npy", spec=spec, output=files / "grid-out.json", port=0)
+    try:
+        assert e.frame.moved > 0 and e.scene._drawn == 1
+        e.add("point")
+        e.field("radius", "0.1")
+        assert e.wait_idle() and e.save() == str(files / "grid-out.json")
+        saved = json.loads((files / "grid-out.json").read_text())["constraints"]
+        assert saved[0] == points and saved[1]["radius"] == 0.1
+    finally:
+        e.close()
+
+
+def test_command_line_errors(files, capsys):
+    from metadeform import cli
+
+    assert cli.main(["edit", str(files / "missing.npy"), "--no-browser"]) == 2
+    assert cli.main(["edit", str(files / "scan.npy"), "--max-points", "0"]) == 2
+    (files / "bad.json").write_text(
+        json.dumps({"constraints": [{"kind": "point", "center": [0, 0, 0], "radius": -1, "offset": [0, 0, 1]}]})
+    )
+    assert cli.main(["edit", str(files / "scan.npy"), "--spec", str(files / "bad.json"), "--no-browser"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [
+        f"metadeform: error: {files / 'missing.npy'}: no such file",
+        "metadeform: error: edit: argument --max-points: expected a point count >= 1 (e.g. 1e6), got '0' (see --help)",
+        "metadeform: error: constraints[0].radius: must be > 0, got -1",
+    ]
