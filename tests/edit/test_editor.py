@@ -155,3 +155,16 @@ def test_command_line_errors(files, capsys):
         "metadeform: error: edit: argument --max-points: expected a point count >= 1 (e.g. 1e6), got '0' (see --help)",
         "metadeform: error: constraints[0].radius: must be > 0, got -1",
     ]
+
+
+def test_folds_are_shown(editor):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        editor.field("offset", "[0.3, 0, 0]")  # |dD| x max slope > 1: the map folds
+    assert editor.wait_idle() and editor.frame.folded > 0 and editor.frame.min_det <= 0
+    status = editor.panel.status.content
+    assert f"fold: det J &lt;= 0 at {editor.frame.folded:,} points" in status
+    assert "can fold space" in status  # the deformer's warning
+    from metadeform.edit.preview import FOLD_COLOR
+
+    assert (editor.frame.colors == FOLD_COLOR).all(axis=1).sum() == editor.frame.folded
