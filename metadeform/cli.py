@@ -295,7 +295,8 @@ def _cmd_mlx(args: argparse.Namespace) -> int:
 
 
 def _cmd_bake(args: argparse.Namespace) -> int:
-    from .vdb import bake_spec, write_grids
+    from .vdb import write_grids
+    from .vdb.bake_spec import bake_spec
 
     out_dir = os.path.dirname(os.path.abspath(args.output))
     if not os.path.isdir(out_dir):
