@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import os
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -319,10 +320,16 @@ class Preview:
         for b in np.setdiff1d(self._changed, reach):  # moved before, out of reach now: back to rest
             sl = self.block(int(b))
             out[sl] = pts[sl]
-        for b in self._changed:  # what the previous frame moved goes back to rest
-            sl = self.block(int(b))
-            self._positions[sl] = self.rest_positions[sl]
-            self._colors[sl] = self._rest_colors[sl]
+        stale = set(self._changed.tolist())  # what the previous frame moved: back to rest before it is written
+
+        def restore(blocks: Any) -> None:
+            for b in blocks:
+                if b in stale:
+                    sl = self.block(int(b))
+                    self._positions[sl] = self.rest_positions[sl]
+                    self._colors[sl] = self._rest_colors[sl]
+                    stale.discard(b)
+
         largest = max(
             (float(np.linalg.norm(c.offset)) for c in deformer.constraints if c.offset is not None), default=0.0
         )
@@ -341,13 +348,16 @@ class Preview:
             blocks = idx // BLOCK
             touched.append(a + blocks[np.r_[True, blocks[1:] != blocks[:-1]]])
             moved += len(idx)
-            if 3 * len(idx) > len(mask):  # dense: whole rows of the run, no gathers
-                np.subtract(Q.reshape(-1), self._origins(len(Q)), out=self._positions[sl].reshape(-1), casting="unsafe")
-                rgb = self._heat(Q - P, largest or 1.0)
+            if 3 * len(idx) > len(mask):  # dense: whole rows of the run (rewritten: nothing to restore)
+                stale.difference_update(range(a, z))
+                pos = self._positions[sl]
+                np.subtract(Q.reshape(-1), self._origins(len(Q)), out=pos.reshape(-1), casting="unsafe")
+                rgb = self._heat(pos - self.rest_positions[sl], largest or 1.0)  # float32 is enough for a color
                 rgb[~mask] = REST_COLOR
                 self._colors[sl] = rgb
                 pieces.append((sl, None))
                 continue
+            restore(range(a, z))
             mp = np.take(P, idx, axis=0)  # (np.take: a row gather several times faster than P[idx])
             md = np.take(Q, idx, axis=0)
             rows = np.empty(md.shape, np.float32)  # md - origin, flat (an (m, 3) - (3,) loop is slow)
@@ -355,6 +365,7 @@ class Preview:
             self._positions_rows[sl.start + idx] = rows.view(_XYZ).reshape(-1)  # 12-byte rows: one copy each
             self._colors_rows[sl.start + idx] = self._heat(md - mp, largest or 1.0).view(_RGB).reshape(-1)
             pieces.append((sl, idx))
+        restore(sorted(stale))
         self._pieces = pieces
         now = np.concatenate(touched) if touched else np.zeros(0, np.int64)
         changed = np.union1d(self._changed, now).astype(np.int64)
