@@ -34,7 +34,7 @@ from dataclasses import replace
 from typing import Any
 
 from ..errors import InputError, require
-from . import storage, tasks
+from . import runner, storage
 from .local import Outcome, drain
 from .tasks import Context
 
@@ -139,7 +139,7 @@ def _worker_task(topic: str, kind: str, ctx: Context, *args: Any) -> dict[str, A
 
         w = get_worker()
         w.log_event(topic, w.get_current_task())
-    return tasks.run_task(kind, ctx, *args)
+    return runner.run_task(kind, ctx, *args)
 
 
 class DaskRunner:

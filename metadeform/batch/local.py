@@ -44,7 +44,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
-from . import tasks
+from . import runner, tasks
 from .tasks import Context
 
 __all__ = ["LocalRunner", "Outcome", "warm_up"]
@@ -169,7 +169,7 @@ def _init(ctx: Context, environ: dict[str, str], parent: int | None = None) -> N
 
 def _call(kind: str, *args: Any) -> dict[str, Any]:
     assert _CTX is not None
-    return tasks.run_task(kind, _CTX, *args)
+    return runner.run_task(kind, _CTX, *args)
 
 
 def drain(done: queue.Queue, timeout: float) -> list[Any]:
@@ -227,7 +227,7 @@ class LocalRunner:
         )
 
     def submit(self, kind: str, *args: Any) -> Future:
-        """Submit one task (see :func:`metadeform.batch.tasks.run_task`); returns its handle."""
+        """Submit one task (see :func:`metadeform.batch.runner.run_task`); returns its handle."""
         try:
             f = self._pool.submit(_call, kind, *args)
         except BrokenProcessPool:  # a worker died: a new pool for the tasks to come

@@ -26,7 +26,7 @@ import tempfile
 import time
 import warnings
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -40,7 +40,7 @@ from ..process import deform_file
 from . import storage
 from .report import new_row
 
-__all__ = ["Context", "FileTask", "Abandoned", "process_file", "run_task", "request_stop", "reason"]
+__all__ = ["Context", "FileTask", "Abandoned", "process_file", "running", "request_stop", "reason"]
 
 
 @dataclass(frozen=True)
@@ -301,21 +301,15 @@ def process_file(ctx: Context, task: FileTask) -> dict[str, Any]:
     return row
 
 
-def _tasks() -> dict[str, Callable[..., dict[str, Any]]]:
-    from . import split
-
-    return {"file": process_file, "piece": split.process_piece, "finish": split.finish}
-
-
-def run_task(kind: str, ctx: Context, *args: Any) -> dict[str, Any]:
-    """Run one task (``"file"``, ``"piece"`` or ``"finish"``); an abandoned task returns
-    ``{"status": "abandoned"}``."""
+@contextlib.contextmanager
+def running() -> Iterator[None]:
+    """The scope of one task (see :func:`metadeform.batch.runner.run_task`): a signal inside it asks
+    the task to stop at its next checkpoint, and the task counts as committed once its output is
+    renamed into place."""
     global _in_task, _committed
     _in_task, _committed = True, False
     try:
         with before_replace(_commit):  # committed as the output is renamed into place
-            return _tasks()[kind](ctx, *args)
-    except Abandoned:
-        return {"status": "abandoned"}
+            yield
     finally:
         _in_task = _committed = False

@@ -39,7 +39,7 @@ def test_signal_at_the_rename_never_leaves_an_output_without_its_line(tmp_path, 
     import numpy as np
     from batch_files import POINT_SPEC, write_ply
 
-    from metadeform.batch import tasks
+    from metadeform.batch import runner, tasks
     from metadeform.io import _atomic
 
     write_ply(tmp_path / "in.ply", 1000, np.random.default_rng(0))
@@ -55,12 +55,12 @@ def test_signal_at_the_rename_never_leaves_an_output_without_its_line(tmp_path, 
 
     monkeypatch.setattr(tasks, "_stop", False)
     monkeypatch.setattr(_atomic.os, "replace", signal_after)
-    row = tasks.run_task("file", ctx, task("after.ply"))
+    row = runner.run_task("file", ctx, task("after.ply"))
     assert row["status"] == "ok" and (tmp_path / "after.ply").exists()
 
     monkeypatch.setattr(tasks, "_stop", False)
     monkeypatch.setattr(_atomic, "_before_replace", [lambda: tasks.request_stop(15)])  # before the mark
     monkeypatch.setattr(_atomic.os, "replace", real)
-    row = tasks.run_task("file", ctx, task("before.ply"))
+    row = runner.run_task("file", ctx, task("before.ply"))
     assert row == {"status": "abandoned"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["after.ply", "in.ply"]  # no temporary left
