@@ -202,6 +202,13 @@ def at_rename() -> None:
         commit()
 
 
+def handled() -> None:
+    """The command took the signal as its normal end (an interactive server stopped with Ctrl-C,
+    after its saves): it finishes with its own status, no "interrupted" line."""
+    global _received
+    _received = None
+
+
 def committed() -> bool:
     """Whether :func:`commit` was called since :func:`reset`."""
     return _committed

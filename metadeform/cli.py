@@ -278,6 +278,7 @@ def _cmd_edit(args: argparse.Namespace) -> int:
         max_points=args.max_points,
         up=args.up,
     )
+    print("metadeform edit: stopped")  # Ctrl-C or SIGTERM: the editor's normal end, its saves kept
     return 0
 
 

@@ -232,10 +232,15 @@ class Editor:
             self.server.stop()
 
     def serve_forever(self) -> None:
-        """Block until interrupted (Ctrl-C)."""
+        """Block until stopped (Ctrl-C, SIGTERM or SIGHUP: the editor's normal end, after its saves;
+        what was saved stays saved)."""
+        from .. import _signals
+
         try:
             while True:
                 time.sleep(1.0)
+        except (_signals.Interrupted, KeyboardInterrupt):
+            _signals.handled()
         finally:
             self.close()
 
@@ -433,10 +438,19 @@ def serve(
 ) -> None:
     """Run the editor until interrupted (see :class:`Editor`); opens the page in the browser unless
     ``open_browser`` is False."""
-    editor = Editor(input, spec=spec, output=output, host=host, port=port, max_points=max_points, up=up)
-    print(f"metadeform edit: {editor.url} ({editor.sample.describe()}; Save spec writes {editor.output})", flush=True)
-    if open_browser:
-        import webbrowser
+    from .. import _signals
 
-        webbrowser.open(editor.url)
-    editor.serve_forever()
+    editor = Editor(input, spec=spec, output=output, host=host, port=port, max_points=max_points, up=up)
+    try:  # from here on, Ctrl-C or SIGTERM is the editor's normal end (what was saved stays saved)
+        shown = editor.sample.describe()
+        print(f"metadeform edit: {editor.url} ({shown}; Save spec writes {editor.output})", flush=True)
+        if open_browser:
+            import webbrowser
+
+            webbrowser.open(editor.url)
+        while True:
+            time.sleep(1.0)
+    except (_signals.Interrupted, KeyboardInterrupt):
+        _signals.handled()
+    finally:
+        editor.close()

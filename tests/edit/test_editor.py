@@ -168,3 +168,25 @@ def test_folds_are_shown(editor):
     from metadeform.edit.preview import FOLD_COLOR
 
     assert (editor.frame.colors == FOLD_COLOR).all(axis=1).sum() == editor.frame.folded
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum", [2, 15])
+def test_ctrl_c_is_the_editors_normal_end(files, signum):
+    """SIGINT or SIGTERM stops the server: exit 0, 'stopped', no 'interrupted ... nothing written'
+    (what was saved stays saved)."""
+    import subprocess
+    import sys
+
+    p = subprocess.Popen(
+        [sys.executable, "-m", "metadeform", "edit", str(files / "scan.npy"), "--no-browser", "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    first = p.stdout.readline()  # the URL: the server is up
+    assert first.startswith("metadeform edit: http://127.0.0.1:"), first
+    p.send_signal(signum)
+    out, err = p.communicate(timeout=60)
+    # (viser prints "(viser) Server stopped" from its own thread, unconditionally)
+    assert p.returncode == 0 and err == "" and "metadeform edit: stopped" in out.splitlines(), (p.returncode, out, err)
