@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMPS := .stamps
 APT_PACKAGES := g++ cmake ninja-build libopenvdb-dev libboost-iostreams-dev libtbb-dev \
-                libusb-1.0-0 libegl1 libgl1 libvulkan1 mesa-vulkan-drivers meshlab xvfb
+                libusb-1.0-0 libegl1 libgl1 libvulkan1 mesa-vulkan-drivers meshlab xvfb chromium
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # The Python dependencies are pyproject.toml's (its extras all and dev: every optional dependency,
 # the test tools, the linters), at the versions of constraints.txt, the ones the tests ran with.
