@@ -155,6 +155,11 @@ def read(path: str, data: bytes) -> Geometry:
     buf = np.frombuffer(data, dtype=np.uint8)
     if buf.size and (buf == 0).any():
         _fail(path, "not a text OBJ file (it contains NUL bytes)")
+    control = np.flatnonzero((buf < 9) | ((buf > 13) & (buf < 32)) | (buf == 127))
+    if control.size:  # comments included: the file is written back byte for byte
+        at = int(control[0])
+        line = int(np.count_nonzero(buf[:at] == 10)) + 1
+        _fail(path, f"line {line}: a control byte (0x{int(buf[at]):02x}) at byte {at}: not a text OBJ file")
     tok = _text.Tokens(buf)
     lines = np.flatnonzero(tok.per_line > 0)
     ft = tok.first[lines]

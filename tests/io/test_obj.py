@@ -69,6 +69,7 @@ def test_broken_obj(tmp_path):
         ("v 0 0 0\nv 1 2 3 4 5\n", r"line 2: 'v' needs 3 coordinates .*, got 5$"),
         ("v 0 0 0\nv 1 2 3 0.5 0.5 x\n", r"line 2: 'v' value 'x' is not a number$"),
         ("v 0 0 0\nvn 1 2 3 4\n", r"line 2: 'vn' needs 3 coordinates, got 4$"),
+        ("# made \x01by\nv 0 0 0\n", r"line 1: a control byte \(0x01\) at byte 7: not a text OBJ file$"),
         ("v 0 0 0\nv 1 x 0\n", r"line 2: 'v' coordinate 2 is not a number: 'x'"),
         ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n", r"line 4: face refers to vertex 4, but the file has 3"),
         ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 0\n", r"line 4: invalid vertex index '0'"),
