@@ -206,6 +206,7 @@ def test_corrupt_file_among_good_ones(cluster, tmp_path, rng):
     assert r.returncode == 1, r.stderr
     rows = {x["output"]: x for x in report_rows(tmp_path / "out")}
     assert rows["bad.ply"]["status"] == "failed" and rows["bad.ply"]["input"] == str(scans / "bad.ply")
-    assert rows["bad.ply"]["error"].startswith(f"{scans / 'bad.ply'}: element 'vertex' declares 2000 records, the file ends")
+    cut = f"{scans / 'bad.ply'}: element 'vertex' declares 2000 records, the file ends"
+    assert rows["bad.ply"]["error"].startswith(cut)
     assert {k for k, x in rows.items() if x["status"] == "ok"} == {"g0.ply", "g1.ply", "g2.ply", "g3.ply"}
     assert f"failed: {rows['bad.ply']['error']}" in r.stdout
