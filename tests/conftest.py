@@ -5,6 +5,7 @@
   file is missing.
 * ``rng``: a ``numpy.random.Generator`` seeded with ``@pytest.mark.seed(N)`` (0 without the mark),
   new for every test.
+* Hypothesis runs derandomized (profile ``metadeform``): the same examples on every run.
 * ``data_dir``: the repository's spec folder ``data/``; ``data_spec`` and ``data_animation``
   parametrize a test over its specs and its animations.
 
@@ -32,6 +33,14 @@ DATA = TESTS.parent / "data"
 
 if str(TESTS) not in sys.path:
     sys.path.insert(0, str(TESTS))
+
+# Property tests are seeded like the rest (the same examples on every run and machine: a failure
+# found once is found again), with no deadline (timings do not belong in tests) and no example
+# database written into the tree.
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("metadeform", derandomize=True, deadline=None, database=None)
+settings.load_profile("metadeform")
 
 
 # ---------------------------------------------------------------------- pymeshlab's sample meshes
