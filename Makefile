@@ -7,7 +7,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMPS := .stamps
 APT_PACKAGES := g++ cmake ninja-build libopenvdb-dev libboost-iostreams-dev libtbb-dev \
-                libusb-1.0-0 libegl1 libgl1 libvulkan1 mesa-vulkan-drivers meshlab xvfb chromium
+                libusb-1.0-0 libegl1 libgl1 libvulkan1 mesa-vulkan-drivers meshlab xvfb chromium qemu-user
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 # The Python dependencies are pyproject.toml's (its extras all and dev: every optional dependency,
 # the test tools, the linters), at the versions of constraints.txt, the ones the tests ran with.
@@ -18,12 +18,18 @@ BUILD_DEPS := setuptools wheel scikit-build-core nanobind
 # the renderer or qemu (the markers are pyproject.toml's)
 FAST := not slow and not cluster and not meshlab and not browser and not render and not qemu
 # What the editable build compiles (the Python files are used in place, from the tree).
-CORE_SOURCES := pyproject.toml $(shell find metadeform/_core -type f \( -name '*.cpp' -o -name '*.h' -o -name '*.txt' -o -name '*.map' \) 2>/dev/null)
+CORE_SOURCES := pyproject.toml $(shell find metadeform/_core -type f \( -name '*.cpp' -o -name '*.h' -o -name '*.txt' -o -name '*.map' -o -name '*.cmake' \) 2>/dev/null)
+# The core runs on any x86-64-v2 CPU, its kernels chosen at import (AVX2, AVX-512 where the CPU has
+# them); `make METADEFORM_NATIVE=ON` compiles it for this machine's CPU alone (-march=native).
+METADEFORM_NATIVE ?= OFF
+# The core's tests (make test runs them a second time with the narrowest kernels forced)
+CORE_TESTS := tests/test_deformer.py tests/test_deformer_pass.py tests/test_deformer_records.py tests/test_reference.py \
+              tests/test_potentials.py tests/constraints tests/test_dispatch.py
 PLUGIN_SOURCES := $(shell find plugins/meshlab -name '*.toml' -not -path '*/build/*' 2>/dev/null)
 PY_SOURCES := $(shell git ls-files '*.py' 2>/dev/null)
 CXX_SOURCES := $(shell git ls-files 'metadeform/_core/src/*.cpp' 'metadeform/_core/src/*.h' 2>/dev/null)
 
-.PHONY: all demo test test-fast lint bench setup clean distclean
+.PHONY: all demo test test-fast test-baseline lint bench setup clean distclean
 all: test
 
 setup: $(STAMPS)/install
@@ -33,6 +39,11 @@ demo: $(STAMPS)/install
 
 test: $(STAMPS)/install
 	$(BIN)/pytest -q --durations=15   # from the repository root: the tree is the (editable) installed package
+	$(MAKE) --no-print-directory test-baseline
+
+# The core's tests with the narrowest kernels forced (x86-64-v2), whatever this CPU runs.
+test-baseline: $(STAMPS)/install
+	METADEFORM_SIMD=baseline $(BIN)/pytest -q $(CORE_TESTS)
 
 test-fast: $(STAMPS)/install
 	$(BIN)/pytest -q --durations=15 -m "$(FAST)"
@@ -74,8 +85,15 @@ $(STAMPS)/venv: $(STAMPS)/apt $(CONSTRAINTS)
 # Editable installs (scikit-build-core's and setuptools'): `import metadeform` and `pytest` work from
 # the tree itself; the C++ core is rebuilt when its sources change. One pip command resolves the
 # package with its extras and the MeshLab plugin (a distribution of its own) together.
-$(STAMPS)/install: $(STAMPS)/venv $(CONSTRAINTS) $(CORE_SOURCES) $(PLUGIN_SOURCES)
-	$(BIN)/python -m pip install -q --no-build-isolation -c $(CONSTRAINTS) -e '.[all,dev]' -e ./plugins/meshlab
+# (the build option's stamp: a change of METADEFORM_NATIVE rebuilds the core)
+$(STAMPS)/native-$(METADEFORM_NATIVE):
+	@mkdir -p $(STAMPS)
+	@rm -f $(STAMPS)/native-*
+	@touch $@
+
+$(STAMPS)/install: $(STAMPS)/venv $(CONSTRAINTS) $(CORE_SOURCES) $(PLUGIN_SOURCES) $(STAMPS)/native-$(METADEFORM_NATIVE)
+	$(BIN)/python -m pip install -q --no-build-isolation -c $(CONSTRAINTS) -e '.[all,dev]' -e ./plugins/meshlab \
+	  -Ccmake.define.METADEFORM_NATIVE=$(METADEFORM_NATIVE)
 	cd / && $(abspath $(BIN))/python -c "import metadeform, metadeform._core"
 	$(BIN)/python -c "import metadeform, metadeform._core"
 	@touch $@

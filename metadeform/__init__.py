@@ -15,7 +15,22 @@ Importing metadeform loads numpy and the compiled core only; Open3D, pymeshlab a
 imported by the modules that use them (``metadeform.open3d``, ``metadeform.meshlab``, ...).
 """
 
-from . import _signals, examples  # noqa: F401  (_signals first: the command line's signal handlers; md.examples)
+import sys as _sys
+
+from . import _signals  # first: the command line's signal handlers
+
+try:  # the compiled core first: it chooses the kernels' instruction set (METADEFORM_SIMD)
+    from . import _core  # noqa: F401
+except ImportError as _exc:
+    # A target this CPU lacks (or an unknown one) named from the command line (python -m metadeform
+    # or the metadeform script): one line on stderr and exit status 2, as every CLI error. Else the
+    # ImportError, whose message is that line.
+    if _signals.is_command_line() and str(_exc).startswith("METADEFORM_SIMD="):
+        print(f"metadeform: {_exc}", file=_sys.stderr)
+        raise SystemExit(2) from None
+    raise
+
+from . import examples  # noqa: F401  (md.examples.path(...))
 from .constraints import (
     Bezier,
     Box,
@@ -42,6 +57,26 @@ from .spec import load_spec, parse_constraints, schema
 from .transform import Transform
 
 __version__ = "0.1.0"
+
+
+def show_config() -> None:
+    """Print how this metadeform runs: its version, the instruction set of the core's kernels (the
+    widest the CPU supports, chosen at import; ``METADEFORM_SIMD=baseline|avx2|avx512`` forces a
+    narrower one), the targets built in and those this CPU supports, and the Python and numpy
+    versions."""
+    import platform
+
+    import numpy
+
+    from . import _core
+
+    s = _core.simd()
+    print(f"metadeform {__version__}")
+    print(_core.simd_line())
+    runs = ", ".join(t for t, ok in s["targets"].items() if ok)
+    print(f"  vector width: {s['vector_bytes']} bytes; this CPU runs: {runs}")
+    print(f"python {platform.python_version()} ({platform.machine()}), numpy {numpy.__version__}")
+
 
 __all__ = [
     "Deformer",
@@ -76,4 +111,5 @@ __all__ = [
     "FormatError",
     "ResourceError",
     "MissingDependencyError",
+    "show_config",
 ]

@@ -35,6 +35,17 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(f"{where}{message} (see --help)")
 
 
+class _Version(argparse.Action):
+    """--version: one line, unwrapped (argparse's version action wraps it to the terminal)."""
+
+    def __init__(self, option_strings: list[str], dest: str = argparse.SUPPRESS, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any) -> None:
+        print(f"metadeform {_version()}")
+        parser.exit()
+
+
 # -- commands ---------------------------------------------------------------------------------
 def _cmd_deform(args: argparse.Namespace) -> int:
     from .deformer import Deformer
@@ -412,7 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
             "P + sum_i offset_i f(r(P, C_i), radius_i)."
         ),
     )
-    parser.add_argument("--version", action="version", version=f"metadeform {_version()}")
+    parser.add_argument("--version", action=_Version, help="show the version and the core's kernels, then exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     p = _command(
@@ -801,9 +812,10 @@ def _extensions() -> str:
 
 
 def _version() -> str:
-    from . import __version__
+    """The version and the instruction set of the core's kernels (chosen at import)."""
+    from . import __version__, _core
 
-    return __version__
+    return f"{__version__} ({_core.simd_line()})"
 
 
 #: Commands with one output: a signal after it is complete (about to be renamed into place) lets

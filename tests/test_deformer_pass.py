@@ -251,7 +251,10 @@ def test_block_kernel_and_per_point_pass_agree_bitwise(rng, dtype, cs, order):
     assert np.array_equal(d(pts, weights=w), far(pts, weights=w))
     moved, normals = d.deform_with_normals(pts, nrm)
     far_moved, far_normals = far.deform_with_normals(pts, nrm)
-    assert np.array_equal(moved, d(pts)) and np.array_equal(far_moved, moved)
+    # (to an ulp: where FMA is contracted, the AVX2 and AVX-512 kernels and a native build, the
+    # pass with normals and the one without can round a radial profile's term differently)
+    np.testing.assert_array_max_ulp(moved, d(pts), maxulp=1)
+    np.testing.assert_array_max_ulp(far_moved, moved, maxulp=1)
     np.testing.assert_allclose(normals, far_normals, rtol=0, atol=1e-12 if dtype == np.float64 else 1e-6)
     still = (far.jacobian(pts) == np.eye(3)).all(axis=(1, 2))
     assert still.any() and normals[still].tobytes() == nrm[still].tobytes()

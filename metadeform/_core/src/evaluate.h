@@ -1,15 +1,19 @@
 // The deformer (paper eq. 3): Deform(P) = P + sum_i dD_i f(r(P, C_i), R_i), evaluated in one
 // parallel pass over the points. A constraint is looked at only where P lies in its influence
-// bounds; with several constraints a uniform grid over those bounds gives each point the short
-// list of constraints that can reach it (a per-point loop over the list of the point's cell).
-// The common kinds (euclidean point and segment constraints) have a specialized inline form; the
-// others go through their kind's distance.
+// bounds; with several constraints a uniform grid over those bounds (spatial_index.h) gives each
+// point the short list of constraints that can reach it (a per-point loop over the list of the
+// point's cell, point_loop.h). The common kinds (euclidean point, segment and Bezier curve
+// constraints) have a specialized form (forms.h), a few of them the vectorized block kernel
+// (block_kernel.h); the others go through their kind's distance. The passes are compiled once per
+// instruction set and the widest the CPU has runs (kernels.h).
 #pragma once
 #include <cstdint>
 #include <type_traits>
 #include <vector>
 
 #include "constraint.h"
+#include "forms.h"
+#include "spatial_index.h"
 #include "vec.h"
 
 namespace md {
@@ -52,7 +56,8 @@ public:
     size_t size() const { return cs_.size(); }
     const std::vector<Constraint>& constraints() const { return cs_; }
 
-    // The pass: displacements or deformed points, normals and Jacobians, in one loop over the points.
+    // The pass: displacements or deformed points, normals and Jacobians, in one loop over the points
+    // (through the kernels of the instruction set chosen at import, kernels.h).
     template <class T>
     void run(const Pass<T>& pass, int threads) const;
     // out[i] = P_i + d(P_i) (deformed = true) or d(P_i); out is C-contiguous (N, 3) of type T.
@@ -81,72 +86,21 @@ public:
     // Whether a pass buckets its points by grid leaf (grid constraints; after prepare()).
     bool orders_points() const { return use_order_; }
 
-private:
-    // The specialized form of a constraint: what a euclidean point needs in one cache line, what a
-    // segment adds in a second array, and the form (and whether f is a polynomial of t^2) in a third.
-    struct alignas(64) Hot {
-        Vec3 a;  // point: the centre; segment: the start
-        double R2 = 0;
-        Vec3 offset;
-        double inv_R2 = 0;
-    };
-    struct HotSegment {
-        Vec3 d;               // end - start
-        double inv_len2 = 0;  // 1 / |d|^2
-    };
-    // CURVE: a euclidean Bezier curve (at most kCurveMax in the block kernel): its offset p - B(u*)
-    // from bezier_lanes::nearest (BezierKind::nearest without AVX-512), then as a point.
-    enum Form : uint8_t {
-        GENERIC = 0,
-        POINT = 1,
-        SEGMENT = 2,
-        POLY_WYVILL = 4,
-        POLY_MURAKAMI = 8,
-        RADIAL = 16,
-        CURVE = 32
-    };
-    // The radial profile of a point or segment constraint that is not a polynomial of t^2 without
-    // plateau (RADIAL): f(r) from R, R_U and the potential; a Bezier potential of degree <= 8 as a
-    // power-basis polynomial padded to 9 coefficients (the same operations for every point, so that
-    // the block kernel and the per-point loop give the same bits).
-    static constexpr uint8_t kCubic = 16;  // HotProfile::pot of a Bezier potential of degree <= 3
-    struct HotProfile {
-        double R = 1, RU = 0, iw = 1;
-        uint8_t pot = 0;  // Potential::Type, or kCubic
-        double a[9] = {}, da[9] = {};
-    };
-    template <int kPot, class A>
-    static A radial_as(const HotProfile& hp, A r, A* dfdr);
-    template <class A>
-    static A radial(const HotProfile& hp, A r, A* dfdr);
-    // fn(std::integral_constant<int, hp.pot>{}): one switch for any number of radial_as calls
-    template <class Fn>
-    MD_INLINE static decltype(auto) with_potential(const HotProfile& hp, Fn&& fn) {
-        using P = Potential;
-        switch (hp.pot) {
-            case P::WYVILL: return fn(std::integral_constant<int, P::WYVILL>{});
-            case P::MURAKAMI: return fn(std::integral_constant<int, P::MURAKAMI>{});
-            case P::NISHIMURA: return fn(std::integral_constant<int, P::NISHIMURA>{});
-            case P::LINEAR: return fn(std::integral_constant<int, P::LINEAR>{});
-            case kCubic: return fn(std::integral_constant<int, kCubic>{});
-            default: return fn(std::integral_constant<int, P::BEZIER>{});
-        }
-    }
-    void add_hot(const Constraint& c);
-    template <bool kGrad>
-    double term(uint32_t k, Vec3 p, Vec3* grad) const;
-    struct Span {
-        const uint32_t* items;
-        uint32_t n;
-    };
-    template <bool kGrad>
-    void accumulate(uint32_t k, Vec3 p, Vec3& d, double (&J)[3][3], bool& moved, bool& bent) const;
-    int64_t cell_of(Vec3 p) const;  // grid cell of p; the cell count when outside (or NaN)
-    template <class T, bool kGrad>
-    void run_range(const Pass<T>& pass, int64_t b, int64_t e, const Ordered<T>* order) const;  // or b .. e
-    template <class T, class A, bool kNormals>
-    void run_blocks(const Pass<T>& pass, int64_t b, int64_t e, bool stream) const;
+    // What the kernels read, after prepare(): constraint k's specialized form, the spatial index
+    // (when used_index()), whether the block kernel applies, the cells of the order of grid
+    // constraints' points (orders_points()).
+    const std::vector<Hot>& hot() const { return hot_; }
+    const std::vector<HotSegment>& hot_segments() const { return hot_seg_; }
+    const std::vector<HotProfile>& hot_profiles() const { return hot_prof_; }
+    const std::vector<uint8_t>& forms() const { return form_; }
+    const std::vector<uint32_t>& all_items() const { return all_items_; }  // 0 .. K-1
+    bool uses_index() const { return use_index_; }
+    const SpatialIndex& index() const { return index_; }
+    bool uses_block() const { return use_block_; }
+    const CellKey& order_key() const { return order_key_; }
 
+private:
+    void add_hot(const Constraint& c);
     void build_index() const;
 
     std::vector<Constraint> cs_;
@@ -154,7 +108,7 @@ private:
     std::vector<HotSegment> hot_seg_;
     std::vector<HotProfile> hot_prof_;
     std::vector<uint8_t> form_;
-    std::vector<uint32_t> all_items_;  // 0 .. K-1
+    std::vector<uint32_t> all_items_;
     // Spatial index (built lazily, on first use after a change).
     mutable bool index_ready_ = false;
     mutable bool use_index_ = false;
@@ -162,12 +116,7 @@ private:
     mutable bool use_order_ = false;  // grid constraints: chunks in the order of their leaves (order.h)
     mutable double order_voxel_ = 0;
     mutable CellKey order_key_;
-    mutable Vec3 glo_;
-    mutable double inv_cell_ = 0;
-    mutable int64_t dims_[3] = {0, 0, 0};
-    mutable int64_t ncell_ = 0;
-    mutable double index_candidates_ = 0;  // constraints per point through the index, on average over its cells
-    mutable std::vector<uint32_t> cell_start_, cell_items_, global_items_;
+    mutable SpatialIndex index_;
 };
 
 }  // namespace md

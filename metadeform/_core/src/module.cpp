@@ -1,12 +1,17 @@
-// The extension module metadeform._core._ext (private; use the metadeform package): the one
-// exception translation table, C++ exception type -> class of metadeform.errors, and the calls
-// that bind the module's parts (bindings.h).
+// The extension module metadeform._core._ext (private; use the metadeform package): the choice of
+// kernels (kernels.h: the widest target the CPU supports, or METADEFORM_SIMD's; a refusal fails the
+// import with one line), the one exception translation table, C++ exception type -> class of
+// metadeform.errors, and the calls that bind the module's parts (bindings.h).
 #include <nanobind/nanobind.h>
 
+#include <nanobind/stl/string.h>
+
+#include <cstdlib>
 #include <exception>
 
 #include "bindings.h"
 #include "errors.h"
+#include "kernels.h"
 
 namespace nb = nanobind;
 
@@ -24,6 +29,20 @@ void raise_as(int i, const char* what, PyObject* fallback) {
 
 NB_MODULE(_ext, m) {
     m.doc() = "metadeform private C++ core; use the metadeform package instead.";
+    md::dispatch::select(std::getenv("METADEFORM_SIMD"));  // throws: ImportError with its message
+
+    // The kernels' targets: {"active": name, "reason": why, "vector_bytes": n, "targets": {name:
+    // supported}} (metadeform.show_config).
+    m.def("_simd", [] {
+        nb::dict targets;
+        for (const md::dispatch::Target& t : md::dispatch::targets()) targets[t.name] = t.supported;
+        nb::dict d;
+        d["active"] = std::string(md::dispatch::active().name);
+        d["reason"] = std::string(md::dispatch::reason());
+        d["vector_bytes"] = md::dispatch::active().vector_bytes;
+        d["targets"] = targets;
+        return d;
+    });
 
     m.def("_set_error_types", [](nb::object spec, nb::object input, nb::object format, nb::object resource) {
         py_errors[0] = spec;

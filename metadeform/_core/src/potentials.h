@@ -1,12 +1,67 @@
 // Potential functions f(t), t = r / R in [0, 1], f(0) = 1, f(1) = 0 (paper eq. 2 and section 2),
 // and the plateau extension: f = 1 for r <= R_U, then the potential of (r - R_U) / (R - R_U).
+// Each polynomial is written once (namespace pot): for a number here, for a vector of lanes in the
+// kernels (kernels.cpp), the same operations in the same order either way, so that every path
+// gives the same bits.
 #pragma once
 #include <cstdint>
+#include <type_traits>
+#include <utility>
 #include <vector>
 
 #include "vec.h"
 
 namespace md {
+
+// The constant v as an A: a number (A float or double) or a vector of them (every lane v).
+template <class A>
+MD_INLINE A lit(double v) {
+    if constexpr (std::is_floating_point_v<A>) {
+        return A(v);
+    } else {
+        using Lane = std::remove_cv_t<std::remove_reference_t<decltype(std::declval<A>()[0])>>;
+        // lane by lane, which compilers make one broadcast; A{} + v would be an addition (of +0,
+        // which changes -0: it cannot be folded away)
+        A r;
+        for (size_t q = 0; q < sizeof(A) / sizeof(Lane); ++q) r[q] = Lane(v);
+        return r;
+    }
+}
+
+// The polynomials of the potentials, of a number or of a vector of lanes A (always inlined: no
+// copy of them exists out of line, whatever instruction set the caller is compiled for).
+namespace pot {
+
+// HotProfile::pot (forms.h) of a Bezier potential of degree <= 3: Horner's scheme from a[3].
+constexpr int kCubic = 16;
+
+// Wyvill's potential as a polynomial of s = t^2: (1 - s)^2 (1 - 4 s / 9), no cancellation near
+// s = 1; with d, *d = df/ds = (1 - s) (-22/9 + 12/9 s), or k df/ds with k (k = 2 t: df/dt).
+template <class A>
+MD_INLINE A wyvill(A s, A* d, const A* k = nullptr) {
+    const A u = lit<A>(1) - s;
+    if (d) {
+        const A lin = lit<A>(-22.0 / 9) + lit<A>(12.0 / 9) * s;
+        *d = k ? *k * u * lin : u * lin;
+    }
+    return u * u * (lit<A>(1) - lit<A>(4.0 / 9) * s);
+}
+
+// Murakami's potential (1 - s)^2 as a polynomial of s = t^2; *d = -2 (1 - s), or k times it.
+template <class A>
+MD_INLINE A murakami(A s, A* d, const A* k = nullptr) {
+    const A u = lit<A>(1) - s;
+    if (d) *d = k ? *k * lit<A>(-2) * u : lit<A>(-2) * u;
+    return u * u;
+}
+
+// f(t) of potential kPot (Potential::Type, or kCubic) for t in [0, 1]; with dt, *dt = f'(t). A
+// Bezier potential of degree <= Potential::kPowerMax: its power-basis coefficients a and those of
+// its derivative da, padded with zeros to 9 (leading zeros are exact in Horner's scheme).
+template <int kPot, class A>
+MD_INLINE A at(A t, const double* a, const double* da, A* dt);
+
+}  // namespace pot
 
 struct Potential {
     enum Type { WYVILL = 0, MURAKAMI = 1, NISHIMURA = 2, LINEAR = 3, BEZIER = 4 };
@@ -14,8 +69,12 @@ struct Potential {
     std::vector<double> g;   // Bezier control values g_0 = 1 .. g_n = 0
     std::vector<double> dg;  // n (g_{j+1} - g_j), the derivative's control values
 
-    std::vector<double> a;   // power-basis coefficients of the Bezier polynomial: f(t) = sum_k a_k t^k
-    std::vector<double> da;  // of its derivative
+    // Up to degree kPowerMax the power basis (well conditioned there, to a few ulp); de Casteljau's
+    // algorithm beyond.
+    static constexpr size_t kPowerMax = 8;
+    // The power-basis coefficients of the Bezier polynomial, f(t) = sum_k a_k t^k, and of its
+    // derivative, padded with zeros to kPowerMax + 1 (degree <= kPowerMax only).
+    double a[kPowerMax + 1] = {}, da[kPowerMax + 1] = {};
 
     // The Bezier potential sum_j g_j B_j^n(t) in the power basis, computed once: a_k =
     // C(n, k) sum_{j <= k} (-1)^(k - j) C(k, j) g_j (the forward differences of g), so that f and
@@ -24,28 +83,26 @@ struct Potential {
         type = BEZIER;
         g = std::move(values);
         const int n = int(g.size()) - 1;
-        a.assign(n + 1, 0.0);
-        for (int k = 0; k <= n; ++k) {
-            double diff = 0, ckj = 1;  // C(k, j)
-            for (int j = 0; j <= k; ++j) {
-                diff += ((k - j) % 2 ? -1.0 : 1.0) * ckj * g[j];
-                ckj = ckj * (k - j) / (j + 1);
+        for (double& v : a) v = 0;
+        for (double& v : da) v = 0;
+        if (size_t(n) <= kPowerMax) {
+            for (int k = 0; k <= n; ++k) {
+                double diff = 0, ckj = 1;  // C(k, j)
+                for (int j = 0; j <= k; ++j) {
+                    diff += ((k - j) % 2 ? -1.0 : 1.0) * ckj * g[j];
+                    ckj = ckj * (k - j) / (j + 1);
+                }
+                double cnk = 1;
+                for (int i = 1; i <= k; ++i) cnk = cnk * (n - k + i) / i;
+                a[k] = cnk * diff;
             }
-            double cnk = 1;
-            for (int i = 1; i <= k; ++i) cnk = cnk * (n - k + i) / i;
-            a[k] = cnk * diff;
+            for (int k = 1; k <= n; ++k) da[k - 1] = k * a[k];
         }
-        da.assign(n > 0 ? n : 1, 0.0);
-        for (int k = 1; k <= n; ++k) da[k - 1] = k * a[k];
         dg.clear();
         for (int j = 0; j < n; ++j) dg.push_back(n * (g[j + 1] - g[j]));
     }
-
-    static double horner(const std::vector<double>& c, double t) {
-        double v = 0;
-        for (size_t k = c.size(); k-- > 0;) v = v * t + c[k];
-        return v;
-    }
+    // Whether the Bezier potential is evaluated through a and da (else de Casteljau's algorithm).
+    bool power_basis() const { return g.size() <= kPowerMax + 1; }
 
     static double casteljau(const std::vector<double>& c, double t, double* work) {
         const size_t n = c.size();
@@ -55,14 +112,8 @@ struct Potential {
         return work[0];
     }
 
-    // Up to degree kPowerMax the power basis (well conditioned there, to a few ulp); de Casteljau's
-    // algorithm beyond.
-    static constexpr size_t kPowerMax = 8;
     double eval_bezier(double t, double* df) const {
-        if (g.size() <= kPowerMax + 1) {
-            if (df) *df = horner(da, t);
-            return horner(a, t);
-        }
+        if (power_basis()) return pot::at<BEZIER>(t, a, da, df);
         double work[64];
         if (df) *df = dg.empty() ? 0 : casteljau(dg, t, work);
         return casteljau(g, t, work);
@@ -71,33 +122,45 @@ struct Potential {
     // f(t) for t in [0, 1]; writes f'(t) to *df when df != nullptr.
     MD_INLINE double eval(double t, double* df) const {
         switch (type) {
-            case WYVILL: {
-                double t2 = t * t;
-                if (df) *df = t * (-44.0 / 9 + t2 * (68.0 / 9 - t2 * (24.0 / 9)));
-                return 1 + t2 * (-22.0 / 9 + t2 * (17.0 / 9 - t2 * (4.0 / 9)));
-            }
-            case MURAKAMI: {
-                double s = 1 - t * t;
-                if (df) *df = -4 * t * s;
-                return s * s;
-            }
-            case NISHIMURA:
-                if (t <= 1.0 / 3) {
-                    if (df) *df = -6 * t;
-                    return 1 - 3 * t * t;
-                } else {
-                    double s = 1 - t;
-                    if (df) *df = -3 * s;
-                    return 1.5 * s * s;
-                }
-            case LINEAR:
-                if (df) *df = -1;
-                return 1 - t;
+            case WYVILL: return pot::at<WYVILL>(t, a, da, df);
+            case MURAKAMI: return pot::at<MURAKAMI>(t, a, da, df);
+            case NISHIMURA: return pot::at<NISHIMURA>(t, a, da, df);
+            case LINEAR: return pot::at<LINEAR>(t, a, da, df);
             case BEZIER: return eval_bezier(t, df);
         }
         return 0;
     }
 };
+
+namespace pot {
+template <int kPot, class A>
+MD_INLINE A at(A t, const double* a, const double* da, A* dt) {
+    if constexpr (kPot == Potential::WYVILL) {
+        const A k = lit<A>(2) * t;  // ds/dt
+        return wyvill(t * t, dt, &k);
+    } else if constexpr (kPot == Potential::MURAKAMI) {
+        const A k = lit<A>(2) * t;
+        return murakami(t * t, dt, &k);
+    } else if constexpr (kPot == Potential::NISHIMURA) {  // 1 - 3 t^2 up to t = 1/3, then 3/2 (1 - t)^2
+        const auto lo = t <= lit<A>(1.0 / 3);
+        const A u = lit<A>(1) - t;
+        if (dt) *dt = lo ? lit<A>(-6) * t : lit<A>(-3) * u;
+        return lo ? lit<A>(1) - lit<A>(3) * t * t : lit<A>(1.5) * u * u;
+    } else if constexpr (kPot == Potential::LINEAR) {
+        if (dt) *dt = lit<A>(-1);
+        return lit<A>(1) - t;
+    } else {  // Bezier: Horner's scheme from a[3] (kCubic) or a[8], the same bits
+        constexpr int top = kPot == kCubic ? 3 : int(Potential::kPowerMax);
+        A f = lit<A>(a[top]), d = lit<A>(da[top]);
+        for (int k = top - 1; k >= 0; --k) {
+            f = f * t + lit<A>(a[k]);
+            if (dt) d = d * t + lit<A>(da[k]);
+        }
+        if (dt) *dt = d;
+        return f;
+    }
+}
+}  // namespace pot
 
 // The radial profile of one constraint: radius R and plateau R_U (world units, or dimensionless
 // for anisotropic point constraints, whose distance is already divided by the radii).
@@ -110,44 +173,6 @@ struct Profile {
         R = radius;
         RU = plateau;
         inv_width = 1.0 / (R - RU);
-    }
-
-    // f[j] = f(r[j]) for a block of distances; the potential's switch is outside the loops so
-    // that each loop is branch-free and vectorizable.
-    void eval_block(const double* r, double* f, int64_t n) const {
-        const double R_ = R, RU_ = RU, iw = inv_width;
-        auto run = [&](auto pot) {
-            for (int64_t j = 0; j < n; ++j) {
-                double t = (r[j] - RU_) * iw;
-                t = t < 0 ? 0 : t;
-                double v = pot(t);
-                f[j] = r[j] >= R_ ? 0.0 : (r[j] <= RU_ ? 1.0 : v);
-            }
-        };
-        switch (potential.type) {
-            case Potential::WYVILL:
-                run([](double t) {
-                    double t2 = t * t;
-                    return 1 + t2 * (-22.0 / 9 + t2 * (17.0 / 9 - t2 * (4.0 / 9)));
-                });
-                break;
-            case Potential::MURAKAMI:
-                run([](double t) {
-                    double s = 1 - t * t;
-                    return s * s;
-                });
-                break;
-            case Potential::LINEAR: run([](double t) { return 1 - t; }); break;
-            case Potential::BEZIER:
-                if (potential.g.size() <= Potential::kPowerMax + 1) {
-                    const Potential& p = potential;
-                    run([&p](double t) { return Potential::horner(p.a, t); });
-                    break;
-                }
-                [[fallthrough]];
-            default:
-                for (int64_t j = 0; j < n; ++j) f[j] = eval(r[j], nullptr);
-        }
     }
 
     // f(r) and df/dr (written when df != nullptr). Zero for r >= R.

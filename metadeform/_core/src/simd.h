@@ -1,8 +1,10 @@
-// Portable vectors of the building machine's register width (GCC's and Clang's vector extension:
-// 64 bytes with AVX-512, 32 with AVX, 16 otherwise; a wider vector than the registers spills, 20x
-// slower on AVX2 when they were 64 bytes everywhere) and the moves between an interleaved (N, 3)
-// array and one vector per axis, for the block kernel (evaluate.cpp).
+// Portable vectors of the target's register width (GCC's and Clang's vector extension: 64 bytes
+// with AVX-512, 32 with AVX, 16 otherwise; a wider vector than the registers spills, 20x slower on
+// AVX2 when they were 64 bytes everywhere) and the moves between an interleaved (N, 3) array and
+// one vector per axis, for the block kernel (block_kernel.h). Only the kernel objects include it
+// (kernels.h): everything here is in the target's namespace, md::MD_TARGET.
 #pragma once
+#include "target.h"
 
 #if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
@@ -15,6 +17,8 @@
 #include <type_traits>
 #include <utility>
 
+#include "potentials.h"
+
 #if defined(__AVX512F__)
 #define MD_SIMD_BYTES 64
 #elif defined(__AVX__)
@@ -23,7 +27,9 @@
 #define MD_SIMD_BYTES 16
 #endif
 
-namespace md::simd {
+namespace md {
+inline namespace MD_TARGET {
+namespace simd {
 
 constexpr int kBytes = MD_SIMD_BYTES;
 
@@ -43,20 +49,8 @@ using Vec = typename VecOf<A>::type;
 template <class A>
 constexpr int kLanes = int(kBytes / sizeof(A));
 
-// The constant v as an A: a number (A float or double) or a vector of them (every lane v).
-template <class A>
-inline A lit(double v) {
-    if constexpr (std::is_floating_point_v<A>) {
-        return A(v);
-    } else {
-        using Lane = std::remove_cv_t<std::remove_reference_t<decltype(std::declval<A>()[0])>>;
-        // lane by lane, which compilers make one broadcast; A{} + v would be an addition (of +0,
-        // which changes -0: it cannot be folded away)
-        A r;
-        for (size_t q = 0; q < sizeof(A) / sizeof(Lane); ++q) r[q] = Lane(v);
-        return r;
-    }
-}
+using ::md::lit;  // the constant v as an A (potentials.h)
+
 // Whether compress and gather below are a few instructions (AVX-512; AVX2's four lanes through a
 // table of permutations), so that lanes can be regrouped cheaply; elsewhere loops over the lanes.
 constexpr bool kCompress =
@@ -373,4 +367,6 @@ inline void bounds_xyz(const A* p, int64_t n, A (&lo)[3], A (&hi)[3]) {
         }
 }
 
-}  // namespace md::simd
+}  // namespace simd
+}  // namespace MD_TARGET
+}  // namespace md

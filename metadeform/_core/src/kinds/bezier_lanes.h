@@ -18,7 +18,9 @@
 #include "../simd.h"
 #include "bezier.h"
 
-namespace md::bezier_lanes {
+namespace md {
+inline namespace MD_TARGET {
+namespace bezier_lanes {
 
 using V = simd::Vec<double>;
 using M = decltype(V{} < V{});
@@ -277,4 +279,6 @@ inline void nearest(const BezierKind& k, int n, const double* x, const double* y
     }
 }
 
-}  // namespace md::bezier_lanes
+}  // namespace bezier_lanes
+}  // namespace MD_TARGET
+}  // namespace md
