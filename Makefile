@@ -29,7 +29,14 @@ PLUGIN_SOURCES := $(shell find plugins/meshlab -name '*.toml' -not -path '*/buil
 PY_SOURCES := $(shell git ls-files '*.py' 2>/dev/null)
 CXX_SOURCES := $(shell git ls-files 'metadeform/_core/src/*.cpp' 'metadeform/_core/src/*.h' 2>/dev/null)
 
-.PHONY: all demo test test-fast test-baseline lint bench setup clean distclean
+# make wheel: the portable build (run-time dispatch, METADEFORM_NATIVE=OFF), repaired by auditwheel
+# (the shared libraries it links, OpenVDB, TBB, Boost and theirs, grafted in, the rpath rewritten;
+# patchelf from the venv) for the most compatible manylinux policy the symbols it uses allow (on
+# Debian 12, glibc 2.36: manylinux_2_35); WHEEL_PLAT=... names another. It reuses the editable
+# build's CMake folder (the same options: only the install step runs again).
+WHEEL_PLAT ?=
+
+.PHONY: all demo test test-fast test-baseline lint bench setup clean distclean wheel sdist
 all: test
 
 setup: $(STAMPS)/install
@@ -37,7 +44,7 @@ setup: $(STAMPS)/install
 demo: $(STAMPS)/install
 	$(BIN)/metadeform demo
 
-test: $(STAMPS)/install
+test: $(STAMPS)/install $(STAMPS)/wheel   # (tests/test_wheel.py installs the wheel into a fresh venv)
 	$(BIN)/pytest -q --durations=15   # from the repository root: the tree is the (editable) installed package
 	$(MAKE) --no-print-directory test-baseline
 
@@ -53,6 +60,20 @@ lint: $(STAMPS)/install   # mypy reads the built core's stub
 	$(BIN)/ruff format --check $(PY_SOURCES)
 	$(BIN)/mypy
 	$(BIN)/clang-format --dry-run --Werror $(CXX_SOURCES)
+
+wheel: $(STAMPS)/wheel
+$(STAMPS)/wheel: $(STAMPS)/install $(filter metadeform/%,$(PY_SOURCES)) README.md
+	rm -rf build/wheel dist/metadeform-*.whl
+	$(BIN)/python -m build --wheel --no-isolation --outdir build/wheel -Ccmake.define.METADEFORM_NATIVE=OFF .
+	PATH="$(abspath $(BIN)):$$PATH" $(BIN)/auditwheel repair $(if $(WHEEL_PLAT),--plat $(WHEEL_PLAT)) --wheel-dir dist \
+	  build/wheel/metadeform-*.whl
+	@ls -l dist/metadeform-*-manylinux*.whl
+	@touch $@
+
+# The source distribution: builds with pip install . wherever CMake finds OpenVDB and TBB (README).
+sdist: $(STAMPS)/install
+	rm -f dist/metadeform-*.tar.gz
+	$(BIN)/python -m build --sdist --no-isolation --outdir dist .
 
 bench: $(STAMPS)/install
 	$(BIN)/metadeform bench
@@ -99,7 +120,7 @@ $(STAMPS)/install: $(STAMPS)/venv $(CONSTRAINTS) $(CORE_SOURCES) $(PLUGIN_SOURCE
 	@touch $@
 
 clean:
-	rm -rf build out $(STAMPS)/install
+	rm -rf build out dist $(STAMPS)/install $(STAMPS)/wheel
 
 distclean: clean
 	rm -rf $(VENV) $(STAMPS)
