@@ -203,6 +203,22 @@ def test_kind_checks_name_the_path(spec, match):
         md.Deformer.from_spec(spec)
 
 
+@pytest.mark.parametrize("at", [0.0, 8517.0, 2.5e6])
+@pytest.mark.parametrize("size", [5e-4, 1.0])
+def test_a_flat_polygon_far_from_the_origin_is_coplanar(at, size):
+    """An exactly planar polygon (z = at for every vertex, tilted copies too) is a polygon wherever
+    it lies: Newell's normal is taken about the centroid, and the coplanarity tolerance counts
+    the rounding of the coordinates."""
+    square = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], dtype=float) * size
+    from metadeform.transform import rotation_matrix
+
+    for tilt in (np.eye(3), rotation_matrix([1, 1, 0], 0.3)):
+        v = square @ tilt.T + at
+        d = md.Deformer([md.Polygon(vertices=v, radius=2 * size, offset=[0, 0, size / 10])])
+        center = v.mean(axis=0, keepdims=True)
+        assert np.allclose(d(center) - center, [[0, 0, size / 10]], rtol=0, atol=1e-9 * (1 + at))
+
+
 def test_api_errors_name_the_class():
     with pytest.raises(md.SpecError, match=r"^Segment\.radius: must be > 0, got -1$"):
         md.Segment(start=[0, 0, 0], end=[1, 0, 0], radius=-1, offset=[0, 0, 1])

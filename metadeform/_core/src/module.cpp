@@ -29,6 +29,9 @@ void raise_as(int i, const char* what, PyObject* fallback) {
 
 NB_MODULE(_ext, m) {
     m.doc() = "metadeform private C++ core; use the metadeform package instead.";
+    // Objects still alive when the interpreter exits (a server's threads, a traceback's frames) are
+    // not leaks of the bindings; nanobind's report of them would be extra lines on stderr.
+    nb::set_leak_warnings(false);
     md::dispatch::select(std::getenv("METADEFORM_SIMD"));  // throws: ImportError with its message
 
     // The kernels' targets: {"active": name, "reason": why, "vector_bytes": n, "targets": {name:

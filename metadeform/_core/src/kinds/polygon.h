@@ -3,6 +3,9 @@
 // (even-odd rule), else the distance to the closed boundary polyline. Params: M >= 3 vertices
 // (3 each), coplanar, not collinear.
 #pragma once
+
+#include <algorithm>
+#include <limits>
 #include <vector>
 
 #include "../metrics.h"
@@ -22,20 +25,27 @@ struct PolygonKind {
         PolygonKind k;
         k.v = p.rows(3);
         const size_t M = k.v.size();
-        Vec3 nn{}, c{};
-        for (size_t i = 0; i < M; ++i) {  // Newell's normal
-            const Vec3 &a = k.v[i], &b = k.v[(i + 1) % M];
-            nn += Vec3{(a.y - b.y) * (a.z + b.z), (a.z - b.z) * (a.x + b.x), (a.x - b.x) * (a.y + b.y)};
-            c += a;
-        }
+        Vec3 c{};
+        for (auto& a : k.v) c += a;
         k.o = c / double(M);
-        double scale = 0;
-        for (auto& a : k.v) scale = std::max(scale, norm(a - k.o));
+        // Newell's normal of the vertices relative to their centroid: in absolute coordinates its
+        // sums cancel (a small polygon far from the origin read as not coplanar).
+        Vec3 nn{};
+        double scale = 0, far = 0;
+        for (size_t i = 0; i < M; ++i) {
+            const Vec3 a = k.v[i] - k.o, b = k.v[(i + 1) % M] - k.o;
+            nn += Vec3{(a.y - b.y) * (a.z + b.z), (a.z - b.z) * (a.x + b.x), (a.x - b.x) * (a.y + b.y)};
+            scale = std::max(scale, norm(a));
+            far = std::max({far, std::fabs(k.v[i].x), std::fabs(k.v[i].y), std::fabs(k.v[i].z)});
+        }
         if (!(norm(nn) > 1e-12 * scale * scale))
             throw SpecError("polygon: vertices are collinear (the polygon has no area)");
         k.n = nn / norm(nn);
+        // Coplanar within 1e-9 of the polygon's size, plus the rounding of its coordinates (a few
+        // ulps of the largest one: the vertices of a plane far from the origin are rounded there).
+        const double tol = 1e-9 * scale + 16 * std::numeric_limits<double>::epsilon() * far;
         for (size_t i = 0; i < M; ++i) {
-            if (std::fabs(dot(k.v[i] - k.o, k.n)) > 1e-9 * scale) throw SpecError("polygon: vertices are not coplanar");
+            if (std::fabs(dot(k.v[i] - k.o, k.n)) > tol) throw SpecError("polygon: vertices are not coplanar");
             Vec3 e = k.v[(i + 1) % M] - k.v[i];
             if (!(norm2(e) > 0)) throw SpecError("polygon: consecutive vertices coincide");
             k.d.push_back(e);
