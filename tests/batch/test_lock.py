@@ -211,8 +211,12 @@ def test_two_batches_into_one_outdir_the_second_fails_and_the_first_is_whole(tmp
         text=True,
     )
     try:
-        assert p.stdout.readline().startswith("batch: 16 files")  # the first is running
-        r = cli("batch", second, folder, "-o", out, "--jobs", "2")
+        assert p.stdout.readline().startswith("batch: 16 files")  # the first is running, holding the lock
+        os.kill(p.pid, signal.SIGSTOP)  # and stays so while the second starts, however fast this machine
+        try:
+            r = cli("batch", second, folder, "-o", out, "--jobs", "2")
+        finally:
+            os.kill(p.pid, signal.SIGCONT)
         assert r.returncode == 2 and len(r.stderr.splitlines()) == 1, r.stderr
         assert f"another batch is writing into this OUTDIR (pid {p.pid}, started " in r.stderr
         p.communicate(timeout=300)
