@@ -288,6 +288,7 @@ def _cmd_edit(args: argparse.Namespace) -> int:
         open_browser=not args.no_browser,
         max_points=args.max_points,
         up=args.up,
+        landmarks=args.landmarks,
     )
     print("metadeform edit: stopped")  # Ctrl-C or SIGTERM: the editor's normal end, its saves kept
     return 0
@@ -662,6 +663,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="the most preview points (default 2e6; a uniform random sample of the file beyond)",
     )
     p.add_argument("--up", default="+z", choices=("+z", "+y", "+x", "-z", "-y", "-x"), help="up direction (+z)")
+    p.add_argument(
+        "--landmarks",
+        nargs="+",
+        metavar="FILE",
+        help="landmarks to start from, as metadeform fit reads them: a .csv of pairs, SOURCE.pp TARGET.pp "
+        "paired by name, or one .pp of picked points (their targets start where they are)",
+    )
 
     p = _command(
         sub,

@@ -31,12 +31,24 @@ class LandmarkSet:
     def __len__(self) -> int:
         return len(self.names)
 
+    def load(self, names: Any, sources: Any, targets: Any) -> None:
+        """Start from landmark pairs read from a file (``metadeform fit``'s: a ``.csv`` of pairs, two
+        MeshLab ``.pp`` files paired by name, or one ``.pp`` whose targets start at the points)."""
+        self.names = [str(n) for n in names]
+        self.sources = np.array(sources, dtype=np.float64).reshape(-1, 3)
+        self.targets = np.array(targets, dtype=np.float64).reshape(-1, 3)
+        self._count = len(self.names)
+        self._fit_key = self._fit = None
+        self.status = f"{len(self)} landmarks read"
+
     def add(self, source: Any, target: Any = None) -> int:
         """Add a landmark at ``source`` (world units) with its target (default: where it is);
         returns its index."""
         s = np.asarray(source, dtype=np.float64).reshape(1, 3)
         t = s if target is None else np.asarray(target, dtype=np.float64).reshape(1, 3)
         self._count += 1
+        while f"L{self._count}" in self.names:  # names read from a file stay unique
+            self._count += 1
         self.names.append(f"L{self._count}")
         self.sources = np.vstack([self.sources, s])
         self.targets = np.vstack([self.targets, t])

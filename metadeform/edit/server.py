@@ -55,6 +55,24 @@ def default_output(input: str | os.PathLike, spec: str | os.PathLike | None) -> 
     return stem + ".spec.json"
 
 
+def _read_landmarks(value: Any) -> tuple:
+    """(names, sources, targets) of the editor's ``landmarks`` argument (see :class:`Editor`)."""
+    from ..io.landmarks import load_landmarks, read_points
+
+    paths = [value] if isinstance(value, (str, os.PathLike)) else list(value)
+    if len(paths) == 2:
+        pairs = load_landmarks(paths[0], paths[1])
+        return pairs.names, pairs.source, pairs.target
+    if len(paths) != 1:
+        raise InputError(f"landmarks: expected one file or two (SOURCE TARGET), got {len(paths)}")
+    path = os.fspath(paths[0])
+    if path.lower().endswith(".pp"):  # picked points: the targets start where they are
+        names, points = read_points(path)
+        return names, points, points
+    pairs = load_landmarks(path)
+    return pairs.names, pairs.source, pairs.target
+
+
 def landmarks_path(output: str) -> str:
     """Where "Save landmarks" writes: ``OUT-stem.landmarks.csv`` beside the spec."""
     return os.path.splitext(output)[0] + ".landmarks.csv"
@@ -81,6 +99,10 @@ class Editor:
         The initial up direction, one of ``+z +y +x -z -y -x``.
     seed : int
         Seed of the preview's sample.
+    landmarks : path or (path, path), optional
+        Landmarks to start from, in the files ``metadeform fit`` reads: a ``.csv`` (or ``.json``) of
+        pairs, a pair of point files (``.pp``, ``.csv`` of ``name,x,y,z``) paired by name, or one
+        point file (MeshLab's PickPoints ``.pp``) whose targets start at the points.
 
     Raises
     ------
@@ -98,6 +120,7 @@ class Editor:
         max_points: int = DEFAULT_MAX_POINTS,
         up: str = "+z",
         seed: int = 0,
+        landmarks: Any = None,
     ):
         viser = require("viser", "metadeform edit", "pip install 'metadeform[edit]'")
         if isinstance(max_points, bool) or int(max_points) < 1:
@@ -114,6 +137,8 @@ class Editor:
         self.preview = Preview(self.sample)
         self.sample = self.preview.sample  # in the preview's (Z) order
         self.landmarks = LandmarkSet()
+        if landmarks is not None:
+            self.landmarks.load(*_read_landmarks(landmarks))
         self.landmarking = False
         self.selected: int | None = 0 if len(self.state) else None
         self.selected_landmark: int | None = None
@@ -435,12 +460,15 @@ def serve(
     open_browser: bool = True,
     max_points: int = DEFAULT_MAX_POINTS,
     up: str = "+z",
+    landmarks: Any = None,
 ) -> None:
     """Run the editor until interrupted (see :class:`Editor`); opens the page in the browser unless
     ``open_browser`` is False."""
     from .. import _signals
 
-    editor = Editor(input, spec=spec, output=output, host=host, port=port, max_points=max_points, up=up)
+    editor = Editor(
+        input, spec=spec, output=output, host=host, port=port, max_points=max_points, up=up, landmarks=landmarks
+    )
     try:  # from here on, Ctrl-C or SIGTERM is the editor's normal end (what was saved stays saved)
         shown = editor.sample.describe()
         print(f"metadeform edit: {editor.url} ({shown}; Save spec writes {editor.output})", flush=True)

@@ -190,3 +190,29 @@ def test_ctrl_c_is_the_editors_normal_end(files, signum):
     out, err = p.communicate(timeout=60)
     # (viser prints "(viser) Server stopped" from its own thread, unconditionally)
     assert p.returncode == 0 and err == "" and "metadeform edit: stopped" in out.splitlines(), (p.returncode, out, err)
+
+
+def test_landmarks_are_read_from_the_files_fit_reads(files):
+    """--landmarks: MeshLab PickPoints files paired by name, one .pp (targets where the points are),
+    a CSV of pairs; a landmark clicked afterwards gets a name of its own."""
+    from metadeform.io.landmarks import Landmarks, write_landmarks, write_points
+
+    src = np.array([[0.2, 0.2, 0.0], [0.8, 0.3, 0.01], [0.5, 0.7, 0.02]])
+    dst = src + [0.0, 0.0, 0.05]
+    write_points(files / "src.pp", ["a", "b", "c"], src)
+    write_points(files / "dst.pp", ["c", "a", "b"], dst[[2, 0, 1]])
+    write_landmarks(files / "pairs.csv", Landmarks(("L2", "b", "c"), src, dst))
+    cases = [
+        ((files / "src.pp", files / "dst.pp"), ["a", "b", "c"], dst),
+        (files / "src.pp", ["a", "b", "c"], src),
+        (files / "pairs.csv", ["L2", "b", "c"], dst),
+    ]
+    for landmarks, names, targets in cases:
+        e = Editor(files / "scan.npy", spec=files / "spec.json", port=0, max_points=5000, landmarks=landmarks)
+        try:
+            assert e.landmarks.names == names
+            assert np.array_equal(e.landmarks.sources, src) and np.array_equal(e.landmarks.targets, targets)
+            k = e.landmarks.add([0.1, 0.1, 0.0])
+            assert len(set(e.landmarks.names)) == 4 and e.landmarks.names[k] not in names
+        finally:
+            e.close()
