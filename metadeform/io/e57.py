@@ -713,6 +713,13 @@ def _read(path: str, pye57: Any, imf: Any) -> Geometry:
 
 def read(path: str) -> Geometry:
     """Read every scan of an E57 file, in world coordinates (see the module docstring)."""
+    return _with_image(path, _read)
+
+
+def _with_image(path: str, fn: Any) -> Any:
+    """``fn(path, pye57, imf)`` on the file checked (:func:`_check_file`) and opened by libE57,
+    closed after; libE57's errors (a bad checksum, a short page, a bad packet) and messages that
+    do not name the file become one line naming it."""
     pye57 = _pye57()
     _check_file(path)
     try:
@@ -720,12 +727,12 @@ def read(path: str) -> Geometry:
     except Exception as exc:  # libe57.E57Exception
         _fail(path, f"corrupt or truncated E57 file ({_first_line(exc)})")
     try:
-        return _read(path, pye57, imf)
+        return fn(path, pye57, imf)
     except FormatError as exc:
         if str(exc).startswith(path):
             raise
         _fail(path, str(exc))
-    except Exception as exc:  # libe57.E57Exception: a bad checksum, a short page, a bad packet
+    except Exception as exc:  # libe57.E57Exception
         _fail(path, f"corrupt or truncated E57 file ({_first_line(exc)})")
     finally:
         with contextlib.suppress(Exception):
@@ -794,23 +801,7 @@ def describe(path: str) -> dict[str, Any]:
     FormatError
         Not an E57 file, or a corrupt one (one line naming the file).
     """
-    pye57 = _pye57()
-    _check_file(path)
-    try:
-        imf = pye57.libe57.ImageFile(path, "r")
-    except Exception as exc:  # libe57.E57Exception
-        _fail(path, f"corrupt or truncated E57 file ({_first_line(exc)})")
-    try:
-        return _describe(path, pye57, imf)
-    except FormatError as exc:
-        if str(exc).startswith(path):
-            raise
-        _fail(path, str(exc))
-    except Exception as exc:  # libe57.E57Exception
-        _fail(path, f"corrupt or truncated E57 file ({_first_line(exc)})")
-    finally:
-        with contextlib.suppress(Exception):
-            imf.close()
+    return _with_image(path, _describe)
 
 
 def _field_type(leaf: _Leaf) -> str:
