@@ -37,7 +37,10 @@ elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64|amd64)$")
   set(MD_KERNEL_TARGETS baseline avx2 avx512)  # narrowest first (the link order: see below)
   set(MD_ARCH_baseline -march=x86-64-v2)
   set(MD_ARCH_avx2 -march=x86-64-v3)    # AVX2, FMA, BMI1/2, F16C, LZCNT, MOVBE
-  set(MD_ARCH_avx512 -march=x86-64-v4)  # AVX-512 F, BW, CD, DQ, VL
+  # AVX-512 F, BW, CD, DQ, VL; scheduled for Zen 3/4 (-mtune changes the choice and order of the
+  # instructions, not the set: the kernels run on every AVX-512 CPU). With GCC's generic tuning the
+  # kernels' small-K rows ran 5-12 % slower than -march=native on a Zen 4 machine, with it 0-2 %.
+  set(MD_ARCH_avx512 -march=x86-64-v4 -mtune=znver3)
 else()  # the compiler's default for the architecture (aarch64: NEON)
   set(MD_MODULE_ARCH "")
   set(MD_KERNEL_TARGETS baseline)
