@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from .errors import FormatError, InputError, SpecError, require
+from .errors import one_line as _one_line
 
 __all__ = [
     "FileCrs",
@@ -63,10 +64,6 @@ _GEOGRAPHIC_SLACK = 1e-6
 
 def _pyproj() -> Any:
     return require("pyproj", "coordinate reference systems (metadeform.crs)", _INSTALL)
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def _epsg(crs: Any) -> int | None:

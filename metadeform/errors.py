@@ -47,6 +47,12 @@ class MetadeformWarning(UserWarning):
     ``metadeform: warning: ...``."""
 
 
+def one_line(exc: BaseException) -> str:
+    """An exception's message on one line (its whitespace runs, newlines included, made one
+    space), or its type's name when it has none: what metadeform puts after a file's name."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def require(module: str, feature: str, install: str):
     """Import an optional dependency, or raise :class:`MissingDependencyError`.
 

@@ -33,7 +33,7 @@ import time
 from dataclasses import replace
 from typing import Any
 
-from ..errors import InputError, require
+from ..errors import InputError, one_line, require
 from . import runner, storage
 from .local import Outcome, drain
 from .tasks import Context
@@ -69,7 +69,7 @@ def connect(scheduler: Any, timeout: float = 10.0) -> tuple[Any, bool]:
         try:
             client, own = Client(address, timeout=timeout, set_as_default=False), True
         except (OSError, TimeoutError, ValueError) as exc:
-            reason = " ".join(str(exc).split()) or type(exc).__name__
+            reason = one_line(exc)
             raise InputError(f"scheduler {address}: cannot connect ({reason})") from None
     try:
         client.wait_for_workers(1, timeout=timeout)

@@ -18,7 +18,7 @@ import tempfile
 from collections.abc import Iterator
 from typing import Any
 
-from ..errors import FormatError, InputError, MissingDependencyError, require
+from ..errors import FormatError, InputError, MissingDependencyError, one_line, require
 from ..io._atomic import atomic_output, atomic_path
 from ..io._regular import open_regular
 
@@ -109,7 +109,7 @@ def sha256(path: str) -> str:
     except FormatError:  # (open_regular's own line)
         raise
     except (OSError, ValueError) as exc:
-        reason = getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
+        reason = getattr(exc, "strerror", None) or one_line(exc)
         raise FormatError(f"{path}: cannot read ({reason})") from None
 
 
@@ -167,7 +167,7 @@ def local_input(path: str, staging: str | None = None) -> Iterator[str]:
         try:
             fs.get_file(p, local)
         except (OSError, ValueError) as exc:
-            reason = getattr(exc, "strerror", None) or " ".join(str(exc).split()) or type(exc).__name__
+            reason = getattr(exc, "strerror", None) or one_line(exc)
             raise FormatError(f"{path}: cannot read ({reason})") from None
         yield local
     finally:

@@ -24,7 +24,7 @@ import os
 import warnings
 from typing import Any
 
-from ..errors import FormatError, InputError, MetadeformWarning
+from ..errors import FormatError, InputError, MetadeformWarning, one_line
 from . import npy, obj, ply, xyz
 from ._atomic import atomic_output, atomic_path
 from ._format import DEFAULT_CHUNK, Chunk, ChunkReader, ChunkWriter, Format, Records
@@ -162,7 +162,7 @@ def read(path: str | os.PathLike, format: str | None = None, **options: Any) -> 
             raise InputError(f"{', '.join(options)}: not an option of the {fmt.name} reader") from None
         raise FormatError(f"{p}: cannot read as {fmt.name}: {' '.join(str(exc).split())}") from None
     except (ValueError, IndexError, OverflowError, KeyError, EOFError) as exc:
-        msg = " ".join(str(exc).split()) or type(exc).__name__
+        msg = one_line(exc)
         raise FormatError(f"{p}: cannot read as {fmt.name}: {msg}") from None
     except OSError as exc:
         raise FormatError(f"{p}: cannot read: {exc.strerror or exc}") from None
@@ -296,7 +296,7 @@ def open(path: str | os.PathLike, format: str | None = None, **options: Any) -> 
     except (FormatError, InputError):
         raise
     except (ValueError, IndexError, OverflowError, KeyError, EOFError) as exc:
-        msg = " ".join(str(exc).split()) or type(exc).__name__
+        msg = one_line(exc)
         raise FormatError(f"{p}: cannot read as {fmt.name}: {msg}") from None
     except OSError as exc:
         raise FormatError(f"{p}: cannot read: {exc.strerror or exc}") from None

@@ -11,7 +11,7 @@ from typing import IO, Any
 
 import numpy as np
 
-from ..errors import FormatError, InputError
+from ..errors import FormatError, InputError, one_line
 from ._format import DEFAULT_CHUNK, Chunk, bytes_format, lost_except, point_range
 from ._geometry import Geometry
 from ._records import RecordFile
@@ -41,7 +41,7 @@ def _header(path: str, data: bytes, size: int) -> tuple[_NpyState, int]:
         else:  # pragma: no cover - numpy rejects unknown versions in read_magic
             raise ValueError(f"unsupported .npy version {version}")
     except Exception as exc:  # ValueError, SyntaxError, tokenize errors from a broken header
-        msg = " ".join(str(exc).split()) or type(exc).__name__
+        msg = one_line(exc)
         raise FormatError(f"{path}: not a valid .npy file ({msg})") from None
     offset = f.tell()
     if len(shape) != 2 or shape[1] != 3:

@@ -36,6 +36,7 @@ from typing import IO, Any, NoReturn
 import numpy as np
 
 from ..errors import FormatError, InputError
+from ..errors import one_line as _message
 from ._format import bytes_format
 from ._geometry import Geometry
 from ._store import store
@@ -60,10 +61,6 @@ class _NpzState:
 
 def _fail(path: str, msg: str) -> NoReturn:
     raise FormatError(f"{path}: {msg}")
-
-
-def _message(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def _key(member: str) -> str | None:

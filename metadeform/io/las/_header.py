@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from typing import IO, Any, NoReturn
 
 from ...errors import FormatError, InputError, require
+from ...errors import one_line as _one_line
 from ._copc_check import check_copc
 from ._laz import check_laz, is_panic
 
@@ -60,10 +61,6 @@ def _library_error(exc: BaseException) -> bool:
     """Whether ``exc``, raised by laspy or lazrs on a file, is about the file (an Exception, or a
     Rust panic, which pyo3 raises as a BaseException) rather than an interrupt."""
     return isinstance(exc, Exception) or is_panic(exc)
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 @dataclass
