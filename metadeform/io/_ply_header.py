@@ -811,17 +811,23 @@ def _check_lines(
             f"line {line + r}: element '{el.name}' record {first + r} has a value that is not a number: "
             f"{tok.text(block, t)!r}",
         )
-    for prop, at0, k in ints:  # integer properties: whole numbers in their type's range
-        at = at0 if k is None else _list_items(at0, k)
+
+    def parse_whole(at: np.ndarray, said: Any) -> np.ndarray:
+        """The tokens at ``at`` as int64; one that is not a whole number is refused, ``said(text)``
+        naming it after its line and record."""
         try:
-            values = _text.parse_numbers(block, tok.starts[at], tok.ends[at], dtype=np.int64)
+            return _text.parse_numbers(block, tok.starts[at], tok.ends[at], dtype=np.int64)
         except _text.BadToken as exc:
             r = int(tok.line[at[exc.index]]) - li
             _fail(
                 path,
-                f"line {line + r}: element '{el.name}' record {first + r}: property '{prop.name}' "
-                f"({np.dtype(prop.type).name}) is {tok.text(block, int(at[exc.index]))!r}, not a whole number",
+                f"line {line + r}: element '{el.name}' record {first + r}: {said(tok.text(block, int(at[exc.index])))}",
             )
+
+    for prop, at0, k in ints:  # integer properties: whole numbers in their type's range
+        at = at0 if k is None else _list_items(at0, k)
+        kind = np.dtype(prop.type).name
+        values = parse_whole(at, lambda text: f"property '{prop.name}' ({kind}) is {text!r}, not a whole number")  # noqa: B023
         info = np.iinfo(prop.type)
         out = (values < info.min) | (values > info.max)
         if out.any():
@@ -835,16 +841,7 @@ def _check_lines(
     if spans is not None and n_vertices is not None:
         at0, k = spans
         offsets = np.cumsum(k) - k
-        at = _list_items(at0, k)
-        try:
-            values = _text.parse_numbers(block, tok.starts[at], tok.ends[at], dtype=np.int64)
-        except _text.BadToken as exc:
-            r = int(tok.line[at[exc.index]]) - li
-            _fail(
-                path,
-                f"line {line + r}: element '{el.name}' record {first + r}: vertex index "
-                f"{tok.text(block, int(at[exc.index]))!r} is not a whole number",
-            )
+        values = parse_whole(_list_items(at0, k), lambda text: f"vertex index {text!r} is not a whole number")
         _check_indices(path, el, values, offsets, first, n_vertices)
 
 
