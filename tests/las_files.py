@@ -262,3 +262,25 @@ def check_copc(path, expect, rng, boxes=12):
             inside = np.all((ints[:, :axes] >= a[:axes]) & (ints[:, :axes] <= b[:axes]), axis=1)
             assert np.array_equal(sorted_records(got.array), sorted_records(expect[inside])), k
         return r.copc_info
+
+
+def one_line_error(path, match, stream=False):
+    """A FormatError of one line that starts with the file's name and matches ``match``, from
+    ``io.read`` or (``stream``) from reading every chunk through ``io.open``."""
+    import re
+
+    import pytest
+
+    from metadeform import io as mio
+    from metadeform.errors import FormatError
+
+    with pytest.raises(FormatError) as info:
+        if stream:
+            with mio.open(path) as r:
+                for _ in r.chunks(100):
+                    pass
+        else:
+            mio.read(path)
+    msg = str(info.value)
+    assert "\n" not in msg and msg.startswith(f"{path}: "), msg
+    assert re.search(match, msg), msg

@@ -5,16 +5,14 @@ every fault one line, for a read and for a stream, and exit 2 from ``metadeform 
 from __future__ import annotations
 
 import json
-import re
 import struct
 
 import numpy as np
 import pytest
-from las_files import WKT, fill, laspy, make_copc, make_las
+from las_files import WKT, fill, laspy, make_copc, make_las, one_line_error
 
 from metadeform import io as mio
 from metadeform.cli import main
-from metadeform.errors import FormatError
 
 copclib = pytest.importorskip("copclib")
 
@@ -22,19 +20,6 @@ _INFO_AT = 375 + 54  # the COPC info VLR's data: the first VLR after the LAS 1.4
 _ENTRY = np.dtype(
     [("d", "<i4"), ("x", "<i4"), ("y", "<i4"), ("z", "<i4"), ("offset", "<u8"), ("size", "<i4"), ("count", "<i4")]
 )
-
-
-def _one_line_error(path, match, stream=False):
-    with pytest.raises(FormatError) as info:
-        if stream:
-            with mio.open(path) as r:
-                for _ in r.chunks(100):
-                    pass
-        else:
-            mio.read(path)
-    msg = str(info.value)
-    assert "\n" not in msg and msg.startswith(f"{path}: "), msg
-    assert re.search(match, msg), msg
 
 
 def make_paged(path, rng, n=2000, origin=(500000.0, 5200000.0, 100.0)):
@@ -133,7 +118,7 @@ _INFO_CASES = [
 @pytest.mark.parametrize("stream", [False, True])
 @pytest.mark.parametrize("name, at, fmt, value, match", _INFO_CASES, ids=[c[0] for c in _INFO_CASES])
 def test_a_corrupt_info_vlr_is_one_line(tmp_path, single, stream, name, at, fmt, value, match):
-    _one_line_error(_edited(tmp_path, single, [(_INFO_AT + at, fmt, value)]), match, stream)
+    one_line_error(_edited(tmp_path, single, [(_INFO_AT + at, fmt, value)]), match, stream)
 
 
 def _root_cases(data):
@@ -154,7 +139,7 @@ def _root_cases(data):
 def test_a_root_page_off_the_hierarchy_is_one_line(tmp_path, single, paged, stream):
     for data in (single, paged):
         for _, at, value, match in _root_cases(data):
-            _one_line_error(_edited(tmp_path, data, [(_INFO_AT + at, "<Q", value)]), match, stream)
+            one_line_error(_edited(tmp_path, data, [(_INFO_AT + at, "<Q", value)]), match, stream)
 
 
 _STRUCT = {"d": "<i", "x": "<i", "y": "<i", "z": "<i", "offset": "<Q", "size": "<i", "count": "<i"}
@@ -216,7 +201,7 @@ def test_corrupt_entries_are_one_line(tmp_path, paged, stream):
             match = (
                 r"corrupt COPC hierarchy: entry 0 \(depth 2, .*\): its parent \(depth 1, .*\) is not in the hierarchy$"
             )
-        _one_line_error(_edited(tmp_path, data, _entry_edits(root, 0, **fields)), match, stream)
+        one_line_error(_edited(tmp_path, data, _entry_edits(root, 0, **fields)), match, stream)
     # the child page: off the hierarchy, or back to the root page
     page = "corrupt COPC hierarchy: entry 8 \\(depth 1, 0 0 0\\): its child page at byte {} of {} bytes is not within"
     for fields, match in [
@@ -227,10 +212,10 @@ def test_corrupt_entries_are_one_line(tmp_path, paged, stream):
         (dict(size=0), r"entry 8 \(depth 1, 0 0 0\): a child page of 0 bytes"),
         (dict(offset=root, size=288), rf"corrupt COPC hierarchy: the page at byte {root} is referred to twice$"),
     ]:
-        _one_line_error(_edited(tmp_path, data, _entry_edits(root, 8, **fields)), match, stream)
+        one_line_error(_edited(tmp_path, data, _entry_edits(root, 8, **fields)), match, stream)
     # an entry of the child page names its page
     node = child[0]
-    _one_line_error(
+    one_line_error(
         _edited(tmp_path, data, _entry_edits(child_at, 0, size=int(node["size"]) + 1)),
         rf"corrupt COPC hierarchy: entry 0 of the page at byte {child_at} \(depth 1, 0 0 0\): {node['count']} points",
         stream,
@@ -241,7 +226,7 @@ def test_an_orphan_root_is_one_line(tmp_path, single):
     root, _, _, _ = _layout(single)
     path = _edited(tmp_path, single, _entry_edits(root, 0, d=1))
     for stream in (False, True):
-        _one_line_error(
+        one_line_error(
             path,
             r"entry 0 \(depth 1, 0 0 0\): its parent \(depth 0, 0 0 0\) is not in the hierarchy$",
             stream,
@@ -260,9 +245,9 @@ def test_an_offset_beyond_its_scale_is_one_line(tmp_path, single, rng, stream):
     )
     for data, name in ((las, "big.las"), (single, "big.copc.laz")):
         path = _edited(tmp_path, data, [(131, "<d", 0.001), (155, "<d", 1e308)], name)
-        _one_line_error(path, match, stream)
+        one_line_error(path, match, stream)
     # at the limit and just below it
-    _one_line_error(
+    one_line_error(
         _edited(tmp_path, las, [(131, "<d", 2.0**-20), (155, "<d", 2.0**32)], "edge.las"), "too large", stream
     )
     ok = _edited(tmp_path, las, [(131, "<d", 2.0**-20), (155, "<d", 2.0**31)], "ok.las")

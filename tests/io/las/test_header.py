@@ -4,7 +4,6 @@ metadata, the format table; broken files give one line."""
 from __future__ import annotations
 
 import json
-import re
 import struct
 
 import numpy as np
@@ -12,11 +11,11 @@ import pytest
 from las_files import (
     laspy,
     make_las,
+    one_line_error,
     stored_records,
 )
 
 from metadeform import io as mio
-from metadeform.errors import FormatError
 
 # ----------------------------------------------------------------------------------------- read
 
@@ -63,19 +62,6 @@ def test_read_every_dimension_in_laspy_dtype(request, name):
 # -------------------------------------------------------------------------------- broken files
 
 
-def _one_line_error(path, match, stream=False):
-    with pytest.raises(FormatError) as info:
-        if stream:
-            with mio.open(path) as r:
-                for _ in r.chunks(100):
-                    pass
-        else:
-            mio.read(path)
-    msg = str(info.value)
-    assert "\n" not in msg and msg.startswith(f"{path}: "), msg
-    assert re.search(match, msg), msg
-
-
 @pytest.mark.parametrize("stream", [False, True])
 def test_broken_files_give_one_line(tmp_path, rng, las14, laz14, stream):
     data = las14.read_bytes()
@@ -99,7 +85,7 @@ def test_broken_files_give_one_line(tmp_path, rng, las14, laz14, stream):
     for name, content, match in cases:
         path = tmp_path / name
         path.write_bytes(content)
-        _one_line_error(path, match, stream)
+        one_line_error(path, match, stream)
 
 
 def test_laz_cut_inside_the_points(tmp_path, rng):
@@ -109,7 +95,7 @@ def test_laz_cut_inside_the_points(tmp_path, rng):
     path = tmp_path / "cut.laz"
     path.write_bytes(data[: offset + (len(data) - offset) // 3])
     for stream in (False, True):
-        _one_line_error(path, r"truncated", stream)
+        one_line_error(path, r"truncated", stream)
     # the chunk table kept (and pointed to), half of the compressed points gone
     (table,) = struct.unpack_from("<q", data, offset)
     keep = offset + (table - offset) // 2
@@ -118,7 +104,7 @@ def test_laz_cut_inside_the_points(tmp_path, rng):
     path.write_bytes(bytes(cut))
     half = table - keep
     for stream in (False, True):  # refused from the chunk table, before lazrs decompresses
-        _one_line_error(
+        one_line_error(
             path,
             rf"truncated or corrupt LAZ: its chunk table lists 4 chunks of {table - offset - 8} bytes in all, the "
             rf"file holds {table - offset - 8 - half} bytes of chunks$",
@@ -181,25 +167,23 @@ def test_header_fields_checked_against_the_bytes(tmp_path, rng, stream):
     ]
     for k, (edits, pattern) in enumerate(cases):
         path = _edited(tmp_path, data, f"bad{k}.las", edits)
-        _one_line_error(path, pattern, stream)
+        one_line_error(path, pattern, stream)
     # the EVLRs end the file
     path = tmp_path / "after_evlr.las"
     path.write_bytes(data + b"notes\n")
-    _one_line_error(
+    one_line_error(
         path, rf"wrong length: 6 bytes after the last EVLR \(EVLR 0 ends at byte {len(data)}, the file", stream
     )
     # a legacy count (point formats 0-5) that contradicts the 64-bit one
     las = make_las(tmp_path / "pf3.las", rng, point_format=3, n=500, extra=False, crs=False)
     pf3 = las.read_bytes()
     path = _edited(tmp_path, pf3, "legacy.las", [(107, "<I", 400)])  # a count that contradicts the other
-    _one_line_error(path, r"the legacy point count 400 differs from the 64-bit one 500", stream)
+    one_line_error(path, r"the legacy point count 400 differs from the 64-bit one 500", stream)
     assert struct.unpack_from("<I", pf3, 107) == (0,)  # laspy's: the 64-bit count is the file's
     # bytes past the last point of a file without EVLRs
     path = tmp_path / "appended.las"
     path.write_bytes(pf3 + bytes(17))
-    _one_line_error(
-        path, r"the 17017 bytes from the point offset to the end of the file hold 500 and 17 bytes$", stream
-    )
+    one_line_error(path, r"the 17017 bytes from the point offset to the end of the file hold 500 and 17 bytes$", stream)
 
 
 @pytest.mark.seed(42)
